@@ -1,0 +1,1 @@
+"""autonomy: see DESIGN.md; filled by its issue."""

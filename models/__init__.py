@@ -1,0 +1,1 @@
+"""models: see DESIGN.md; filled by its issue."""

@@ -1,0 +1,1 @@
+"""planning: see DESIGN.md; filled by its issue."""

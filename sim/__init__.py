@@ -1,0 +1,1 @@
+"""sim: the MuJoCo eye, the tool, the microscope and the ground truth (DESIGN.md)."""
