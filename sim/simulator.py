@@ -1,0 +1,353 @@
+"""EyeSim: the simulator owns its state and exposes named accessors; task logic lives outside it.
+
+One episode = one eye seed (the retina texture) + one episode seed (all domain randomization).
+Faults are loud: a non-finite state or any MuJoCo warning raises ``SimFault``; nothing resets quietly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import cv2
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from sim import geometry, robot
+from sim.camera import Lens, Pinhole
+from sim.config import LensConfig, SimConfig
+from sim.fundus import FundusLayout, make_fundus
+from sim.robot import RobotState
+from sim.scene import PARKED, build_spec, camera_fovy_deg
+
+Array = NDArray[np.float64]
+
+
+class SimFault(RuntimeError):
+    """The simulation reached a state it must not continue from (NaN, MuJoCo warning)."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    """Everything random about one episode, drawn from its seed, so the episode can be re-rendered."""
+
+    eye_seed: int
+    episode_seed: int
+    eye_offset: tuple[float, float, float]  # eye stage position relative to the nominal (origin)
+    lens: LensConfig
+    light_pos: tuple[float, float, float]  # eye frame
+    light_dir: tuple[float, float, float]  # eye frame, unit
+    port_azimuth: float
+    port_elevation: float
+    distractor: bool
+    forceps_pos: tuple[float, float, float]  # eye frame; the tip of the closed jaws
+    forceps_axis: tuple[float, float, float]
+
+
+def _rot(axis: int, ang: float) -> Array:
+    c, s = math.cos(ang), math.sin(ang)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def sample_episode(cfg: SimConfig, eye_seed: int, episode_seed: int, distractor: bool = False,
+                   randomize: bool = True) -> Episode:
+    """Draw an episode's randomization (the paper's appendix ranges) from ``episode_seed``."""
+    rng = np.random.default_rng([episode_seed, 0xE915])
+    rc = cfg.randomization
+    ax = np.asarray(cfg.eye.semi_axes)
+    u = (lambda lo, hi: float(rng.uniform(lo, hi))) if randomize else (lambda lo, hi: 0.0)  # noqa: E731
+    sym = lambda half: u(-half, half)  # noqa: E731
+
+    eye_offset = (sym(rc.eye_xyz_mm), sym(rc.eye_xyz_mm), sym(rc.eye_xyz_mm))
+    mm_to_norm = 1.0 / (cfg.camera.mm_per_px_at_pole * cfg.camera.width / 2)
+    deg = math.radians
+    lens = replace(
+        cfg.lens,
+        shift=(sym(rc.lens_xyz_mm) * mm_to_norm, sym(rc.lens_xyz_mm) * mm_to_norm),
+        scale=cfg.lens.scale * (1.0 + 0.02 * sym(rc.lens_xyz_mm)),  # lens height changes magnification
+        rotation=cfg.lens.rotation + deg(sym(rc.lens_rot_deg)),
+        p1=cfg.lens.p1 + 0.002 * sym(rc.lens_rot_deg),  # a tilted lens decentres: tangential terms
+        p2=cfg.lens.p2 + 0.002 * sym(rc.lens_rot_deg),
+        k1=u(*rc.radial_k1_range) if randomize else cfg.lens.k1,
+    )
+
+    lc = cfg.light
+    wall = geometry.wall_point(ax, lc.azimuth, lc.elevation)
+    nominal = wall * (1.0 - lc.inset_mm / np.linalg.norm(wall))
+    light_pos = nominal + np.array([sym(rc.light_xy_mm), sym(rc.light_xy_mm), sym(rc.light_z_mm)])
+    d = np.asarray(lc.target) - nominal
+    d = _rot(0, deg(sym(rc.light_rot_x_deg))) @ _rot(1, deg(sym(rc.light_rot_yz_deg))) @ \
+        _rot(2, deg(sym(rc.light_rot_yz_deg))) @ (d / np.linalg.norm(d))
+
+    if randomize:  # keep the port out of the light's sector so the shaft does not hide its own shadow
+        port_az = lc.azimuth + math.radians(u(*rc.port_light_gap_deg))
+        port_el = u(*rc.port_elevation_range)
+    else:
+        port_az, port_el = cfg.tool.port_azimuth, cfg.tool.port_elevation
+
+    f_az = port_az + float(rng.uniform(1.2, 2.4)) * (1 if rng.random() < 0.5 else -1)
+    f_port = geometry.wall_point(ax, f_az, -0.3)
+    f_tip = np.array([float(rng.uniform(-5, 5)), float(rng.uniform(-4, 4)), -ax[2] + float(rng.uniform(2.5, 5))])
+    f_axis = (f_tip - f_port) / np.linalg.norm(f_tip - f_port)
+    return Episode(
+        eye_seed=int(eye_seed), episode_seed=int(episode_seed),
+        eye_offset=tuple(float(x) for x in eye_offset),  # type: ignore[arg-type]
+        lens=lens, light_pos=tuple(float(x) for x in light_pos),  # type: ignore[arg-type]
+        light_dir=tuple(float(x) for x in d),  # type: ignore[arg-type]
+        port_azimuth=float(port_az), port_elevation=float(port_el), distractor=bool(distractor),
+        forceps_pos=tuple(float(x) for x in f_tip), forceps_axis=tuple(float(x) for x in f_axis),  # type: ignore[arg-type]
+    )
+
+
+class EyeSim:
+    """The simulated operating field. Lengths in mm; ``world`` is the robot base."""
+
+    def __init__(self, cfg: SimConfig | None = None, eye_seed: int = 3000, episode_seed: int = 0,
+                 distractor: bool = False, randomize: bool = True) -> None:
+        self.cfg = cfg or SimConfig()
+        self._randomize = randomize
+        self._eye_seed = -1
+        tex, layout = make_fundus(eye_seed, self.cfg.eye.texture_px, 2 * max(self.cfg.eye.semi_axes[:2]))
+        self.spec = build_spec(self.cfg, tex)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._renderer: mujoco.Renderer | None = None
+        self._ids = {n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n)
+                     for n in ("eye_stage", "tool", "forceps")}
+        self._mocap = {n: int(self.model.body_mocapid[i]) for n, i in self._ids.items()}
+        self._light = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_LIGHT, "chandelier")
+        self._tex = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TEXTURE, "fundus")
+        self.tool_geoms = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
+                           for n in ("needle_shaft", "needle_tip")}
+        self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
+        self._set_texture(eye_seed, tex, layout)
+        self.reset(eye_seed, episode_seed, distractor)
+
+    # ----------------------------------------------------------------- episode
+    def reset(self, eye_seed: int | None = None, episode_seed: int | None = None,
+              distractor: bool | None = None) -> Episode:
+        """Start a new episode: new randomization, tool inserted at the port, at rest."""
+        ep_prev = getattr(self, "episode", None)
+        eye_seed = self._eye_seed if eye_seed is None else int(eye_seed)
+        episode_seed = (ep_prev.episode_seed if ep_prev else 0) if episode_seed is None else int(episode_seed)
+        distractor = (ep_prev.distractor if ep_prev else False) if distractor is None else bool(distractor)
+        if eye_seed != self._eye_seed:
+            tex, layout = make_fundus(eye_seed, self.cfg.eye.texture_px, 2 * max(self.cfg.eye.semi_axes[:2]))
+            self._set_texture(eye_seed, tex, layout)
+        self.episode = sample_episode(self.cfg, eye_seed, episode_seed, distractor, self._randomize)
+        ep = self.episode
+        mujoco.mj_resetData(self.model, self.data)
+        self.time = 0.0
+        self.lens = Lens(ep.lens, self.cfg.camera.width, self.cfg.camera.height)
+        self._remap = self.lens.remap_grids()
+        self.model.light_pos[self._light] = ep.light_pos
+        self.model.light_dir[self._light] = ep.light_dir
+        self.set_stage(np.asarray(ep.eye_offset))
+        fp = PARKED
+        fq = np.array([1.0, 0.0, 0.0, 0.0])
+        if ep.distractor:
+            fp = self.eye_center + np.asarray(ep.forceps_pos)
+            fq = _quat(geometry.look_rotation(np.asarray(ep.forceps_axis)))
+        self.data.mocap_pos[self._mocap["forceps"]] = fp
+        self.data.mocap_quat[self._mocap["forceps"]] = fq
+        # Tool at rest, inserted through the port, tip 4 mm above the retina point below the eye centre.
+        start = self.eye_center + np.array([0.0, 0.0, -self.cfg.eye.semi_axes[2] + 4.0])
+        self.insert_tool(start)
+        return ep
+
+    def _set_texture(self, eye_seed: int, tex: NDArray[np.uint8], layout: FundusLayout) -> None:
+        adr, n = int(self.model.tex_adr[self._tex]), tex.size
+        self.model.tex_data[adr : adr + n] = tex.reshape(-1)
+        if self._renderer is not None:
+            ctx = getattr(self._renderer, "_mjr_context", None)
+            if ctx is None:  # no handle to re-upload: rebuild the renderer (slower, same result)
+                self._renderer.close()
+                self._renderer = None
+            else:
+                mujoco.mjr_uploadTexture(self.model, ctx, self._tex)
+        self._eye_seed = int(eye_seed)
+        self.texture = tex
+        self.layout = layout
+
+    # ----------------------------------------------------------------- state and motion
+    @property
+    def eye_center(self) -> Array:
+        return self.data.mocap_pos[self._mocap["eye_stage"]].copy()
+
+    @property
+    def semi_axes(self) -> Array:
+        return np.asarray(self.cfg.eye.semi_axes, float)
+
+    @property
+    def radius(self) -> float:
+        """The sphere's radius (mean semi-axis for an ellipsoid)."""
+        return float(np.mean(self.semi_axes))
+
+    @property
+    def port(self) -> Array:
+        """The sclera entry point in world; it moves with the eye."""
+        ep = self.episode
+        return self.eye_center + geometry.wall_point(self.semi_axes, ep.port_azimuth, ep.port_elevation)
+
+    def set_stage(self, position: Array) -> None:
+        """Place the eye stage (eye centre) in world; the port, light and retina move with it."""
+        pos = np.asarray(position, float)
+        if not np.all(np.isfinite(pos)):
+            raise SimFault(f"non-finite stage position {pos}")
+        self.data.mocap_pos[self._mocap["eye_stage"]] = pos
+        self._forward()
+
+    def insert_tool(self, tip: Array) -> None:
+        """Put the tip at ``tip`` (world) with the shaft through the sclera port, at rest."""
+        axis = np.asarray(tip, float) - self.port
+        self.set_tool_pose(np.asarray(tip, float), geometry.look_rotation(axis))
+
+    def set_tool_pose(self, p: Array, R: Array) -> None:
+        """Direct pose setting (data collection, tests): velocity zero."""
+        self.state = RobotState(np.asarray(p, float).copy(), np.asarray(R, float).copy())
+        self._check_state()
+        self._apply_tool()
+
+    def step(self, u: Array, push_world: Array | None = None) -> RobotState:
+        """Advance one control step with body wrench ``u`` (6,) and an optional world-frame push force."""
+        u = np.asarray(u, float)
+        if u.shape != (6,) or not np.all(np.isfinite(u)):
+            raise SimFault(f"bad control {u}")
+        if push_world is not None:
+            u = u + robot.world_wrench_to_body(self.state, np.asarray(push_world, float))
+        self.state = robot.step(self.cfg.robot, self.state, u)
+        self._check_state()
+        self._apply_tool()
+        mujoco.mj_step(self.model, self.data)
+        self._check_warnings()
+        self.time += self.cfg.robot.dt
+        return self.state
+
+    def _check_state(self) -> None:
+        if not self.state.is_finite():
+            raise SimFault("tool state became non-finite")
+        if abs(np.linalg.det(self.state.R) - 1.0) > 1e-6:
+            raise SimFault("tool orientation is not a rotation")
+
+    def _apply_tool(self) -> None:
+        self.data.mocap_pos[self._mocap["tool"]] = self.state.p
+        self.data.mocap_quat[self._mocap["tool"]] = _quat(self.state.R)
+        self._forward()
+
+    def _forward(self) -> None:
+        mujoco.mj_forward(self.model, self.data)
+        self._check_warnings()
+
+    def _check_warnings(self) -> None:
+        counts = [int(w.number) for w in self.data.warning]
+        if any(counts):
+            names = [mujoco.mjtWarning(i).name for i, c in enumerate(counts) if c]
+            raise SimFault(f"MuJoCo warning(s): {', '.join(names)}")
+        if not np.all(np.isfinite(self.data.mocap_pos)):
+            raise SimFault("non-finite mocap state")
+
+    # ----------------------------------------------------------------- rendering
+    @property
+    def renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
+        return self._renderer
+
+    def render_pinhole(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
+        """The undistorted render (H, W, 3) uint8, before the lens.
+
+        ``ghost_tool`` draws the needle fully transparent: MuJoCo still puts it in the shadow map,
+        so the frame shows its whole shadow with nothing hiding it (for measurements).
+        """
+        r = self.renderer
+        r.update_scene(self.data, camera="microscope")
+        if ghost_tool:
+            scn = r.scene
+            for i in range(scn.ngeom):
+                if scn.geoms[i].objtype == mujoco.mjtObj.mjOBJ_GEOM and scn.geoms[i].objid in self.tool_geoms:
+                    scn.geoms[i].rgba[3] = 0.0
+        return r.render().copy()
+
+    def render(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
+        """The microscope frame (H, W, 3) uint8 RGB, through the lens."""
+        return self.distort(self.render_pinhole(ghost_tool))
+
+    def distort(self, img: NDArray, nearest: bool = False) -> NDArray:
+        mx, my = self._remap
+        interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+        return cv2.remap(img, mx, my, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+    def segmentation(self) -> NDArray[np.int32]:
+        """Geom id per displayed pixel (H, W); −1 where nothing is seen."""
+        r = self.renderer
+        r.enable_segmentation_rendering()
+        try:
+            r.update_scene(self.data, camera="microscope")
+            seg = r.render()[..., 0].copy()
+        finally:
+            r.disable_segmentation_rendering()
+        return self.distort(seg.astype(np.int32), nearest=True)
+
+    def render_without_tool(self) -> NDArray[np.uint8]:
+        """The same frame with the needle (and so its shadow) removed: a reference for measurements."""
+        mid = self._mocap["tool"]
+        keep = self.data.mocap_pos[mid].copy()
+        self.data.mocap_pos[mid] = PARKED
+        self._forward()
+        try:
+            return self.render()
+        finally:
+            self.data.mocap_pos[mid] = keep
+            self._forward()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ----------------------------------------------------------------- ground truth
+    def pixel_to_retina(self, uv: Array) -> Array:
+        """Displayed pixels (N, 2) → retina points in world (N, 3), through the lens; NaN on a miss."""
+        uv = np.atleast_2d(np.asarray(uv, float))
+        rays = self.pinhole.rays(self.lens.to_pinhole(uv))
+        return geometry.ray_retina(np.asarray(self.pinhole.position), rays, self.eye_center, self.semi_axes,
+                                   self.cfg.eye.rim_z)
+
+    def project(self, pts: Array) -> Array:
+        """World points (N, 3) → displayed pixels (N, 2), through the lens."""
+        return self.lens.to_display(self.pinhole.project(np.atleast_2d(np.asarray(pts, float))))
+
+    def tip_clearance(self) -> float:
+        """Signed tip-to-retina distance [mm]: positive inside the eye."""
+        return geometry.retina_clearance(self.state.p, self.eye_center, self.semi_axes)
+
+    def penetration(self) -> float:
+        return max(0.0, -self.tip_clearance())
+
+    def sclera_error(self) -> float:
+        return geometry.sclera_error(self.state.p, self.state.axis, self.port)
+
+    def light_world(self) -> Array:
+        return self.eye_center + np.asarray(self.episode.light_pos)
+
+    def shadow_point(self, p: Array) -> Array:
+        """Where the chandelier casts the shadow of point ``p`` (world) on the retina."""
+        L = self.light_world()
+        d = (np.asarray(p, float) - L)[None, :]
+        return geometry.ray_retina(L, d, self.eye_center, self.semi_axes, self.cfg.eye.rim_z)[0]
+
+    def tip_pixel(self) -> Array:
+        return self.project(self.state.p[None])[0]
+
+    def shadow_tip_pixel(self) -> Array:
+        return self.project(self.shadow_point(self.state.p)[None])[0]
+
+
+def _quat(R: Array) -> Array:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
