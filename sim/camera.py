@@ -104,5 +104,7 @@ class Lens:
         """``cv2.remap`` maps: for each displayed pixel, where to sample the pinhole render."""
         vv, uu = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
         src = self.to_pinhole(np.stack([uu.ravel(), vv.ravel()], -1))
-        return (src[:, 0].reshape(self.height, self.width).astype(np.float32),
-                src[:, 1].reshape(self.height, self.width).astype(np.float32))
+        return (
+            src[:, 0].reshape(self.height, self.width).astype(np.float32),
+            src[:, 1].reshape(self.height, self.width).astype(np.float32),
+        )

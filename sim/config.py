@@ -35,7 +35,9 @@ class EyeConfig:
     rim_z: float = 0.0  # the wall ends at this height in the eye frame: open at the front
     mesh_azimuth: int = 128  # mesh segments: chord sag ≤ 4 µm; finer meshes cost render time
     mesh_polar: int = 64
-    texture_px: int = 1024  # fundus texture side over the eye's xy extent: 25 µm per texel, finer than a pixel
+    texture_px: int = (
+        1024  # fundus texture side over the eye's xy extent: 25 µm per texel, finer than a pixel
+    )
 
     def __post_init__(self) -> None:
         if min(self.semi_axes) <= 0 or not (-min(self.semi_axes[2], 20) < self.rim_z < self.semi_axes[2]):
@@ -128,8 +130,9 @@ class RandomizationConfig:
     light_rot_x_deg: float = 1.5
     light_rot_yz_deg: float = 2.5
     port_elevation_range: tuple[float, float] = (-0.55, -0.2)
-    # the port's azimuth is drawn 60°–300° round from the light's, so the shaft rarely hides its shadow
-    port_light_gap_deg: tuple[float, float] = (60.0, 300.0)
+    # the port's azimuth is drawn this far round from the light's, either way: near the light or
+    # opposite it the shaft would lie over its own shadow
+    port_light_gap_deg: tuple[float, float] = (60.0, 135.0)
     radial_k1_range: tuple[float, float] = (-0.06, -0.02)
 
     def __post_init__(self) -> None:

@@ -70,11 +70,15 @@ def _grow_vessel(
         if depth < 4 and rng.random() < 0.045:
             side = rng.choice([-1.0, 1.0])
             child = width_mm * rng.uniform(0.55, 0.75)
-            _grow_vessel(rng, mask, px_per_mm, p, angle + side * rng.uniform(0.5, 1.1), child, None, depth + 1)
+            _grow_vessel(
+                rng, mask, px_per_mm, p, angle + side * rng.uniform(0.5, 1.1), child, None, depth + 1
+            )
             width_mm *= rng.uniform(0.8, 0.92)
 
 
-def make_fundus(eye_seed: int, size_px: int = 2048, extent_mm: float = 25.4) -> tuple[NDArray[np.uint8], FundusLayout]:
+def make_fundus(
+    eye_seed: int, size_px: int = 2048, extent_mm: float = 25.4
+) -> tuple[NDArray[np.uint8], FundusLayout]:
     """RGB uint8 texture (size_px, size_px, 3) of eye ``eye_seed`` spanning extent_mm on each side."""
     rng = np.random.default_rng([eye_seed, 0xF0D05])
     n = size_px
@@ -92,11 +96,11 @@ def make_fundus(eye_seed: int, size_px: int = 2048, extent_mm: float = 25.4) -> 
 
     # Background: orange-red, varying by pigmentation, with choroidal mottling at several scales.
     base = np.array([rng.uniform(0.72, 0.88), rng.uniform(0.28, 0.42), rng.uniform(0.12, 0.22)], np.float32)
-    mottle = (0.07 * _noise(rng, n, 6.0) + 0.06 * _noise(rng, n, 25.0) + 0.05 * _noise(rng, n, 120.0))
+    mottle = 0.07 * _noise(rng, n, 6.0) + 0.06 * _noise(rng, n, 25.0) + 0.05 * _noise(rng, n, 120.0)
     img = base[None, None, :] * (1.0 + mottle[..., None])
     # Choroidal vessels show through as faint dark-orange streaks.
     streak = np.clip(_noise(rng, n, 14.0), 0.9, None) - 0.9
-    img *= (1.0 - 0.5 * streak[..., None] * np.array([0.3, 0.6, 0.6], np.float32))
+    img *= 1.0 - 0.5 * streak[..., None] * np.array([0.3, 0.6, 0.6], np.float32)
 
     # Macula: darker, with a small bright foveal reflex.
     r2m = (x_mm - macula[0]) ** 2 + (y_mm - macula[1]) ** 2
@@ -114,7 +118,9 @@ def make_fundus(eye_seed: int, size_px: int = 2048, extent_mm: float = 25.4) -> 
             ang = toward_m + spread + rng.normal(0, 0.15) + (0.12 if kind else -0.12)
             start = disc + disc_r * 0.6 * np.array([np.cos(ang), np.sin(ang)])
             bias = macula + 1.1 * axis + np.sign(spread) * rng.uniform(3.0, 4.0) * perp if k < 2 else None
-            _grow_vessel(rng, mask, px_per_mm, start, float(ang), float(w) * (0.8 if k >= 2 else 1.0), bias, 0)
+            _grow_vessel(
+                rng, mask, px_per_mm, start, float(ang), float(w) * (0.8 if k >= 2 else 1.0), bias, 0
+            )
     for mask in (veins, arteries):
         mask[:] = np.clip(cv2.GaussianBlur(mask, (0, 0), 0.8), 0, 1)
     vein_c = np.array([rng.uniform(0.38, 0.5), 0.06, 0.06], np.float32)
@@ -136,4 +142,6 @@ def make_fundus(eye_seed: int, size_px: int = 2048, extent_mm: float = 25.4) -> 
     rr = np.sqrt(x_mm**2 + y_mm**2) / (extent_mm / 2)
     img *= (1.0 - 0.45 * np.clip(rr - 0.45, 0, None) ** 1.5)[..., None]
     out = np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return out, FundusLayout((float(disc[0]), float(disc[1])), float(disc_r), (float(macula[0]), float(macula[1])))
+    return out, FundusLayout(
+        (float(disc[0]), float(disc[1])), float(disc_r), (float(macula[0]), float(macula[1]))
+    )

@@ -75,8 +75,13 @@ def sclera_error(p: Array, axis: Array, port: Array) -> float:
 def wall_point(semi_axes: Array, azimuth: float, elevation: float) -> Array:
     """A point on the ellipsoid wall at the given azimuth and elevation (eye frame)."""
     a, b, c = semi_axes
-    return np.array([a * np.cos(elevation) * np.cos(azimuth), b * np.cos(elevation) * np.sin(azimuth),
-                     c * np.sin(elevation)])
+    return np.array(
+        [
+            a * np.cos(elevation) * np.cos(azimuth),
+            b * np.cos(elevation) * np.sin(azimuth),
+            c * np.sin(elevation),
+        ]
+    )
 
 
 def look_rotation(axis: Array, up_hint: Array | None = None) -> Array:

@@ -77,5 +77,6 @@ def measure_tip_shadow(sim: EyeSim, darken: float = 0.18) -> TipShadow:
     if (anchor - sc) @ sdir < 0:
         sdir = -sdir
     end = _extreme(near, sdir)
-    return TipShadow((float(tip[0]), float(tip[1])), (float(end[0]), float(end[1])),
-                     float(np.linalg.norm(end - tip)))
+    return TipShadow(
+        (float(tip[0]), float(tip[1])), (float(end[0]), float(end[1])), float(np.linalg.norm(end - tip))
+    )

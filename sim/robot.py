@@ -50,8 +50,12 @@ class RobotState:
         return self.R[:, 0].copy()
 
     def is_finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.p)) and np.all(np.isfinite(self.R)) and
-                    np.all(np.isfinite(self.v)) and np.all(np.isfinite(self.w)))
+        return bool(
+            np.all(np.isfinite(self.p))
+            and np.all(np.isfinite(self.R))
+            and np.all(np.isfinite(self.v))
+            and np.all(np.isfinite(self.w))
+        )
 
 
 def hat(w: Array) -> Array:

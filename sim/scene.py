@@ -63,7 +63,7 @@ _Z_TO_X = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]  # quat turni
 
 
 def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
-    """The scene for ``cfg`` with ``texture`` (H, W, 3) as the fundus; eye seed textures can be swapped later."""
+    """The scene for ``cfg`` with ``texture`` (H, W, 3) as the fundus (swappable later, per eye seed)."""
     spec = mujoco.MjSpec()
     spec.modelname = "retinav_eye"
     spec.compiler.degree = False
@@ -88,19 +88,28 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
     h, w = texture.shape[:2]
     tex = spec.add_texture(name="fundus", type=mujoco.mjtTexture.mjTEXTURE_2D, width=w, height=h, nchannel=3)
     tex.data = np.ascontiguousarray(texture).tobytes()
-    spec.add_material(name="retina", textures=["", "fundus"], specular=0.05, shininess=0.05, rgba=[1, 1, 1, 1])
+    spec.add_material(
+        name="retina", textures=["", "fundus"], specular=0.05, shininess=0.05, rgba=[1, 1, 1, 1]
+    )
     spec.add_material(name="sclera", rgba=[0.93, 0.9, 0.86, 1.0], specular=0.1)
-    spec.add_material(name="steel", rgba=[0.78, 0.79, 0.82, 1.0], specular=0.9, shininess=0.8, reflectance=0.0)
+    spec.add_material(
+        name="steel", rgba=[0.78, 0.79, 0.82, 1.0], specular=0.9, shininess=0.8, reflectance=0.0
+    )
     spec.add_material(name="forceps", rgba=[0.55, 0.56, 0.6, 1.0], specular=0.7, shininess=0.6)
 
     verts, faces, tex = retina_mesh(cfg.eye)
     spec.add_mesh(
-        name="retina", uservert=verts.ravel().tolist(), userface=faces.ravel().tolist(),
-        usertexcoord=tex.ravel().tolist(), inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
+        name="retina",
+        uservert=verts.ravel().tolist(),
+        userface=faces.ravel().tolist(),
+        usertexcoord=tex.ravel().tolist(),
+        inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
     )
     outer = verts * (1.0 + 0.9 / max(cfg.eye.semi_axes))
     spec.add_mesh(
-        name="sclera", uservert=outer.ravel().tolist(), userface=faces[:, ::-1].ravel().tolist(),
+        name="sclera",
+        uservert=outer.ravel().tolist(),
+        userface=faces[:, ::-1].ravel().tolist(),
         inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
     )
     cone_v, cone_f = _cone(cfg.tool)
@@ -112,32 +121,63 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
     dflt.geom.group = 0
 
     wb = spec.worldbody
-    wb.add_camera(name="microscope", pos=[0.0, 0.0, cfg.camera.distance_mm], quat=[1, 0, 0, 0],
-                  fovy=camera_fovy_deg(cfg.camera, cfg.eye))
+    wb.add_camera(
+        name="microscope",
+        pos=[0.0, 0.0, cfg.camera.distance_mm],
+        quat=[1, 0, 0, 0],
+        fovy=camera_fovy_deg(cfg.camera, cfg.eye),
+    )
 
     eye = wb.add_body(name="eye_stage", mocap=True, pos=[0.0, 0.0, 0.0])
     eye.add_geom(name="retina", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="retina", material="retina")
     eye.add_geom(name="sclera", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="sclera", material="sclera")
-    eye.add_light(name="chandelier", type=mujoco.mjtLightType.mjLIGHT_SPOT, castshadow=True,
-                  pos=[0.0, 0.0, -6.0], dir=[0.0, 0.0, -1.0], cutoff=cfg.light.cutoff_deg, exponent=2.0,
-                  diffuse=[cfg.light.diffuse, cfg.light.diffuse * 0.97, cfg.light.diffuse * 0.9],
-                  specular=[0.3, 0.3, 0.3], ambient=[0.0, 0.0, 0.0], attenuation=[1.0, 0.0, 0.0])
+    eye.add_light(
+        name="chandelier",
+        type=mujoco.mjtLightType.mjLIGHT_SPOT,
+        castshadow=True,
+        pos=[0.0, 0.0, -6.0],
+        dir=[0.0, 0.0, -1.0],
+        cutoff=cfg.light.cutoff_deg,
+        exponent=2.0,
+        diffuse=[cfg.light.diffuse, cfg.light.diffuse * 0.97, cfg.light.diffuse * 0.9],
+        specular=[0.3, 0.3, 0.3],
+        ambient=[0.0, 0.0, 0.0],
+        attenuation=[1.0, 0.0, 0.0],
+    )
 
     r = cfg.tool.diameter_mm / 2
     tool = wb.add_body(name="tool", mocap=True, pos=[0.0, 0.0, 0.0])
     half = cfg.tool.length_mm / 2
-    tool.add_geom(name="needle_shaft", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, half, 0.0],
-                  pos=[-(cfg.tool.cone_mm + half), 0.0, 0.0], quat=_Z_TO_X, material="steel")
+    tool.add_geom(
+        name="needle_shaft",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[r, half, 0.0],
+        pos=[-(cfg.tool.cone_mm + half), 0.0, 0.0],
+        quat=_Z_TO_X,
+        material="steel",
+    )
     tool.add_geom(name="needle_tip", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="needle_tip", material="steel")
     tool.add_site(name="tip", size=[0.02, 0.0, 0.0], rgba=[0, 0, 0, 0])
 
     forceps = wb.add_body(name="forceps", mocap=True, pos=PARKED.tolist())
-    forceps.add_geom(name="forceps_shaft", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.3, 15.0, 0.0],
-                     pos=[-18.0, 0.0, 0.0], quat=_Z_TO_X, material="forceps")
+    forceps.add_geom(
+        name="forceps_shaft",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.3, 15.0, 0.0],
+        pos=[-18.0, 0.0, 0.0],
+        quat=_Z_TO_X,
+        material="forceps",
+    )
     for side in (-1.0, 1.0):  # two jaws opening by ±8°, 3 mm long, ending at the body origin
         ang = side * math.radians(8.0)
         q = [math.cos(ang / 2), 0.0, 0.0, math.sin(ang / 2)]
         jaw = forceps.add_body(name=f"forceps_jaw{'lr'[side > 0]}", pos=[-3.0, 0.0, 0.0], quat=q)
-        jaw.add_geom(name=f"forceps_jaw{'lr'[side > 0]}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                     size=[0.12, 1.5, 0.0], pos=[1.5, 0.0, 0.0], quat=_Z_TO_X, material="forceps")
+        jaw.add_geom(
+            name=f"forceps_jaw{'lr'[side > 0]}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[0.12, 1.5, 0.0],
+            pos=[1.5, 0.0, 0.0],
+            quat=_Z_TO_X,
+            material="forceps",
+        )
     return spec

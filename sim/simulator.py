@@ -7,6 +7,7 @@ Faults are loud: a non-finite state or any MuJoCo warning raises ``SimFault``; n
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, replace
 
 import cv2
@@ -45,6 +46,10 @@ class Episode:
     forceps_axis: tuple[float, float, float]
 
 
+def _vec3(x: Array | tuple[float, ...]) -> tuple[float, float, float]:
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
 def _rot(axis: int, ang: float) -> Array:
     c, s = math.cos(ang), math.sin(ang)
     i, j = [(1, 2), (2, 0), (0, 1)][axis]
@@ -53,8 +58,9 @@ def _rot(axis: int, ang: float) -> Array:
     return R
 
 
-def sample_episode(cfg: SimConfig, eye_seed: int, episode_seed: int, distractor: bool = False,
-                   randomize: bool = True) -> Episode:
+def sample_episode(
+    cfg: SimConfig, eye_seed: int, episode_seed: int, distractor: bool = False, randomize: bool = True
+) -> Episode:
     """Draw an episode's randomization (the paper's appendix ranges) from ``episode_seed``."""
     rng = np.random.default_rng([episode_seed, 0xE915])
     rc = cfg.randomization
@@ -80,34 +86,52 @@ def sample_episode(cfg: SimConfig, eye_seed: int, episode_seed: int, distractor:
     nominal = wall * (1.0 - lc.inset_mm / np.linalg.norm(wall))
     light_pos = nominal + np.array([sym(rc.light_xy_mm), sym(rc.light_xy_mm), sym(rc.light_z_mm)])
     d = np.asarray(lc.target) - nominal
-    d = _rot(0, deg(sym(rc.light_rot_x_deg))) @ _rot(1, deg(sym(rc.light_rot_yz_deg))) @ \
-        _rot(2, deg(sym(rc.light_rot_yz_deg))) @ (d / np.linalg.norm(d))
+    d = (
+        _rot(0, deg(sym(rc.light_rot_x_deg)))
+        @ _rot(1, deg(sym(rc.light_rot_yz_deg)))
+        @ _rot(2, deg(sym(rc.light_rot_yz_deg)))
+        @ (d / np.linalg.norm(d))
+    )
 
     if randomize:  # keep the port out of the light's sector so the shaft does not hide its own shadow
-        port_az = lc.azimuth + math.radians(u(*rc.port_light_gap_deg))
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        port_az = lc.azimuth + side * math.radians(u(*rc.port_light_gap_deg))
         port_el = u(*rc.port_elevation_range)
     else:
         port_az, port_el = cfg.tool.port_azimuth, cfg.tool.port_elevation
 
     f_az = port_az + float(rng.uniform(1.2, 2.4)) * (1 if rng.random() < 0.5 else -1)
     f_port = geometry.wall_point(ax, f_az, -0.3)
-    f_tip = np.array([float(rng.uniform(-5, 5)), float(rng.uniform(-4, 4)), -ax[2] + float(rng.uniform(2.5, 5))])
+    f_tip = np.array(
+        [float(rng.uniform(-5, 5)), float(rng.uniform(-4, 4)), -ax[2] + float(rng.uniform(2.5, 5))]
+    )
     f_axis = (f_tip - f_port) / np.linalg.norm(f_tip - f_port)
     return Episode(
-        eye_seed=int(eye_seed), episode_seed=int(episode_seed),
-        eye_offset=tuple(float(x) for x in eye_offset),  # type: ignore[arg-type]
-        lens=lens, light_pos=tuple(float(x) for x in light_pos),  # type: ignore[arg-type]
-        light_dir=tuple(float(x) for x in d),  # type: ignore[arg-type]
-        port_azimuth=float(port_az), port_elevation=float(port_el), distractor=bool(distractor),
-        forceps_pos=tuple(float(x) for x in f_tip), forceps_axis=tuple(float(x) for x in f_axis),  # type: ignore[arg-type]
+        eye_seed=int(eye_seed),
+        episode_seed=int(episode_seed),
+        eye_offset=_vec3(eye_offset),
+        lens=lens,
+        light_pos=_vec3(light_pos),
+        light_dir=_vec3(d),
+        port_azimuth=float(port_az),
+        port_elevation=float(port_el),
+        distractor=bool(distractor),
+        forceps_pos=_vec3(f_tip),
+        forceps_axis=_vec3(f_axis),
     )
 
 
 class EyeSim:
     """The simulated operating field. Lengths in mm; ``world`` is the robot base."""
 
-    def __init__(self, cfg: SimConfig | None = None, eye_seed: int = 3000, episode_seed: int = 0,
-                 distractor: bool = False, randomize: bool = True) -> None:
+    def __init__(
+        self,
+        cfg: SimConfig | None = None,
+        eye_seed: int = 3000,
+        episode_seed: int = 0,
+        distractor: bool = False,
+        randomize: bool = True,
+    ) -> None:
         self.cfg = cfg or SimConfig()
         self._randomize = randomize
         self._eye_seed = -1
@@ -116,20 +140,24 @@ class EyeSim:
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self._renderer: mujoco.Renderer | None = None
-        self._ids = {n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n)
-                     for n in ("eye_stage", "tool", "forceps")}
+        self._ids = {
+            n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n)
+            for n in ("eye_stage", "tool", "forceps")
+        }
         self._mocap = {n: int(self.model.body_mocapid[i]) for n, i in self._ids.items()}
         self._light = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_LIGHT, "chandelier")
         self._tex = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TEXTURE, "fundus")
-        self.tool_geoms = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
-                           for n in ("needle_shaft", "needle_tip")}
+        self.tool_geoms = {
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("needle_shaft", "needle_tip")
+        }
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
         self._set_texture(eye_seed, tex, layout)
         self.reset(eye_seed, episode_seed, distractor)
 
     # ----------------------------------------------------------------- episode
-    def reset(self, eye_seed: int | None = None, episode_seed: int | None = None,
-              distractor: bool | None = None) -> Episode:
+    def reset(
+        self, eye_seed: int | None = None, episode_seed: int | None = None, distractor: bool | None = None
+    ) -> Episode:
         """Start a new episode: new randomization, tool inserted at the port, at rest."""
         ep_prev = getattr(self, "episode", None)
         eye_seed = self._eye_seed if eye_seed is None else int(eye_seed)
@@ -206,6 +234,20 @@ class EyeSim:
         axis = np.asarray(tip, float) - self.port
         self.set_tool_pose(np.asarray(tip, float), geometry.look_rotation(axis))
 
+    def place_tip_above(self, uv: Array, height_mm: float) -> Array:
+        """Tip ``height_mm`` above the retina point seen at displayed pixel ``uv``, along the inward
+        normal, shaft through the port; returns that retina point (world)."""
+        g = self.pixel_to_retina(np.asarray(uv, float)[None])[0]
+        if not np.all(np.isfinite(g)):
+            raise ValueError(f"pixel {uv} does not see the retina")
+        self.insert_tool(g + height_mm * self.inward_normal(g))
+        return g
+
+    def inward_normal(self, point: Array) -> Array:
+        """Unit normal of the retina at a surface point (world), pointing into the eye."""
+        q = (np.asarray(point, float) - self.eye_center) / self.semi_axes**2
+        return -q / np.linalg.norm(q)
+
     def set_tool_pose(self, p: Array, R: Array) -> None:
         """Direct pose setting (data collection, tests): velocity zero."""
         self.state = RobotState(np.asarray(p, float).copy(), np.asarray(R, float).copy())
@@ -255,6 +297,8 @@ class EyeSim:
     def renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
+            # Free the GL context before interpreter teardown (EGL errors otherwise) if close() is skipped.
+            weakref.finalize(self, self._renderer.close)
         return self._renderer
 
     def render_pinhole(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
@@ -314,8 +358,9 @@ class EyeSim:
         """Displayed pixels (N, 2) → retina points in world (N, 3), through the lens; NaN on a miss."""
         uv = np.atleast_2d(np.asarray(uv, float))
         rays = self.pinhole.rays(self.lens.to_pinhole(uv))
-        return geometry.ray_retina(np.asarray(self.pinhole.position), rays, self.eye_center, self.semi_axes,
-                                   self.cfg.eye.rim_z)
+        return geometry.ray_retina(
+            np.asarray(self.pinhole.position), rays, self.eye_center, self.semi_axes, self.cfg.eye.rim_z
+        )
 
     def project(self, pts: Array) -> Array:
         """World points (N, 3) → displayed pixels (N, 2), through the lens."""
