@@ -14,6 +14,12 @@ def _render(argv: list[str]) -> int:
     return main(argv)
 
 
+def _collect(argv: list[str]) -> int:
+    from sim.collect import main
+
+    return main(argv)
+
+
 def _bench_planner(argv: list[str]) -> int:
     from benchmarks.planner import main
 
@@ -28,6 +34,7 @@ def _bench_render(argv: list[str]) -> int:
 
 COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
     "render": (_render, "render a microscope frame or a contact sheet of the simulated eye"),
+    "collect": (_collect, "collect expert demonstrations into a sharded dataset"),
     "bench-planner": (_bench_planner, "time the DDP planner on the crocoddyl reference problem"),
     "bench-render": (_bench_render, "measure the simulator's rendering frame rate"),
 }

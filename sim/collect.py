@@ -1,0 +1,219 @@
+"""Expert demonstrations (the paper's Algorithm 1) and the sharded dataset they are written to.
+
+Per episode: an eye drawn from the split's seed set, a randomization seed, a sclera port (part of
+the randomization), a goal pixel on the visible retina and a start pose of the tip above it; the tip
+then moves in a straight line to the goal until gentle contact (zero clearance), the shaft pivoting
+through the port, and each frame is recorded with its kinematics.
+
+Frames are spaced more densely near the goal (the robot slows as it nears the retina), so that
+about half of them have the tip within 1 mm of the goal, where the depth cue matters most.
+
+Dataset format (one directory per split, one shard per episode, written atomically):
+
+    DIR/ep-000042.npz  with arrays (F = frames in the episode)
+        jpeg     uint8 (B,)      the F JPEG-encoded 640×480 RGB frames, concatenated
+        offsets  int64 (F+1,)    frame i is jpeg[offsets[i]:offsets[i+1]]
+        d        float32 (F, 3)  label: R_tipᵀ (p_goal − p_tip) [mm], tool frame at image time
+        goal_uv  float32 (F, 2)  the clicked pixel (displayed image, OpenCV convention)
+        tip_p    float64 (F, 3)  tip position, world [mm]
+        tip_R    float64 (F, 3, 3)
+        goal_p   float64 (3,)    the retina point under goal_uv, world
+        eye_center float64 (3,), semi_axes float64 (3,), port float64 (3,)
+        clearance float32 (F,)   tip-to-retina distance [mm]
+        tip_uv   float32 (F, 2)  ground-truth tip pixel
+        seeds    int64 (3,)      (eye_seed, episode_seed, episode index)
+    DIR/card.json                the dataset card (counts, seeds, sizes, config)
+
+The tool's roll about its shaft is the canonical one of ``geometry.look_rotation`` (a function of
+the shaft direction only), so the label is a function of what the image shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.config import EYE_SPLITS
+
+SPLIT_IDS = {"train": 1, "val": 2, "test": 3}
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    frames_per_episode: int = 24
+    start_height_mm: tuple[float, float] = (0.8, 5.0)  # start tip height above the retina
+    start_lateral_mm: tuple[float, float] = (0.0, 4.0)  # start offset from the goal along the retina
+    goal_margin: float = 0.12  # goals stay this fraction of the frame away from its borders
+    spacing_power: float = 2.0  # distance-to-goal of frame i ∝ (1 − i/(F−1))^power
+    jpeg_quality: int = 95
+
+    def __post_init__(self) -> None:
+        if self.frames_per_episode < 2 or not (0 <= self.goal_margin < 0.5) or self.spacing_power <= 0:
+            raise ValueError(f"bad collect config: {self}")
+        if not (0 < self.start_height_mm[0] <= self.start_height_mm[1]):
+            raise ValueError("start heights must be positive and ordered")
+
+
+def episode_seeds(split: str, index: int) -> tuple[int, int]:
+    """(eye_seed, episode_seed) of episode ``index`` of ``split``: deterministic, independent of workers."""
+    rng = np.random.default_rng([SPLIT_IDS[split], index, 0xC011])
+    seeds = EYE_SPLITS[split]
+    return int(seeds[int(rng.integers(len(seeds)))]), int(rng.integers(2**31 - 1))
+
+
+_SIM: Any = None  # one simulator (and GL context) per worker process
+
+
+def _worker_sim() -> Any:
+    global _SIM
+    if _SIM is None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from sim.simulator import EyeSim
+
+        _SIM = EyeSim()
+    return _SIM
+
+
+def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict[str, NDArray[Any]]:
+    """Run one demonstration on ``sim`` and return its shard arrays."""
+    eye_seed, episode_seed = episode_seeds(split, index)
+    sim.reset(eye_seed, episode_seed, distractor=False)
+    rng = np.random.default_rng([episode_seed, 0xA1])
+    w, h = sim.cfg.camera.width, sim.cfg.camera.height
+    m = cfg.goal_margin
+    for _ in range(100):  # draw until the start is inside the eye and the tip in view
+        uv = np.array([rng.uniform(m * w, (1 - m) * w), rng.uniform(m * h, (1 - m) * h)])
+        g = sim.pixel_to_retina(uv[None])[0]
+        if not np.all(np.isfinite(g)):
+            continue
+        n = sim.inward_normal(g)
+        t = np.cross(n, rng.normal(size=3))
+        t /= np.linalg.norm(t)
+        start = g + rng.uniform(*cfg.start_height_mm) * n + rng.uniform(*cfg.start_lateral_mm) * t
+        sim.insert_tool(start)
+        tip_uv = sim.tip_pixel()
+        if sim.tip_clearance() > 0.5 and 0 <= tip_uv[0] < w and 0 <= tip_uv[1] < h:
+            break
+    else:
+        raise RuntimeError(f"no valid start for {split} episode {index}")
+
+    F = cfg.frames_per_episode
+    frac = (1.0 - np.arange(F) / (F - 1)) ** cfg.spacing_power
+    frac[:-1] *= rng.uniform(0.9, 1.1, size=F - 1)  # jitter the spacing; the last frame is contact
+    blobs: list[bytes] = []
+    rec: dict[str, list[Any]] = {k: [] for k in ("d", "tip_p", "tip_R", "clearance", "tip_uv")}
+    for s in np.clip(frac, 0.0, 1.0):
+        sim.insert_tool(g + s * (start - g))
+        frame = sim.render()
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        blobs.append(buf.tobytes())
+        st = sim.state
+        rec["d"].append(st.R.T @ (g - st.p))
+        rec["tip_p"].append(st.p.copy())
+        rec["tip_R"].append(st.R.copy())
+        rec["clearance"].append(sim.tip_clearance())
+        rec["tip_uv"].append(sim.tip_pixel())
+    offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
+    return {
+        "jpeg": np.frombuffer(b"".join(blobs), np.uint8),
+        "offsets": offsets,
+        "d": np.asarray(rec["d"], np.float32),
+        "goal_uv": np.repeat(uv[None].astype(np.float32), F, 0),
+        "tip_p": np.asarray(rec["tip_p"]),
+        "tip_R": np.asarray(rec["tip_R"]),
+        "goal_p": g,
+        "eye_center": sim.eye_center,
+        "semi_axes": sim.semi_axes,
+        "port": sim.port,
+        "clearance": np.asarray(rec["clearance"], np.float32),
+        "tip_uv": np.asarray(rec["tip_uv"], np.float32),
+        "seeds": np.array([eye_seed, episode_seed, index], np.int64),
+    }
+
+
+def shard_path(out: Path, index: int) -> Path:
+    return out / f"ep-{index:06d}.npz"
+
+
+def _write_episode(job: tuple[str, int, str, CollectConfig]) -> int:
+    split, index, out, cfg = job
+    arrays = record_episode(_worker_sim(), split, index, cfg)
+    path = shard_path(Path(out), index)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)  # atomic: a shard is either whole or absent, so a resumed run skips it
+    return index
+
+
+def write_card(out: Path, split: str, cfg: CollectConfig, seconds: float | None = None) -> dict[str, Any]:
+    """Summarize the shards in ``out`` into ``card.json`` and return it."""
+    shards = sorted(out.glob("ep-*.npz"))
+    frames, eyes, size, near = 0, set(), 0, 0
+    for p in shards:
+        with np.load(p) as z:
+            frames += len(z["offsets"]) - 1
+            eyes.add(int(z["seeds"][0]))
+            d = z["d"]
+            near += int(np.sum(np.linalg.norm(d, axis=1) < 1.0))
+        size += p.stat().st_size
+    card = {
+        "split": split, "episodes": len(shards), "frames": frames, "frames_tip_within_1mm": near,
+        "eyes": len(eyes), "eye_seeds": sorted(eyes), "eye_seed_set": [EYE_SPLITS[split].start, EYE_SPLITS[split].stop],
+        "bytes": size, "config": asdict(cfg), "format": "see sim/collect.py", "image": [480, 640, 3],
+        "collect_seconds": seconds,
+    }
+    (out / "card.json").write_text(json.dumps(card, indent=1))
+    return card
+
+
+def collect(split: str, episodes: int, out: Path, workers: int = 1, cfg: CollectConfig | None = None,
+            progress: bool = True) -> dict[str, Any]:
+    """Write episodes 0..episodes−1 of ``split`` into ``out`` (skipping shards already there)."""
+    if split not in EYE_SPLITS:
+        raise ValueError(f"unknown split {split!r}")
+    cfg = cfg or CollectConfig()
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob("*.tmp.npz"):
+        stale.unlink()
+    todo = [(split, i, str(out), cfg) for i in range(episodes) if not shard_path(out, i).exists()]
+    t0 = time.time()
+    from tqdm import tqdm
+
+    bar = tqdm(total=episodes, initial=episodes - len(todo), desc=f"collect {split}", unit="ep",
+               disable=not progress)
+    if workers <= 1:
+        for job in todo:
+            _write_episode(job)
+            bar.update()
+    else:
+        with mp.get_context("spawn").Pool(workers) as pool:  # spawn: each worker makes its own GL context
+            for _ in pool.imap_unordered(_write_episode, todo):
+                bar.update()
+    bar.close()
+    return write_card(out, split, cfg, time.time() - t0)
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="retinav collect", description="collect expert demonstrations")
+    ap.add_argument("--split", choices=sorted(EYE_SPLITS), required=True)
+    ap.add_argument("--episodes", type=int, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--frames-per-episode", type=int, default=CollectConfig.frames_per_episode)
+    a = ap.parse_args(argv)
+    card = collect(a.split, a.episodes, a.out, a.workers, CollectConfig(frames_per_episode=a.frames_per_episode))
+    print(json.dumps({k: v for k, v in card.items() if k != "eye_seeds"}))
+    return 0
