@@ -1,0 +1,227 @@
+"""Retina fitting: a sphere (the paper's algebraic least squares inside RANSAC, then a geometric refinement)
+and an ellipsoid beside it (the paper's next step for elliptical eyes). Points are (n, 3) in mm."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from planning.lie import Array
+
+
+@dataclass(frozen=True)
+class RansacConfig:
+    inlier_threshold_mm: float = 0.15  # |distance to surface| below this is an inlier (≈3σ of the noise)
+    max_iterations: int = 1000
+    confidence: float = 0.999  # stop sampling once an all-inlier sample was drawn with this probability
+    min_inliers: int = 10
+    min_inlier_fraction: float = 0.3  # below this share of the points the "surface" is more likely noise
+    refine: bool = True  # geometric (orthogonal-distance) refinement on the inliers
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (self.inlier_threshold_mm > 0 and self.max_iterations >= 1 and 0 < self.confidence < 1):
+            raise ValueError(f"bad RANSAC config: {self}")
+        if not 0 <= self.min_inlier_fraction <= 1:
+            raise ValueError("min_inlier_fraction must be in [0, 1]")
+        if self.min_inliers < 9:
+            raise ValueError("min_inliers must be ≥ 9 (an ellipsoid has 9 parameters)")
+
+
+@dataclass(frozen=True)
+class SphereFit:
+    """centre (3,), radius, inliers (n,) bool, rms_mm of the inliers' distance to the surface."""
+
+    centre: Array
+    radius: float
+    inliers: NDArray[np.bool_]
+    rms_mm: float
+    iterations: int
+
+
+@dataclass(frozen=True)
+class EllipsoidFit:
+    """centre (3,), axes (3, 3) with the principal directions as columns, radii (3,) along them (ascending),
+    inliers (n,) bool, rms_mm of the inliers' radial distance to the surface."""
+
+    centre: Array
+    axes: Array
+    radii: Array
+    inliers: NDArray[np.bool_]
+    rms_mm: float
+    iterations: int
+
+
+def _check_points(points: Array, minimum: int) -> Array:
+    P = np.asarray(points, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"points must be (n, 3), got {P.shape}")
+    P = P[np.all(np.isfinite(P), axis=1)]
+    if P.shape[0] < minimum:
+        raise ValueError(f"need at least {minimum} finite points, got {P.shape[0]}")
+    return P
+
+
+def fit_sphere_algebraic(points: Array) -> tuple[Array, float]:
+    """The paper's linear least squares: ‖p‖² = 2cᵀp + (ρ² − ‖c‖²), i.e. f = A x with rows A = [2p, 1],
+    f = ‖p‖², x = (c, ρ² − ‖c‖²). Points are centred first for conditioning. Returns (centre (3,), radius)."""
+    P = _check_points(points, 4)
+    m = P.mean(axis=0)
+    Q = P - m
+    A = np.hstack([2.0 * Q, np.ones((Q.shape[0], 1))])
+    f = np.einsum("ij,ij->i", Q, Q)
+    x, *_ = np.linalg.lstsq(A, f, rcond=None)
+    r2 = x[3] + x[:3] @ x[:3]
+    if not (np.all(np.isfinite(x)) and r2 > 0):
+        raise ValueError("degenerate point set for a sphere")
+    return x[:3] + m, float(np.sqrt(r2))
+
+
+def _sphere_dist(P: Array, c: Array, r: float) -> Array:
+    return np.asarray(np.linalg.norm(P - c, axis=1) - r)
+
+
+def _n_samples(n_in: int, n: int, k: int, confidence: float) -> float:
+    w = (n_in / n) ** k
+    if w >= 1.0:
+        return 0.0
+    if w <= 0.0:
+        return np.inf
+    return float(np.log(1.0 - confidence) / np.log(1.0 - w))
+
+
+def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> SphereFit:
+    """RANSAC over 4-point algebraic fits, scored by the number of inliers (ties: lower inlier error), then
+    the algebraic fit on all inliers, then orthogonal-distance refinement (scipy least_squares) with the
+    inliers re-selected once. Raises ValueError when no hypothesis gathers ``min_inliers`` and
+    ``min_inlier_fraction`` of the points."""
+    cfg = config or RansacConfig()
+    P = _check_points(points, max(4, cfg.min_inliers))
+    n = P.shape[0]
+    rng = np.random.default_rng(cfg.seed)
+    best: tuple[int, float, NDArray[np.bool_]] | None = None
+    it, needed = 0, float(cfg.max_iterations)
+    while it < min(cfg.max_iterations, needed):
+        it += 1
+        idx = rng.choice(n, 4, replace=False)
+        try:
+            c, r = fit_sphere_algebraic(P[idx])
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        d = np.abs(_sphere_dist(P, c, r))
+        mask = d < cfg.inlier_threshold_mm
+        cnt = int(mask.sum())
+        score = float(np.sum(np.minimum(d, cfg.inlier_threshold_mm)))
+        if best is None or cnt > best[0] or (cnt == best[0] and score < best[1]):
+            best = (cnt, score, mask)
+            needed = _n_samples(cnt, n, 4, cfg.confidence)
+    if best is None or best[0] < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+        raise ValueError("RANSAC found no sphere with enough inliers")
+    mask = best[2]
+    c, r = fit_sphere_algebraic(P[mask])
+    for _ in range(2 if cfg.refine else 1):
+        if cfg.refine:
+            sol = least_squares(lambda z, Q=P[mask]: _sphere_dist(Q, z[:3], z[3]), np.r_[c, r], method="lm")
+            c, r = sol.x[:3], float(sol.x[3])
+        mask = np.abs(_sphere_dist(P, c, r)) < cfg.inlier_threshold_mm
+        if mask.sum() < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+            raise ValueError("sphere refinement lost its inliers")
+    rms = float(np.sqrt(np.mean(_sphere_dist(P[mask], c, r) ** 2)))
+    return SphereFit(np.asarray(c), float(r), _full_mask(points, mask), rms, it)
+
+
+def _full_mask(points: Array, mask_finite: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """Map an inlier mask over the finite points back onto all input points."""
+    fin = np.all(np.isfinite(np.asarray(points, dtype=float)), axis=1)
+    out = np.zeros(fin.shape[0], dtype=bool)
+    out[np.flatnonzero(fin)[mask_finite]] = True
+    return out
+
+
+def fit_ellipsoid_algebraic(points: Array) -> tuple[Array, Array, Array]:
+    """Least squares on the quadric aq² + bq² + … + 2g·q = 1 in centred coordinates q = p − mean (the mean
+    of a patch of the surface lies inside, so the constant term is nonzero). Returns (centre (3,),
+    axes (3, 3), radii (3,) ascending); ValueError if the quadric is not an ellipsoid."""
+    P = _check_points(points, 9)
+    m = P.mean(axis=0)
+    x, y, z = (P - m).T
+    D = np.column_stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * x, 2 * y, 2 * z])
+    v, *_ = np.linalg.lstsq(D, np.ones(P.shape[0]), rcond=None)
+    M = np.array([[v[0], v[3], v[4]], [v[3], v[1], v[5]], [v[4], v[5], v[2]]])
+    g = v[6:9]
+    try:
+        c = -np.linalg.solve(M, g)
+    except np.linalg.LinAlgError as e:
+        raise ValueError("degenerate quadric") from e
+    kappa = 1.0 + g @ np.linalg.solve(M, g)  # (q − c)ᵀ M (q − c) = κ
+    lam, V = np.linalg.eigh(M / kappa)
+    if not (np.all(np.isfinite(lam)) and np.all(lam > 0)):
+        raise ValueError("the fitted quadric is not an ellipsoid")
+    radii = 1.0 / np.sqrt(lam)
+    order = np.argsort(radii)
+    return c + m, V[:, order], radii[order]
+
+
+def _ellipsoid_radial(P: Array, c: Array, V: Array, r: Array) -> Array:
+    """Signed distance along the ray from the centre: ‖p − c‖(1 − 1/s), s the normalized radius. It equals
+    the orthogonal distance on a sphere and differs from it by the cosine between ray and normal otherwise."""
+    d = P - c
+    s = np.linalg.norm((d @ V) / r, axis=1)
+    return np.asarray(np.linalg.norm(d, axis=1) * (1.0 - 1.0 / np.maximum(s, 1e-12)))
+
+
+def _rotvec_matrix(w: Array) -> Array:
+    th = np.linalg.norm(w)
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def fit_ellipsoid(points: Array, config: RansacConfig | None = None) -> EllipsoidFit:
+    """RANSAC over 9-point algebraic ellipsoid fits scored by the radial distance, then the algebraic fit
+    on the inliers, then least-squares refinement of (centre, rotation, radii) on the radial distance with
+    the inliers re-selected once."""
+    cfg = config or RansacConfig()
+    P = _check_points(points, max(9, cfg.min_inliers))
+    n = P.shape[0]
+    rng = np.random.default_rng(cfg.seed)
+    best: tuple[int, float, NDArray[np.bool_]] | None = None
+    it, needed = 0, float(cfg.max_iterations)
+    while it < min(cfg.max_iterations, needed):
+        it += 1
+        idx = rng.choice(n, 9, replace=False)
+        try:
+            c, V, r = fit_ellipsoid_algebraic(P[idx])
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        d = np.abs(_ellipsoid_radial(P, c, V, r))
+        mask = d < cfg.inlier_threshold_mm
+        cnt = int(mask.sum())
+        score = float(np.sum(np.minimum(d, cfg.inlier_threshold_mm)))
+        if best is None or cnt > best[0] or (cnt == best[0] and score < best[1]):
+            best = (cnt, score, mask)
+            needed = _n_samples(cnt, n, 9, cfg.confidence)
+    if best is None or best[0] < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+        raise ValueError("RANSAC found no ellipsoid with enough inliers")
+    mask = best[2]
+    c, V, r = fit_ellipsoid_algebraic(P[mask])
+    for _ in range(2 if cfg.refine else 1):
+        if cfg.refine:
+            V0 = V
+
+            def res(z: Array, Q: Array = P[mask], V0: Array = V0) -> Array:
+                return _ellipsoid_radial(Q, z[:3], V0 @ _rotvec_matrix(z[3:6]), np.exp(z[6:9]))
+
+            sol = least_squares(res, np.r_[c, np.zeros(3), np.log(r)], method="lm")
+            c, V, r = sol.x[:3], V0 @ _rotvec_matrix(sol.x[3:6]), np.exp(sol.x[6:9])
+            order = np.argsort(r)
+            V, r = V[:, order], r[order]
+        mask = np.abs(_ellipsoid_radial(P, c, V, r)) < cfg.inlier_threshold_mm
+        if mask.sum() < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+            raise ValueError("ellipsoid refinement lost its inliers")
+    rms = float(np.sqrt(np.mean(_ellipsoid_radial(P[mask], c, V, r) ** 2)))
+    return EllipsoidFit(np.asarray(c), V, r, _full_mask(points, mask), rms, it)

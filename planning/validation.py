@@ -1,0 +1,115 @@
+"""The last check before anything moves: a plan is refused, with every reason, unless it keeps the shaft
+through the sclera port, stays clear of the estimated retina, respects speed and acceleration limits and
+is finite throughout."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planning.costs import ScleraRCM
+from planning.ddp import DDPResult, DDPStatus
+from planning.fitting import EllipsoidFit, SphereFit
+from planning.lie import Array, rotations, tool_axes
+
+
+@dataclass(frozen=True)
+class PlanLimits:
+    """Limits in mm, s, rad. Clearance is the tip's distance inside the retina surface; the nodes within
+    ``landing_radius_mm`` of the plan's final tip (a navigation landing) need only ``landing_clearance_mm``
+    (≤ 0 lets the tip reach the surface, −x allows x mm of contact depth)."""
+
+    max_sclera_mm: float = 0.05
+    min_clearance_mm: float = 0.1
+    landing_radius_mm: float = 0.0
+    landing_clearance_mm: float = -0.02
+    max_speed_mm_s: float = 40.0
+    max_angular_speed: float = 2.0  # rad/s
+    max_accel_mm_s2: float = 400.0
+    require_converged: bool = True
+
+    def __post_init__(self) -> None:
+        pos = (self.max_sclera_mm, self.max_speed_mm_s, self.max_angular_speed, self.max_accel_mm_s2)
+        if min(pos) <= 0 or self.landing_radius_mm < 0 or self.landing_clearance_mm > self.min_clearance_mm:
+            raise ValueError(f"limits must be positive and landing_clearance ≤ min_clearance: {self}")
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    ok: bool
+    reasons: tuple[str, ...]
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+def signed_clearance(P: Array, retina: SphereFit | EllipsoidFit) -> Array:
+    """Distance of each point P (K, 3) inside the retina surface (negative outside), in mm.
+
+    Exact for a sphere. For an ellipsoid with normalized radius s = ‖diag(1/r)Vᵀ(p − c)‖ it is (1 − s)·r_min
+    inside and (1 − s)·r_max outside: never more than the true clearance (a ball of radius (1 − s)r_min about
+    p lies inside the ellipsoid), so validation errs on the safe side."""
+    P = np.atleast_2d(np.asarray(P, dtype=float))
+    if isinstance(retina, SphereFit):
+        return np.asarray(retina.radius - np.linalg.norm(P - retina.centre, axis=1))
+    q = (P - retina.centre) @ retina.axes / retina.radii
+    s = np.linalg.norm(q, axis=1)
+    return np.where(s <= 1.0, (1.0 - s) * retina.radii.min(), (1.0 - s) * retina.radii.max())
+
+
+def validate_plan(
+    plan: DDPResult,
+    dt: float,
+    limits: PlanLimits,
+    sclera_point: Array,
+    retina: SphereFit | EllipsoidFit | None = None,
+) -> ValidationReport:
+    """Check the plan's states X (N+1, 18) and controls; ``retina`` None skips the clearance check (a
+    plan made before the eye is localized). Returns ok and every reason for refusal, with the metrics."""
+    reasons: list[str] = []
+    metrics: dict[str, float] = {}
+    X, U = plan.X, plan.U
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U)) and np.all(np.isfinite(plan.K))):
+        return ValidationReport(False, ("plan contains non-finite numbers",), metrics)
+    if plan.status in (DDPStatus.NON_FINITE, DDPStatus.DIVERGED) or (
+        limits.require_converged and plan.status is not DDPStatus.CONVERGED
+    ):
+        reasons.append(f"solver status is {plan.status.value}")
+
+    sclera = np.linalg.norm(ScleraRCM(np.asarray(sclera_point, dtype=float)).residual(X, U), axis=1)
+    metrics["max_sclera_mm"] = float(sclera.max())
+    if sclera.max() > limits.max_sclera_mm:
+        k = int(np.argmax(sclera))
+        reasons.append(f"sclera error {sclera.max():.4f} mm at node {k} exceeds {limits.max_sclera_mm} mm")
+    depth = np.einsum("ki,ki->k", tool_axes(X), X[:, 0:3] - sclera_point)
+    metrics["min_insertion_mm"] = float(depth.min())
+    if depth.min() <= 0:
+        reasons.append("the tip leaves the eye: it is behind the sclera port along the tool axis")
+
+    if retina is not None:
+        clear = signed_clearance(X[:, 0:3], retina)
+        landing = np.linalg.norm(X[:, 0:3] - X[-1, 0:3], axis=1) <= limits.landing_radius_mm
+        if limits.landing_radius_mm == 0.0:
+            landing[:] = False
+        need = np.where(landing, limits.landing_clearance_mm, limits.min_clearance_mm)
+        metrics["min_clearance_mm"] = float(clear.min())
+        bad = np.flatnonzero(clear < need)
+        if bad.size:
+            k = int(bad[np.argmin(clear[bad] - need[bad])])
+            reasons.append(f"retina clearance {clear[k]:.4f} mm at node {k} is below {need[k]} mm")
+
+    speed = np.linalg.norm(X[:, 12:15], axis=1)
+    wspeed = np.linalg.norm(X[:, 15:18], axis=1)
+    v_world = np.einsum("kij,kj->ki", rotations(X), X[:, 12:15])
+    accel = np.linalg.norm(np.diff(v_world, axis=0), axis=1) / dt
+    metrics.update(
+        max_speed_mm_s=float(speed.max()),
+        max_angular_speed=float(wspeed.max()),
+        max_accel_mm_s2=float(accel.max()) if accel.size else 0.0,
+    )
+    if speed.max() > limits.max_speed_mm_s:
+        reasons.append(f"tip speed {speed.max():.2f} mm/s exceeds {limits.max_speed_mm_s} mm/s")
+    if wspeed.max() > limits.max_angular_speed:
+        reasons.append(f"angular speed {wspeed.max():.3f} rad/s exceeds {limits.max_angular_speed} rad/s")
+    if accel.size and accel.max() > limits.max_accel_mm_s2:
+        reasons.append(f"tip acceleration {accel.max():.1f} mm/s² exceeds {limits.max_accel_mm_s2} mm/s²")
+    return ValidationReport(not reasons, tuple(reasons), metrics)

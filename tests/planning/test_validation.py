@@ -1,0 +1,133 @@
+"""Plan validation refuses, with a reason, every plan that breaks a limit, and passes the reference plan."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import GOAL, P0, P_S, reference
+from scipy.optimize import brentq
+
+from planning.ddp import DDPConfig, solve
+from planning.fitting import EllipsoidFit, SphereFit
+from planning.validation import PlanLimits, signed_clearance, validate_plan
+
+DT = 0.01
+
+
+def _sphere(centre: np.ndarray, radius: float) -> SphereFit:
+    return SphereFit(np.asarray(centre, dtype=float), radius, np.ones(1, bool), 0.0, 0)
+
+
+EYE = _sphere(np.zeros(3), 12.0)  # the reference problem's eye
+
+
+def test_the_reference_plan_is_accepted(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    rep = validate_plan(plan, DT, PlanLimits(), P_S, EYE)
+    assert rep.ok and rep.reasons == ()
+    assert rep.metrics["max_sclera_mm"] < 0.003 and rep.metrics["min_clearance_mm"] == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        (dict(max_speed_mm_s=5.0), "tip speed"),
+        (dict(max_angular_speed=0.1), "angular speed"),
+        (dict(max_accel_mm_s2=10.0), "tip acceleration"),
+        (dict(max_sclera_mm=0.001), "sclera error"),
+        (dict(min_clearance_mm=5.5, landing_clearance_mm=-0.02), "retina clearance"),
+    ],
+)
+def test_each_broken_limit_is_refused_with_its_reason(ref100, change: dict, reason: str) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    rep = validate_plan(plan, DT, dataclasses.replace(PlanLimits(), **change), P_S, EYE)
+    assert not rep.ok and len(rep.reasons) == 1 and reason in rep.reasons[0]
+
+
+def test_geometry_that_breaks_the_plan_is_refused(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    lim = PlanLimits()
+    # the port is not where the plan assumed: the shaft would lever the sclera
+    rep = validate_plan(plan, DT, lim, P_S + np.array([0.0, 0.1, 0.0]), EYE)
+    assert not rep.ok and "sclera error" in rep.reasons[0]
+    # a smaller eye estimate: the start is 0.05 mm from the wall
+    rep = validate_plan(plan, DT, lim, P_S, _sphere(np.zeros(3), 7.05))
+    assert not rep.ok and any("retina clearance" in r and "node 0" in r for r in rep.reasons)
+    # a port ahead of the tip: the tool would have left the eye
+    rep = validate_plan(
+        plan, DT, dataclasses.replace(lim, max_sclera_mm=100.0), np.array([3.0, 0.0, 0.0]), None
+    )
+    assert not rep.ok and any("leaves the eye" in r for r in rep.reasons)
+
+
+def test_a_landing_may_reach_the_surface_only_where_it_lands(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    n = (GOAL - P0) / np.linalg.norm(GOAL - P0)
+    eye = _sphere(GOAL - 12.0 * n, 12.0)  # the goal lies on this retina
+    assert not validate_plan(plan, DT, PlanLimits(), P_S, eye).ok
+    landing = PlanLimits(landing_radius_mm=1.0, landing_clearance_mm=-0.01)
+    rep = validate_plan(plan, DT, landing, P_S, eye)
+    assert rep.ok, rep.reasons
+    # but a deeper landing is still refused
+    deeper = _sphere(GOAL - 12.05 * n, 12.0)  # the goal 0.05 mm beyond it
+    rep = validate_plan(plan, DT, landing, P_S, deeper)
+    assert not rep.ok and "retina clearance" in rep.reasons[0]
+
+
+def test_non_finite_and_unconverged_plans_are_refused(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    X = plan.X.copy()
+    X[40, 13] = np.nan
+    rep = validate_plan(dataclasses.replace(plan, X=X), DT, PlanLimits(), P_S, EYE)
+    assert not rep.ok and rep.reasons == ("plan contains non-finite numbers",)
+    pb, x0 = reference(100)
+    early = solve(pb, x0, config=DDPConfig(max_iterations=2))
+    rep = validate_plan(early, DT, PlanLimits(), P_S, EYE)
+    assert not rep.ok and any("max_iterations" in r for r in rep.reasons)
+
+
+def _ellipsoid_distance(q: np.ndarray, r: np.ndarray) -> float:
+    """Exact distance from q (ellipsoid axes) to the surface of diag(r): the foot is x_i = r_i² q_i/(r_i² + t)
+    with t the root of Σ (r_i q_i/(r_i² + t))² = 1 (t < 0 inside, > 0 outside)."""
+
+    def g(t: float) -> float:
+        return float(np.sum((r * q / (r * r + t)) ** 2) - 1.0)
+
+    lo = -(np.min(r) ** 2) * (1 - 1e-12) if g(0.0) < 0 else 0.0
+    hi = 0.0 if g(0.0) < 0 else 1e4
+    t = brentq(g, lo, hi, xtol=1e-14)
+    return float(np.linalg.norm(q - r * r * q / (r * r + t)))
+
+
+def test_ellipsoid_clearance_never_overstates_the_true_distance() -> None:
+    rng = np.random.default_rng(0)
+    w = np.array([0.3, -0.2, 0.4])
+    th = np.linalg.norm(w)
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / th
+    V = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+    radii = np.array([11.0, 12.0, 13.5])
+    c = np.array([0.5, 0.0, -0.3])
+    ell = EllipsoidFit(c, V, radii, np.ones(1, bool), 0.0, 0)
+    P = c + rng.uniform(-14, 14, size=(300, 3))
+    Q = (P - c) @ V
+    inside = np.linalg.norm(Q / radii, axis=1) < 1
+    true = np.array([_ellipsoid_distance(q, radii) for q in Q]) * np.where(inside, 1.0, -1.0)
+    bound = signed_clearance(P, ell)
+    assert np.all(bound <= true + 1e-9)
+    # and no looser than the eye's eccentricity makes it: within r_min/r_max of the truth inside,
+    # r_max/r_min outside
+    q = radii.min() / radii.max()
+    assert np.all(bound[inside] >= q * true[inside] - 1e-9)
+    assert np.all(bound[~inside] >= true[~inside] / q - 1e-9)
+    # exact for a sphere
+    s = _sphere(c, 12.0)
+    assert np.allclose(signed_clearance(P, s), 12.0 - np.linalg.norm(P - c, axis=1))
+
+
+def test_limits_are_validated() -> None:
+    with pytest.raises(ValueError):
+        PlanLimits(max_speed_mm_s=0.0)
+    with pytest.raises(ValueError):
+        PlanLimits(min_clearance_mm=0.1, landing_clearance_mm=0.2)
