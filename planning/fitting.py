@@ -4,6 +4,7 @@ and an ellipsoid beside it (the paper's next step for elliptical eyes). Points a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +56,10 @@ class EllipsoidFit:
     iterations: int
 
 
+_ROUNDS = 8  # inlier re-selection rounds after RANSAC (the set settles in 2–3)
+_LSQ: dict[str, Any] = {"method": "lm", "xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12}
+
+
 def _check_points(points: Array, minimum: int) -> Array:
     P = np.asarray(points, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3:
@@ -95,9 +100,9 @@ def _n_samples(n_in: int, n: int, k: int, confidence: float) -> float:
 
 def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> SphereFit:
     """RANSAC over 4-point algebraic fits, scored by the number of inliers (ties: lower inlier error), then
-    the algebraic fit on all inliers, then orthogonal-distance refinement (scipy least_squares) with the
-    inliers re-selected once. Raises ValueError when no hypothesis gathers ``min_inliers`` and
-    ``min_inlier_fraction`` of the points."""
+    the algebraic fit on all inliers, then orthogonal-distance refinement (scipy least_squares),
+    re-selecting the inliers until they settle. Raises ValueError when no hypothesis gathers
+    ``min_inliers`` and ``min_inlier_fraction`` of the points."""
     cfg = config or RansacConfig()
     P = _check_points(points, max(4, cfg.min_inliers))
     n = P.shape[0]
@@ -122,13 +127,18 @@ def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> Sphe
         raise ValueError("RANSAC found no sphere with enough inliers")
     mask = best[2]
     c, r = fit_sphere_algebraic(P[mask])
-    for _ in range(2 if cfg.refine else 1):
+    for _ in range(_ROUNDS):  # fit on the inliers, re-select them, until the set stops changing
         if cfg.refine:
-            sol = least_squares(lambda z, Q=P[mask]: _sphere_dist(Q, z[:3], z[3]), np.r_[c, r], method="lm")
+            sol = least_squares(lambda z, Q=P[mask]: _sphere_dist(Q, z[:3], z[3]), np.r_[c, r], **_LSQ)
             c, r = sol.x[:3], float(sol.x[3])
-        mask = np.abs(_sphere_dist(P, c, r)) < cfg.inlier_threshold_mm
-        if mask.sum() < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+        else:
+            c, r = fit_sphere_algebraic(P[mask])
+        new = np.abs(_sphere_dist(P, c, r)) < cfg.inlier_threshold_mm
+        if new.sum() < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
             raise ValueError("sphere refinement lost its inliers")
+        if np.array_equal(new, mask):
+            break
+        mask = new
     rms = float(np.sqrt(np.mean(_sphere_dist(P[mask], c, r) ** 2)))
     return SphereFit(np.asarray(c), float(r), _full_mask(points, mask), rms, it)
 
@@ -183,8 +193,8 @@ def _rotvec_matrix(w: Array) -> Array:
 
 def fit_ellipsoid(points: Array, config: RansacConfig | None = None) -> EllipsoidFit:
     """RANSAC over 9-point algebraic ellipsoid fits scored by the radial distance, then the algebraic fit
-    on the inliers, then least-squares refinement of (centre, rotation, radii) on the radial distance with
-    the inliers re-selected once."""
+    on the inliers, then least-squares refinement of (centre, rotation, radii) on the radial distance,
+    re-selecting the inliers until they settle."""
     cfg = config or RansacConfig()
     P = _check_points(points, max(9, cfg.min_inliers))
     n = P.shape[0]
@@ -209,19 +219,24 @@ def fit_ellipsoid(points: Array, config: RansacConfig | None = None) -> Ellipsoi
         raise ValueError("RANSAC found no ellipsoid with enough inliers")
     mask = best[2]
     c, V, r = fit_ellipsoid_algebraic(P[mask])
-    for _ in range(2 if cfg.refine else 1):
+    for _ in range(_ROUNDS):  # fit on the inliers, re-select them, until the set stops changing
         if cfg.refine:
             V0 = V
 
             def res(z: Array, Q: Array = P[mask], V0: Array = V0) -> Array:
                 return _ellipsoid_radial(Q, z[:3], V0 @ _rotvec_matrix(z[3:6]), np.exp(z[6:9]))
 
-            sol = least_squares(res, np.r_[c, np.zeros(3), np.log(r)], method="lm")
+            sol = least_squares(res, np.r_[c, np.zeros(3), np.log(r)], **_LSQ)
             c, V, r = sol.x[:3], V0 @ _rotvec_matrix(sol.x[3:6]), np.exp(sol.x[6:9])
             order = np.argsort(r)
             V, r = V[:, order], r[order]
-        mask = np.abs(_ellipsoid_radial(P, c, V, r)) < cfg.inlier_threshold_mm
-        if mask.sum() < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+        else:
+            c, V, r = fit_ellipsoid_algebraic(P[mask])
+        new = np.abs(_ellipsoid_radial(P, c, V, r)) < cfg.inlier_threshold_mm
+        if new.sum() < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
             raise ValueError("ellipsoid refinement lost its inliers")
+        if np.array_equal(new, mask):
+            break
+        mask = new
     rms = float(np.sqrt(np.mean(_ellipsoid_radial(P[mask], c, V, r) ** 2)))
     return EllipsoidFit(np.asarray(c), V, r, _full_mask(points, mask), rms, it)
