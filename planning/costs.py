@@ -13,11 +13,47 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from planning.lie import NDX, Array, rotations, tool_axes
+from planning.lie import NDX, Array, tool_axes
 
-_EX_HAT = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # hat(e_x)
+_EYE3 = np.eye(3)
+
+
+@njit(cache=True)
+def _gn_add(nodes: NDArray[np.intp], w: Array, r: Array, J: Array, g: Array, H: Array) -> None:
+    """g[n_k] += w_k J_kᵀ r_k and H[n_k] += w_k J_kᵀ J_k (Gauss–Newton), skipping J's zero entries: most
+    residuals here touch 3 of the 12 tangent directions."""
+    K, m, n = J.shape
+    for k in range(K):
+        nk = nodes[k]
+        for q in range(m):
+            wr = w[k] * r[k, q]
+            for i in range(n):
+                a = J[k, q, i]
+                if a == 0.0:
+                    continue
+                g[nk, i] += a * wr
+                wa = w[k] * a
+                for j in range(n):
+                    H[nk, i, j] += wa * J[k, q, j]
+
+
+@njit(cache=True)
+def _gn_cross(nodes: NDArray[np.intp], w: Array, Ju: Array, Jx: Array, Hux: Array) -> None:
+    """Hux[n_k] += w_k J_u,kᵀ J_x,k."""
+    K, m, nu = Ju.shape
+    nx = Jx.shape[2]
+    for k in range(K):
+        nk = nodes[k]
+        for q in range(m):
+            for i in range(nu):
+                a = w[k] * Ju[k, q, i]
+                if a == 0.0:
+                    continue
+                for j in range(nx):
+                    Hux[nk, i, j] += a * Jx[k, q, j]
 
 
 class Residual(Protocol):
@@ -61,7 +97,7 @@ class GoalPosition:
 
     def jacobians(self, X: Array, U: Array) -> tuple[Array, Array | None, Array | None]:
         J = np.zeros((X.shape[0], 3, NDX))
-        J[:, 0:3, 0:3] = np.eye(3)
+        J[:, 0:3, 0:3] = _EYE3
         return self.residual(X, U), J, None
 
 
@@ -96,15 +132,16 @@ class ScleraRCM:
     def jacobians(self, X: Array, U: Array) -> tuple[Array, Array | None, Array | None]:
         a = tool_axes(X)
         d = self.sclera_point - X[:, 0:3]
-        ad = np.sum(a * d, axis=1)
-        r = d - a * ad[:, None]
-        K = X.shape[0]
-        J = np.zeros((K, 3, NDX))
-        aa = a[:, :, None] * a[:, None, :]
-        J[:, :, 0:3] = aa - np.eye(3)  # −(I − a aᵀ)
-        # ∂a/∂δθ = −R hat(e_x); ∂r/∂a = −(aᵀd) I − a dᵀ
-        M = ad[:, None, None] * np.eye(3) + a[:, :, None] * d[:, None, :]
-        J[:, :, 3:6] = M @ rotations(X) @ _EX_HAT
+        ad = np.einsum("ki,ki->k", a, d)[:, None]
+        r = d - a * ad
+        J = np.zeros((X.shape[0], 3, NDX))
+        J[:, :, 0:3] = a[:, :, None] * a[:, None, :] - _EYE3  # −(I − a aᵀ)
+        # ∂a/∂δθ = −R hat(e_x) = −[0, R e_z, −R e_y] and ∂r/∂a = −((aᵀd) I + a dᵀ), so column j of the
+        # rotation block is M c_j with M = (aᵀd) I + a dᵀ, c = (0, R e_z, −R e_y): M c = (aᵀd) c + a (dᵀc)
+        Rz = X[:, 5:12:3]  # third column of row-major R
+        Ry = X[:, 4:12:3]
+        J[:, :, 4] = ad * Rz + a * np.einsum("ki,ki->k", d, Rz)[:, None]
+        J[:, :, 5] = -(ad * Ry + a * np.einsum("ki,ki->k", d, Ry)[:, None])
         return r, J, None
 
 
@@ -170,7 +207,7 @@ class Waypoints:
 
     def jacobians(self, X: Array, U: Array) -> tuple[Array, Array | None, Array | None]:
         J = np.zeros((X.shape[0], 3, NDX))
-        J[:, 0:3, 0:3] = np.eye(3)
+        J[:, 0:3, 0:3] = _EYE3
         return self.residual(X, U), J, None
 
 
@@ -297,13 +334,9 @@ class Problem:
                 luu[s] += w[:, None, None] * np.eye(nu)
                 continue
             if Jx is not None:
-                wJx = w[:, None, None] * Jx
-                lx[s] += np.einsum("kmi,km->ki", Jx, wr)
-                lxx[s] += np.matmul(wJx.transpose(0, 2, 1), Jx)
+                _gn_add(t.nodes, w, r, Jx, lx, lxx)
             if Ju is not None:
-                wJu = w[:, None, None] * Ju
-                lu[s] += np.einsum("kmi,km->ki", Ju, wr)
-                luu[s] += np.matmul(wJu.transpose(0, 2, 1), Ju)
+                _gn_add(t.nodes, w, r, Ju, lu, luu)
                 if Jx is not None:
-                    lux[s] += np.matmul(wJu.transpose(0, 2, 1), Jx)
+                    _gn_cross(t.nodes, w, Ju, Jx, lux)
         return J, lx, lu, lxx, luu, lux
