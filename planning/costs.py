@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from planning.dynamics import Dynamics
 from planning.lie import NDX, Array, tool_axes
 
 _EYE3 = np.eye(3)
@@ -275,7 +276,7 @@ def at_nodes(
 class Problem:
     """min_U Σ_terms Σ_k ½ w_k ‖r(x_k, u_k)‖² subject to x_{k+1} = f(x_k, u_k), k = 0..N−1."""
 
-    dynamics: object
+    dynamics: Dynamics
     N: int
     terms: tuple[CostTerm, ...]
     _sel: tuple[slice | NDArray[np.intp], ...] = field(init=False, repr=False, compare=False)

@@ -10,27 +10,12 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from numba import njit
 
 from planning.costs import Problem
 from planning.lie import Array
-
-
-class Dynamics(Protocol):
-    nx: int
-    ndx: int
-    nu: int
-
-    def rollout(
-        self, x0: Array, U: Array, X_ref: Array | None = None, K: Array | None = None
-    ) -> tuple[Array, Array, bool]: ...
-
-    def linearize(self, X: Array, U: Array) -> tuple[Array, Array]: ...
-
-    def difference(self, X: Array, Y: Array) -> Array: ...
 
 
 class DDPStatus(enum.Enum):
@@ -245,7 +230,7 @@ def solve(
     """Minimize ``problem`` from x0 (nx,). ``init``: controls U0 (N, nu) (open-loop first rollout), a
     ``WarmStart`` (closed-loop first rollout), or None for U0 = 0."""
     cfg = config or DDPConfig()
-    dyn: Dynamics = problem.dynamics  # type: ignore[assignment]
+    dyn = problem.dynamics
     N, nu, ndx = problem.N, dyn.nu, dyn.ndx
     x0 = np.asarray(x0, dtype=float)
     if isinstance(init, WarmStart):

@@ -8,6 +8,7 @@ is given), ``linearize(X, U) -> A (N, ndx, ndx), B (N, ndx, nu)`` in the tangent
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -20,6 +21,23 @@ from planning.lie import (
     so3_coeffs,
     so3_log,
 )
+
+
+class Dynamics(Protocol):
+    """What DDP needs from a model: sizes (stored state nx, tangent ndx, control nu), closed-loop rollouts,
+    tangent linearization and the tangent difference x ⊖ y."""
+
+    nx: int
+    ndx: int
+    nu: int
+
+    def rollout(
+        self, x0: Array, U: Array, X_ref: Array | None = None, K: Array | None = None
+    ) -> tuple[Array, Array, bool]: ...
+
+    def linearize(self, X: Array, U: Array) -> tuple[Array, Array]: ...
+
+    def difference(self, X: Array, Y: Array) -> Array: ...
 
 
 @njit(cache=True)

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.ddp import DDPResult, Dynamics
+from planning.ddp import DDPResult
+from planning.dynamics import Dynamics
 from planning.lie import Array
 
 Plant = Callable[[Array, Array], Array]  # (x (nx,), u (nu,)) -> x⁺ (nx,)
