@@ -126,6 +126,16 @@ def test_ellipsoid_clearance_never_overstates_the_true_distance() -> None:
     assert np.allclose(signed_clearance(P, s), 12.0 - np.linalg.norm(P - c, axis=1))
 
 
+def test_an_ellipsoid_estimate_is_checked_like_a_sphere(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    round_eye = EllipsoidFit(np.zeros(3), np.eye(3), np.full(3, 12.0), np.ones(1, bool), 0.0, 0)
+    a = validate_plan(plan, DT, PlanLimits(), P_S, round_eye)
+    assert a.ok and a.metrics["min_clearance_mm"] == pytest.approx(EYE.radius - 7.0)
+    flat = EllipsoidFit(np.zeros(3), np.eye(3), np.array([7.05, 12.0, 12.0]), np.ones(1, bool), 0.0, 0)
+    rep = validate_plan(plan, DT, PlanLimits(), P_S, flat)  # the start is 0.05 mm from its x-pole
+    assert not rep.ok and "retina clearance" in rep.reasons[0]
+
+
 def test_limits_are_validated() -> None:
     with pytest.raises(ValueError):
         PlanLimits(max_speed_mm_s=0.0)
