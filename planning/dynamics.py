@@ -210,7 +210,6 @@ def _rb_linearize(X: Array, U: Array, mass: float, inertia: Array, dt: float, A:
             for j in range(3):
                 dvv[i, j] = 1.0 if i == j else 0.0
                 dvw[i, j] = 0.0
-                # ∂(ω×Iω)/∂ω = hat(ω)·I − hat(Iω), filled below; start dww at identity
                 dww[i, j] = 1.0 if i == j else 0.0
         # dvv = I − dt hat(ω), dvw = dt hat(v)
         dvv[0, 1] += dt * w[2]
@@ -225,7 +224,7 @@ def _rb_linearize(X: Array, U: Array, mass: float, inertia: Array, dt: float, A:
         dvw[1, 2] = -dt * v[0]
         dvw[2, 0] = -dt * v[1]
         dvw[2, 1] = dt * v[0]
-        # G = hat(ω)·diag(I) − hat(Iω);  dww = I − dt·diag(1/I)·G
+        # ∂(ω×Iω)/∂ω = G = hat(ω)·diag(I) − hat(Iω) (zero diagonal); dww = I − dt·diag(1/I)·G
         G01 = -w[2] * inertia[1] + iw[2]
         G02 = w[1] * inertia[2] - iw[1]
         G10 = w[2] * inertia[0] - iw[2]
