@@ -1,42 +1,21 @@
-"""The ``retinav`` console script. Subcommands import their modules lazily so each stays light."""
+"""The ``retinav`` console script. Each subcommand is a module's ``main(argv) -> int``, imported only
+when it runs, so that ``retinav render`` never pays for torch and ``retinav train`` never for MuJoCo."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
-from collections.abc import Callable
 
-
-def _render(argv: list[str]) -> int:
-    from sim.render_cli import main
-
-    return main(argv)
-
-
-def _collect(argv: list[str]) -> int:
-    from sim.collect import main
-
-    return main(argv)
-
-
-def _bench_planner(argv: list[str]) -> int:
-    from benchmarks.planner import main
-
-    return main(argv)
-
-
-def _bench_render(argv: list[str]) -> int:
-    from benchmarks.render import main
-
-    return main(argv)
-
-
-COMMANDS: dict[str, tuple[Callable[[list[str]], int], str]] = {
-    "render": (_render, "render a microscope frame or a contact sheet of the simulated eye"),
-    "collect": (_collect, "collect expert demonstrations into a sharded dataset"),
-    "bench-planner": (_bench_planner, "time the DDP planner on the crocoddyl reference problem"),
-    "bench-render": (_bench_render, "measure the simulator's rendering frame rate"),
+COMMANDS: dict[str, tuple[str, str]] = {
+    "render": ("sim.render_cli", "render a microscope frame or a contact sheet of the simulated eye"),
+    "collect": ("sim.collect", "collect expert demonstrations into a sharded dataset"),
+    "train": ("models.train", "train GoalNet on collected demonstrations"),
+    "eval": ("models.evaluate", "evaluate a GoalNet checkpoint on a split: per-axis error in mm"),
+    "bench-render": ("benchmarks.render", "measure the simulator's rendering frame rate"),
+    "bench-predict": ("benchmarks.predict", "time GoalNet predictions with the shipped checkpoint"),
+    "bench-planner": ("benchmarks.planner", "time the DDP planner on the crocoddyl reference problem"),
 }
 
 
@@ -52,8 +31,9 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return 0 if argv else 2
-    args, rest = parser.parse_known_args(argv[:1])
-    return COMMANDS[args.command][0](argv[1:])
+    command = parser.parse_args(argv[:1]).command
+    run = importlib.import_module(COMMANDS[command][0]).main
+    return int(run(argv[1:]))
 
 
 if __name__ == "__main__":

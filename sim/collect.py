@@ -115,8 +115,9 @@ def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict
     for s in np.clip(frac, 0.0, 1.0):
         sim.insert_tool(g + s * (start - g))
         frame = sim.render()
-        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+        ok, buf = cv2.imencode(
+            ".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]
+        )
         if not ok:
             raise RuntimeError("JPEG encoding failed")
         blobs.append(buf.tobytes())
@@ -153,7 +154,7 @@ def _write_episode(job: tuple[str, int, str, CollectConfig]) -> int:
     arrays = record_episode(_worker_sim(), split, index, cfg)
     path = shard_path(Path(out), index)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)
+    np.savez(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(path)  # atomic: a shard is either whole or absent, so a resumed run skips it
     return index
 
@@ -170,17 +171,31 @@ def write_card(out: Path, split: str, cfg: CollectConfig, seconds: float | None 
             near += int(np.sum(np.linalg.norm(d, axis=1) < 1.0))
         size += p.stat().st_size
     card = {
-        "split": split, "episodes": len(shards), "frames": frames, "frames_tip_within_1mm": near,
-        "eyes": len(eyes), "eye_seeds": sorted(eyes), "eye_seed_set": [EYE_SPLITS[split].start, EYE_SPLITS[split].stop],
-        "bytes": size, "config": asdict(cfg), "format": "see sim/collect.py", "image": [480, 640, 3],
+        "split": split,
+        "episodes": len(shards),
+        "frames": frames,
+        "frames_tip_within_1mm": near,
+        "eyes": len(eyes),
+        "eye_seeds": sorted(eyes),
+        "eye_seed_set": [EYE_SPLITS[split].start, EYE_SPLITS[split].stop],
+        "bytes": size,
+        "config": asdict(cfg),
+        "format": "see sim/collect.py",
+        "image": [480, 640, 3],
         "collect_seconds": seconds,
     }
     (out / "card.json").write_text(json.dumps(card, indent=1))
     return card
 
 
-def collect(split: str, episodes: int, out: Path, workers: int = 1, cfg: CollectConfig | None = None,
-            progress: bool = True) -> dict[str, Any]:
+def collect(
+    split: str,
+    episodes: int,
+    out: Path,
+    workers: int = 1,
+    cfg: CollectConfig | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Write episodes 0..episodes−1 of ``split`` into ``out`` (skipping shards already there)."""
     if split not in EYE_SPLITS:
         raise ValueError(f"unknown split {split!r}")
@@ -192,8 +207,9 @@ def collect(split: str, episodes: int, out: Path, workers: int = 1, cfg: Collect
     t0 = time.time()
     from tqdm import tqdm
 
-    bar = tqdm(total=episodes, initial=episodes - len(todo), desc=f"collect {split}", unit="ep",
-               disable=not progress)
+    bar = tqdm(
+        total=episodes, initial=episodes - len(todo), desc=f"collect {split}", unit="ep", disable=not progress
+    )
     if workers <= 1:
         for job in todo:
             _write_episode(job)
@@ -214,6 +230,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--frames-per-episode", type=int, default=CollectConfig.frames_per_episode)
     a = ap.parse_args(argv)
-    card = collect(a.split, a.episodes, a.out, a.workers, CollectConfig(frames_per_episode=a.frames_per_episode))
+    card = collect(
+        a.split, a.episodes, a.out, a.workers, CollectConfig(frames_per_episode=a.frames_per_episode)
+    )
     print(json.dumps({k: v for k, v in card.items() if k != "eye_seeds"}))
     return 0

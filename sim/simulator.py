@@ -134,9 +134,9 @@ class EyeSim:
     ) -> None:
         self.cfg = cfg or SimConfig()
         self._randomize = randomize
-        self._eye_seed = -1
-        tex, layout = make_fundus(eye_seed, self.cfg.eye.texture_px, 2 * max(self.cfg.eye.semi_axes[:2]))
-        self.spec = build_spec(self.cfg, tex)
+        self._eye_seed = -1  # no retina yet: reset() paints the eye's texture into the compiled model
+        n = self.cfg.eye.texture_px
+        self.spec = build_spec(self.cfg, np.zeros((n, n, 3), np.uint8))
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self._renderer: mujoco.Renderer | None = None
@@ -151,7 +151,6 @@ class EyeSim:
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("needle_shaft", "needle_tip")
         }
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
-        self._set_texture(eye_seed, tex, layout)
         self.reset(eye_seed, episode_seed, distractor)
 
     # ----------------------------------------------------------------- episode
@@ -298,7 +297,7 @@ class EyeSim:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
             # Free the GL context before interpreter teardown (EGL errors otherwise) if close() is skipped.
-            weakref.finalize(self, self._renderer.close)
+            weakref.finalize(self, _close_quietly, self._renderer)
         return self._renderer
 
     def render_pinhole(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
@@ -325,16 +324,16 @@ class EyeSim:
         interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
         return cv2.remap(img, mx, my, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
-    def segmentation(self) -> NDArray[np.int32]:
-        """Geom id per displayed pixel (H, W); −1 where nothing is seen."""
+    def segmentation(self, lens: bool = True) -> NDArray[np.int32]:
+        """Geom id per pixel (H, W), −1 where nothing is seen; through the lens unless ``lens`` is False."""
         r = self.renderer
         r.enable_segmentation_rendering()
         try:
             r.update_scene(self.data, camera="microscope")
-            seg = r.render()[..., 0].copy()
+            seg = r.render()[..., 0].astype(np.int32)
         finally:
             r.disable_segmentation_rendering()
-        return self.distort(seg.astype(np.int32), nearest=True)
+        return self.distort(seg, nearest=True) if lens else seg
 
     def render_without_tool(self) -> NDArray[np.uint8]:
         """The same frame with the needle (and so its shadow) removed: a reference for measurements."""
@@ -390,6 +389,14 @@ class EyeSim:
 
     def shadow_tip_pixel(self) -> Array:
         return self.project(self.shadow_point(self.state.p)[None])[0]
+
+
+def _close_quietly(renderer: mujoco.Renderer) -> None:
+    """At interpreter exit the EGL display may already be gone; the context goes with the process."""
+    try:
+        renderer.close()
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def _quat(R: Array) -> Array:

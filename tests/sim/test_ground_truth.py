@@ -75,20 +75,16 @@ def test_rendered_needle_is_where_the_projection_puts_it(random_sim: EyeSim) -> 
     pinhole render; the lens's remap quantizes the segmentation to whole pixels), and its last covered
     pixel lies just behind the apex (the cone's point is thinner than a pixel)."""
     sim = random_sim
-    r = sim.renderer
     for uv in ([250.0, 200.0], [400.0, 300.0], [330.0, 180.0], [200.0, 330.0]):
         sim.place_tip_above(np.array(uv), 0.5)
         back_pt = (sim.state.p - 0.5 * sim.state.axis)[None]
         across, apex = _needle_offsets(sim, sim.segmentation(), sim.tip_pixel(), sim.project(back_pt)[0])
         assert abs(across) < 0.6 and -2.5 < apex <= 0.75, (uv, across, apex)
-        r.enable_segmentation_rendering()
-        try:
-            r.update_scene(sim.data, camera="microscope")
-            seg = r.render()[..., 0].copy()
-        finally:
-            r.disable_segmentation_rendering()
         across, apex = _needle_offsets(
-            sim, seg, sim.pinhole.project(sim.state.p[None])[0], sim.pinhole.project(back_pt)[0]
+            sim,
+            sim.segmentation(lens=False),
+            sim.pinhole.project(sim.state.p[None])[0],
+            sim.pinhole.project(back_pt)[0],
         )
         assert abs(across) < 0.3 and -2.5 < apex <= 0.75, (uv, across, apex)
 

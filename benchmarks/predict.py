@@ -1,0 +1,63 @@
+"""GoalNet on this CPU: load the shipped checkpoint, then time single-frame predictions (median)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv: list[str]) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    ap = argparse.ArgumentParser(prog="retinav bench-predict", description=__doc__)
+    ap.add_argument("--checkpoint", type=Path, default=None)
+    ap.add_argument("--reps", type=int, default=30)
+    ap.add_argument("--goals", type=int, default=64, help="goal pixels for the batched (localize) case")
+    a = ap.parse_args(argv)
+    import torch
+
+    from models.predict import GoalPredictor
+    from sim.simulator import EyeSim
+
+    t0 = time.perf_counter()
+    pred = GoalPredictor(a.checkpoint)
+    load_ms = 1e3 * (time.perf_counter() - t0)
+    sim = EyeSim(eye_seed=3000, episode_seed=0)
+    try:
+        sim.place_tip_above(np.array([320.0, 240.0]), 1.0)
+        frame = sim.render()
+    finally:
+        sim.close()
+    goal = np.array([[320.0, 240.0]])
+    pred.predict(frame, goal)  # warm-up
+    one = []
+    for _ in range(a.reps):
+        t = time.perf_counter()
+        pred.predict(frame, goal)
+        one.append(time.perf_counter() - t)
+    grid = np.stack(np.meshgrid(np.linspace(100, 540, 8), np.linspace(80, 400, a.goals // 8)), -1).reshape(
+        -1, 2
+    )
+    t = time.perf_counter()
+    pred.predict(frame, grid)
+    batch_ms = 1e3 * (time.perf_counter() - t)
+    print(
+        json.dumps(
+            {
+                "bench": "predict",
+                "inputs": pred.net.inputs.to_dict(),
+                "load_ms": round(load_ms, 1),
+                "predict_ms_median": round(1e3 * float(np.median(one)), 2),
+                "predict_ms_p95": round(1e3 * float(np.percentile(one, 95)), 2),
+                "hz": round(1.0 / float(np.median(one)), 1),
+                f"batch_{len(grid)}_goals_ms": round(batch_ms, 1),
+                "torch_threads": torch.get_num_threads(),
+                "cpus": os.cpu_count(),
+            }
+        )
+    )
+    return 0

@@ -1,0 +1,76 @@
+"""Reading the demonstration shards of ``sim/collect.py`` for training and evaluation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch.utils.data import Dataset
+
+from models.inputs import InputConfig, augment, make_inputs
+
+
+class ShardDataset(Dataset[dict[str, Any]]):
+    """All frames of the shards in ``root`` (labels in memory; JPEG bytes decoded per sample)."""
+
+    def __init__(
+        self,
+        root: Path | str,
+        inputs: InputConfig,
+        train: bool = False,
+        seed: int = 0,
+        max_episodes: int | None = None,
+    ) -> None:
+        shards = sorted(Path(root).glob("ep-*.npz"))[:max_episodes]
+        if not shards:
+            raise FileNotFoundError(f"no shards (ep-*.npz) in {root}")
+        self.inputs, self.train, self.seed = inputs, train, seed
+        self.blobs: list[NDArray[np.uint8]] = []
+        self.offsets: list[NDArray[np.int64]] = []
+        index, d, goal, seeds, clear = [], [], [], [], []
+        for si, p in enumerate(shards):
+            with np.load(p) as z:
+                self.blobs.append(z["jpeg"])
+                self.offsets.append(z["offsets"])
+                n = len(z["offsets"]) - 1
+                index += [(si, i) for i in range(n)]
+                d.append(z["d"])
+                goal.append(z["goal_uv"])
+                clear.append(z["clearance"])
+                seeds.append(np.repeat(z["seeds"][None], n, 0))
+        self.index = index
+        self.d = np.concatenate(d).astype(np.float32)  # (N, 3)
+        self.goal_uv = np.concatenate(goal).astype(np.float32)  # (N, 2)
+        self.clearance = np.concatenate(clear)
+        self.seeds = np.concatenate(seeds)  # (N, 3): eye, episode, index
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def frame(self, i: int) -> NDArray[np.uint8]:
+        si, fi = self.index[i]
+        o = self.offsets[si]
+        bgr = cv2.imdecode(self.blobs[si][o[fi] : o[fi + 1]], cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"corrupt JPEG: sample {i}")
+        return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        img = self.frame(i)
+        if self.train:  # fresh augmentation each epoch, reproducible from (seed, epoch, i)
+            img = augment(img, np.random.default_rng([self.seed, self.epoch, i]))
+        x = make_inputs(img, self.goal_uv[i], self.inputs)
+        out: dict[str, Any] = {k: torch.from_numpy(v) for k, v in x.items()}
+        out["d"] = torch.from_numpy(self.d[i])
+        return out
+
+    def label_ranges(self, margin: float = 0.05) -> tuple[list[float], list[float]]:
+        """Per-axis range of the labels, widened by ``margin`` of its span: the bins' range."""
+        lo, hi = self.d.min(0), self.d.max(0)
+        span = hi - lo
+        return (lo - margin * span).tolist(), (hi + margin * span).tolist()

@@ -1,0 +1,131 @@
+"""Accuracy of GoalNet on a dataset split: per-axis error overall and by the tip's distance to the goal."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch.utils.data import DataLoader
+
+from models.data import ShardDataset
+from models.goalnet import GoalNet
+
+DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
+
+
+@torch.no_grad()
+def predict_dataset(
+    net: GoalNet, ds: ShardDataset, batch_size: int = 64, workers: int = 0, device: torch.device | None = None
+) -> dict[str, NDArray[np.float64]]:
+    """Run ``net`` over ``ds``: predictions, spreads, labels (N, 3) and the summed CE loss per sample."""
+    device = device or torch.device("cpu")
+    net.eval()
+    preds, spreads, true, losses = [], [], [], []
+    for b in DataLoader(ds, batch_size=batch_size, shuffle=False, num_workers=workers):
+        x = {k: v.to(device) for k, v in b.items() if k != "d"}
+        logits = net(x)
+        tb = net.bins.encode(b["d"]).to(device)
+        ce = sum(
+            torch.nn.functional.cross_entropy(lg, tb[:, i], reduction="none") for i, lg in enumerate(logits)
+        )
+        p, s = net.bins.decode(logits)
+        preds.append(p.cpu().numpy())
+        spreads.append(s.cpu().numpy())
+        true.append(b["d"].numpy())
+        losses.append(torch.as_tensor(ce).cpu().numpy())
+    return {
+        "pred": np.concatenate(preds),
+        "spread": np.concatenate(spreads),
+        "true": np.concatenate(true),
+        "loss": np.concatenate(losses),
+    }
+
+
+def _axis_stats(err: NDArray[np.float64]) -> dict[str, dict[str, float]]:
+    out = {}
+    for i, ax in enumerate("xyz"):
+        e = err[:, i]
+        out[ax] = {"mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95))}
+    return out
+
+
+def summarize(pred: NDArray[np.float64], true: NDArray[np.float64]) -> dict[str, Any]:
+    """Absolute error per axis [mm] overall and binned by ‖d‖ (the tip's distance to the goal)."""
+    err = np.abs(pred - true)
+    dist = np.linalg.norm(true, axis=1)
+    bins = []
+    for lo, hi in zip(DIST_BINS_MM[:-1], DIST_BINS_MM[1:], strict=True):
+        m = (dist >= lo) & (dist < hi)
+        if m.any():
+            bins.append(
+                {
+                    "from_mm": lo,
+                    "to_mm": hi if np.isfinite(hi) else None,
+                    "n": int(m.sum()),
+                    **_axis_stats(err[m]),
+                }
+            )
+    near = dist < 1.0
+    return {
+        "n": int(len(err)),
+        "overall": _axis_stats(err),
+        "within_1mm": {"n": int(near.sum()), **_axis_stats(err[near])} if near.any() else None,
+        "err3d_mm": {
+            "mean": float(np.linalg.norm(pred - true, axis=1).mean()),
+            "p95": float(np.percentile(np.linalg.norm(pred - true, axis=1), 95)),
+        },
+        "by_distance": bins,
+    }
+
+
+def plot_summary(summary: dict[str, Any], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["by_distance"]
+    labels = [f"{r['from_mm']:g}–{r['to_mm']:g}" if r["to_mm"] else f"≥{r['from_mm']:g}" for r in rows]
+    x = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k, axis in enumerate("xyz"):
+        ax.bar(x + (k - 1) * 0.27, [r[axis]["mean"] for r in rows], 0.27, label=f"{axis} mean")
+    ax.axhline(0.10, color="k", ls="--", lw=0.8, label="0.10 mm (bar within 1 mm)")
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("tip-to-goal distance ‖d‖ [mm]")
+    ax.set_ylabel("absolute error [mm]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> int:
+    from models.checkpoint import load_goalnet
+
+    ap = argparse.ArgumentParser(prog="retinav eval", description=__doc__)
+    ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--data", type=Path, default=None, help="split directory (default data/SPLIT)")
+    ap.add_argument("--out", type=Path, default=Path("out/eval"))
+    ap.add_argument("--batch-size", type=int, default=64)
+    a = ap.parse_args(argv)
+    net, meta = load_goalnet(a.checkpoint)
+    ds = ShardDataset(a.data or Path("data") / a.split, net.inputs, train=False)
+    res = predict_dataset(net, ds, a.batch_size)
+    summary = {
+        "split": a.split,
+        "checkpoint": str(a.checkpoint or "shipped"),
+        **summarize(res["pred"], res["true"]),
+    }
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "eval.json").write_text(json.dumps(summary, indent=1))
+    plot_summary(summary, a.out / "eval.png", f"GoalNet on {a.split} eyes ({summary['n']} frames)")
+    print(json.dumps({k: summary[k] for k in ("n", "overall", "within_1mm", "err3d_mm")}))
+    return 0

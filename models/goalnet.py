@@ -1,0 +1,44 @@
+"""GoalNet: (microscope frame, clicked pixel) → binned vector from the tip to the goal, tool frame."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from models.bins import BinSpec
+from models.inputs import InputConfig
+from models.resnet import ResNet18
+
+
+class GoalNet(nn.Module):
+    """ResNet-18 trunk with a 4-channel stem and three classification heads (x, y, z bins).
+
+    In ``foveated`` mode the same trunk encodes the context frame and the crop; their features are
+    concatenated before the heads. Inputs: {"context": (B, 4, h, w)[, "fovea": (B, 4, f, f)]}.
+    """
+
+    def __init__(self, inputs: InputConfig, bins: BinSpec) -> None:
+        super().__init__()
+        self.inputs = inputs
+        self.bins = bins
+        self.trunk = ResNet18(in_channels=4)
+        streams = 2 if inputs.mode == "foveated" else 1
+        feat = ResNet18.feature_dim * streams
+        self.heads = nn.ModuleList([nn.Linear(feat, a.n) for a in bins.axes])
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> list[torch.Tensor]:
+        feats = [self.trunk(batch["context"])]
+        if self.inputs.mode == "foveated":
+            feats.append(self.trunk(batch["fovea"]))
+        z = torch.cat(feats, 1)
+        return [h(z) for h in self.heads]
+
+    def loss(self, logits: list[torch.Tensor], target_bins: torch.Tensor) -> torch.Tensor:
+        """The paper's summed cross-entropy over the three axes; target_bins (B, 3)."""
+        ce = nn.functional.cross_entropy
+        return sum((ce(lg, target_bins[:, i]) for i, lg in enumerate(logits)), torch.zeros(()))
+
+    @torch.no_grad()
+    def predict(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(d (B, 3) [mm], spread (B, 3) [mm])."""
+        return self.bins.decode(self(batch))

@@ -1,0 +1,101 @@
+"""What GoalNet sees: the microscope frame and the clicked pixel, as network inputs.
+
+Two layouts, chosen by measurement (see the model card):
+- ``full``: the whole frame resized to ``context`` plus a goal channel (the paper's layout).
+- ``foveated``: that small whole frame for context, plus a full-resolution crop centred on the goal
+  pixel. Near contact the tip and its shadow are within a millimetre of the goal, so the crop keeps
+  the one-pixel depth cue that a shrunken frame loses, at a fraction of the cost of a full frame.
+  Centring on the goal (which the surgeon gave) needs no tip detection.
+
+The goal channel is a Gaussian blob centred on the goal's sub-pixel position, so the position is
+encoded finer than a pixel of the (downsampled) input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    mode: str = "foveated"
+    context: tuple[int, int] = (128, 96)  # (width, height) of the resized whole frame
+    fovea_px: int = 96  # side of the full-resolution crop around the goal
+    goal_sigma_px: float = 1.0  # width of the goal blob in each input's own pixels
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("full", "foveated"):
+            raise ValueError(f"unknown input mode {self.mode!r}")
+        if min(self.context) < 32 or self.fovea_px < 32 or self.goal_sigma_px <= 0:
+            raise ValueError(f"input too small: {self}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> InputConfig:
+        return cls(
+            mode=d["mode"],
+            context=(int(d["context"][0]), int(d["context"][1])),
+            fovea_px=int(d["fovea_px"]),
+            goal_sigma_px=float(d["goal_sigma_px"]),
+        )
+
+
+def _blob(h: int, w: int, u: float, v: float, sigma: float) -> NDArray[np.float32]:
+    xs = np.arange(w, dtype=np.float32) - u
+    ys = np.arange(h, dtype=np.float32) - v
+    return np.exp(-(ys[:, None] ** 2 + xs[None, :] ** 2) / (2 * sigma * sigma)).astype(np.float32)
+
+
+def _normalize(rgb: NDArray[Any]) -> NDArray[np.float32]:
+    return (rgb.astype(np.float32) / 255.0 - 0.5).transpose(2, 0, 1)  # (3, H, W)
+
+
+def make_inputs(
+    frame: NDArray[np.uint8], goal_uv: NDArray[np.floating[Any]] | tuple[float, float], cfg: InputConfig
+) -> dict[str, NDArray[np.float32]]:
+    """frame (H, W, 3) uint8 RGB and the goal pixel → {"context": (4, h, w)[, "fovea": (4, f, f)]}."""
+    H, W = frame.shape[:2]
+    u, v = float(goal_uv[0]), float(goal_uv[1])
+    cw, ch = cfg.context
+    small = cv2.resize(frame, (cw, ch), interpolation=cv2.INTER_AREA)
+    sx, sy = cw / W, ch / H
+    ctx = np.concatenate(
+        [
+            _normalize(small),
+            _blob(ch, cw, (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5, cfg.goal_sigma_px)[None],
+        ],
+        0,
+    )
+    out = {"context": ctx}
+    if cfg.mode == "foveated":
+        f = cfg.fovea_px
+        x0, y0 = int(round(u)) - f // 2, int(round(v)) - f // 2
+        crop = np.zeros((f, f, 3), np.uint8)  # outside the frame: black, like the microscope's border
+        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + f, W), min(y0 + f, H)
+        if xb > xa and yb > ya:
+            crop[ya - y0 : yb - y0, xa - x0 : xb - x0] = frame[ya:yb, xa:xb]
+        out["fovea"] = np.concatenate(
+            [_normalize(crop), _blob(f, f, u - x0, v - y0, cfg.goal_sigma_px)[None]], 0
+        )
+    return out
+
+
+def augment(frame: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
+    """Photometric changes that keep geometry (and so the label) exact: exposure, white balance,
+    contrast, gamma, sensor noise and a little defocus, to generalize to unseen eyes and lights."""
+    img = frame.astype(np.float32) / 255.0
+    img = img * rng.uniform(0.75, 1.25) * rng.uniform(0.9, 1.1, size=3)[None, None, :]
+    m = img.mean()
+    img = (img - m) * rng.uniform(0.8, 1.2) + m
+    img = np.clip(img, 0, 1) ** rng.uniform(0.8, 1.25)
+    if rng.random() < 0.3:
+        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.3, 0.8))
+    img = img + rng.normal(0, rng.uniform(0, 0.02), size=img.shape).astype(np.float32)
+    return np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)

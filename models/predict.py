@@ -1,0 +1,45 @@
+"""Inference with a trained GoalNet: one frame, one or many goal pixels."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from models.checkpoint import load_goalnet
+from models.inputs import make_inputs
+
+
+@dataclass(frozen=True)
+class Prediction:
+    d: NDArray[np.float64]  # (N, 3) tip → goal in the tool frame [mm]
+    spread: NDArray[np.float64]  # (N, 3) per-axis standard deviation of the binned distribution [mm]
+
+
+class GoalPredictor:
+    """Loads a checkpoint once; ``predict`` maps (frame, goal pixels) to vectors-to-goal."""
+
+    def __init__(self, checkpoint: Path | str | None = None, threads: int | None = None) -> None:
+        if threads is not None:
+            torch.set_num_threads(threads)
+        self.net, self.meta = load_goalnet(checkpoint)
+
+    @torch.inference_mode()
+    def predict(
+        self, frame: NDArray[np.uint8], goals_uv: NDArray[np.floating], batch_size: int = 32
+    ) -> Prediction:
+        """frame (H, W, 3) uint8 RGB; goals_uv (N, 2) pixels → Prediction with (N, 3) arrays."""
+        goals = np.atleast_2d(np.asarray(goals_uv, float))
+        if goals.shape[1] != 2 or not np.all(np.isfinite(goals)):
+            raise ValueError("goal pixels must be finite (N, 2)")
+        ds, ss = [], []
+        for i in range(0, len(goals), batch_size):
+            xs = [make_inputs(frame, g, self.net.inputs) for g in goals[i : i + batch_size]]
+            batch = {k: torch.from_numpy(np.stack([x[k] for x in xs])) for k in xs[0]}
+            d, s = self.net.predict(batch)
+            ds.append(d.double().numpy())
+            ss.append(s.double().numpy())
+        return Prediction(np.concatenate(ds), np.concatenate(ss))

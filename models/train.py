@@ -1,0 +1,296 @@
+"""``retinav train``: the paper's recipe (summed cross-entropy, Adam 3e-4, batch 128) with checkpoints,
+resume, validation each epoch, metrics CSV and curves. CPU by default, CUDA when present, and several
+processes through torch.distributed when started by ``torchrun`` (gloo on CPU, nccl on GPUs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader, DistributedSampler
+
+from models.bins import BinSpec
+from models.checkpoint import build
+from models.data import ShardDataset
+from models.evaluate import predict_dataset, summarize
+from models.goalnet import GoalNet
+from models.inputs import InputConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    train_dir: str = "data/train"
+    val_dir: str = "data/val"
+    out: str = "runs/goalnet"
+    epochs: int = 8
+    batch_size: int = 128  # global, split across processes
+    lr: float = 3e-4
+    lr_final_frac: float = 0.05  # cosine decay to this fraction of lr over the planned steps
+    bins: tuple[int, int, int] = (580, 1345, 320)
+    inputs: InputConfig = field(default_factory=InputConfig)
+    workers: int = 1
+    seed: int = 0
+    max_steps: int | None = None  # stop early (tests, quick comparisons)
+    time_budget_min: float | None = None  # stop after this wall time, checkpointing first
+    max_train_episodes: int | None = None
+    max_val_episodes: int | None = None
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or not (0 < self.lr_final_frac <= 1):
+            raise ValueError(f"bad training config: {self}")
+
+
+def _device(name: str, local_rank: int) -> torch.device:
+    if name == "auto":
+        return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
+    return torch.device(name)
+
+
+def _plot(rows: list[dict[str, float]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [r["epoch"] for r in rows]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    a.plot(ep, [r["train_loss"] for r in rows], "o-", label="train")
+    a.plot(ep, [r["val_loss"] for r in rows], "o-", label="val")
+    a.set_xlabel("epoch")
+    a.set_ylabel("summed cross-entropy")
+    a.legend()
+    for k in ("x", "y", "z"):
+        b.plot(ep, [r[f"val_{k}_mm"] for r in rows], "o-", label=f"{k} (all)")
+        b.plot(ep, [r[f"val_near_{k}_mm"] for r in rows], "s--", label=f"{k} (≤1 mm)")
+    b.axhline(0.1, color="k", lw=0.7, ls=":")
+    b.set_xlabel("epoch")
+    b.set_ylabel("val mean abs error [mm]")
+    b.set_yscale("log")
+    b.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) into ``cfg.out``; returns the last epoch's metrics row."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    device = _device(cfg.device, local_rank)
+    if world > 1:
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    if device.type == "cpu":
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
+    torch.manual_seed(cfg.seed)
+    out = Path(cfg.out)
+    main = rank == 0
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+
+    train_ds = ShardDataset(
+        cfg.train_dir, cfg.inputs, train=True, seed=cfg.seed, max_episodes=cfg.max_train_episodes
+    )
+    val_ds = ShardDataset(cfg.val_dir, cfg.inputs, train=False, max_episodes=cfg.max_val_episodes)
+    last = out / "last.pt"
+    ck: dict[str, Any] | None = (
+        torch.load(last, map_location="cpu", weights_only=False) if last.exists() else None
+    )
+    if ck is not None:
+        meta = {"inputs": ck["inputs"], "bins": ck["bins"]}
+    else:
+        lo, hi = train_ds.label_ranges()
+        meta = {"inputs": cfg.inputs.to_dict(), "bins": BinSpec.from_ranges(lo, hi, cfg.bins).to_dict()}
+    net: GoalNet = build(meta).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    start_epoch, step, history, best = 0, 0, [], math.inf
+    if ck is not None:
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch, step, history, best = ck["epoch"], ck["step"], ck["history"], ck["best"]
+    model: torch.nn.Module = net
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(
+            net, device_ids=[local_rank] if device.type == "cuda" else None
+        )
+
+    per_proc = max(1, cfg.batch_size // world)
+    sampler: DistributedSampler[Any] | None = (
+        DistributedSampler(train_ds, world, rank, shuffle=True, seed=cfg.seed) if world > 1 else None
+    )
+    gen = torch.Generator().manual_seed(cfg.seed)
+    steps_per_epoch = math.ceil(len(train_ds) / (per_proc * world))
+    total = (
+        steps_per_epoch * cfg.epochs
+        if cfg.max_steps is None
+        else min(cfg.max_steps, steps_per_epoch * cfg.epochs)
+    )
+
+    def lr_at(s: int) -> float:
+        t = min(1.0, s / max(1, total))
+        return cfg.lr * (cfg.lr_final_frac + (1 - cfg.lr_final_frac) * 0.5 * (1 + math.cos(math.pi * t)))
+
+    t_start = time.time()
+    stop = False
+    row: dict[str, Any] = history[-1] if history else {}
+    for epoch in range(start_epoch, cfg.epochs):
+        train_ds.epoch = epoch
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        loader = DataLoader(
+            train_ds,
+            batch_size=per_proc,
+            shuffle=sampler is None,
+            sampler=sampler,
+            num_workers=cfg.workers,
+            generator=gen,
+            drop_last=False,
+            persistent_workers=False,
+        )
+        model.train()
+        from tqdm import tqdm
+
+        bar = tqdm(
+            loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not (main and progress), unit="batch"
+        )
+        losses = []
+        t_ep = time.time()
+        for b in bar:
+            for g in opt.param_groups:
+                g["lr"] = lr_at(step)
+            x = {k: v.to(device, non_blocking=True) for k, v in b.items() if k != "d"}
+            target = net.bins.encode(b["d"]).to(device)
+            loss = net.loss(model(x), target)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            losses.append(float(loss))
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", lr=f"{lr_at(step):.1e}")
+            over_time = cfg.time_budget_min is not None and time.time() - t_start > 60 * cfg.time_budget_min
+            if (cfg.max_steps is not None and step >= cfg.max_steps) or over_time:
+                stop = True
+                break
+        bar.close()
+        if world > 1:
+            dist.barrier()
+        if main:
+            res = predict_dataset(net, val_ds, batch_size=64, device=device)
+            s = summarize(res["pred"], res["true"])
+            near = s["within_1mm"] or {
+                "x": {"mean": math.nan},
+                "y": {"mean": math.nan},
+                "z": {"mean": math.nan},
+            }
+            row = {
+                "epoch": epoch + 1,
+                "step": step,
+                "train_loss": float(np.mean(losses)),
+                "val_loss": float(res["loss"].mean()),
+                **{f"val_{k}_mm": s["overall"][k]["mean"] for k in "xyz"},
+                **{f"val_near_{k}_mm": near[k]["mean"] for k in "xyz"},
+                "lr": lr_at(step),
+                "epoch_seconds": time.time() - t_ep,
+                "partial_epoch": stop,
+            }
+            history.append(row)
+            metric = float(np.mean([row[f"val_{k}_mm"] for k in "xyz"]))
+            state = {
+                **meta,
+                "model": net.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": epoch + 1,
+                "step": step,
+                "history": history,
+                "best": min(best, metric),
+                "train_config": _cfg_dict(cfg),
+                "train_episodes": len(set(map(int, train_ds.seeds[:, 2]))),
+                "train_frames": len(train_ds),
+            }
+            tmp = out / "last.tmp.pt"
+            torch.save(state, tmp)
+            tmp.replace(last)
+            if metric < best:
+                best = metric
+                torch.save(state, out / "best.pt")
+            with open(out / "metrics.csv", "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(history[0]))
+                w.writeheader()
+                w.writerows(history)
+            _plot(history, out / "curves.png")
+            if progress:
+                print(json.dumps(row), flush=True)
+        if world > 1:
+            dist.barrier()
+        if stop:
+            break
+    if world > 1:
+        dist.destroy_process_group()
+    return row
+
+
+def _cfg_dict(cfg: TrainConfig) -> dict[str, Any]:
+    d = asdict(cfg)
+    d["inputs"] = cfg.inputs.to_dict()
+    return d
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="retinav train", description=__doc__)
+    d = TrainConfig()
+    ap.add_argument("--train", default=d.train_dir)
+    ap.add_argument("--val", default=d.val_dir)
+    ap.add_argument("--out", default=d.out)
+    ap.add_argument("--epochs", type=int, default=d.epochs)
+    ap.add_argument("--batch-size", type=int, default=d.batch_size)
+    ap.add_argument("--lr", type=float, default=d.lr)
+    ap.add_argument("--input", choices=["full", "foveated"], default=d.inputs.mode)
+    ap.add_argument("--context", type=int, nargs=2, default=list(d.inputs.context), metavar=("W", "H"))
+    ap.add_argument("--fovea", type=int, default=d.inputs.fovea_px)
+    ap.add_argument("--bins", type=int, nargs=3, default=list(d.bins))
+    ap.add_argument("--workers", type=int, default=d.workers)
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--time-budget-min", type=float, default=None)
+    ap.add_argument("--max-train-episodes", type=int, default=None)
+    ap.add_argument("--max-val-episodes", type=int, default=None)
+    ap.add_argument("--device", default=d.device)
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    cfg = TrainConfig(
+        train_dir=a.train,
+        val_dir=a.val,
+        out=a.out,
+        epochs=a.epochs,
+        batch_size=a.batch_size,
+        lr=a.lr,
+        bins=(a.bins[0], a.bins[1], a.bins[2]),
+        inputs=InputConfig(mode=a.input, context=(a.context[0], a.context[1]), fovea_px=a.fovea),
+        workers=a.workers,
+        seed=a.seed,
+        max_steps=a.max_steps,
+        time_budget_min=a.time_budget_min,
+        max_train_episodes=a.max_train_episodes,
+        max_val_episodes=a.max_val_episodes,
+        device=a.device,
+    )
+    train(cfg, progress=not a.quiet)
+    return 0
+
+
+if __name__ == "__main__":  # torchrun --nproc_per_node N -m models.train ARGS
+    import sys
+
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,59 @@
+"""The demonstration shards: writer and reader agree, labels are the paper's, collection resumes."""
+
+from pathlib import Path
+
+import numpy as np
+
+from models.data import ShardDataset
+from models.inputs import InputConfig
+from sim.collect import CollectConfig, collect, episode_seeds, record_episode
+from sim.config import EYE_SPLITS
+from sim.simulator import EyeSim
+
+
+def test_reader_returns_what_the_writer_wrote(tiny_data: Path) -> None:
+    ds = ShardDataset(tiny_data / "train", InputConfig("foveated", (128, 96), 64))
+    assert len(ds) == 8
+    for i in range(len(ds)):
+        si, fi = ds.index[i]
+        with np.load(sorted((tiny_data / "train").glob("ep-*.npz"))[si]) as z:
+            R, p, g = z["tip_R"][fi], z["tip_p"][fi], z["goal_p"]
+            assert np.allclose(ds.d[i], R.T @ (g - p), atol=1e-5)  # d = R_tipᵀ (p_goal − p_tip)
+            assert int(z["seeds"][0]) in EYE_SPLITS["train"]
+        img = ds.frame(i)
+        assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+        item = ds[i]
+        assert item["context"].shape == (4, 96, 128) and item["fovea"].shape == (4, 64, 64)
+    # the last frame of each episode is gentle contact at the goal
+    assert np.all(np.abs(ds.clearance[3::4]) < 1e-9) and np.all(np.linalg.norm(ds.d[3::4], axis=1) < 1e-6)
+
+
+def test_frames_decode_close_to_a_re_render(tiny_data: Path) -> None:
+    """Any sample can be re-rendered exactly from its record (JPEG loses only a little)."""
+    shard = sorted((tiny_data / "train").glob("ep-*.npz"))[0]
+    with np.load(shard) as z:
+        eye, ep, _ = (int(s) for s in z["seeds"])
+        p, R = z["tip_p"][2], z["tip_R"][2]
+    ds = ShardDataset(tiny_data / "train", InputConfig())
+    sim = EyeSim(eye_seed=eye, episode_seed=ep)
+    try:
+        sim.set_tool_pose(p, R)
+        diff = np.abs(sim.render().astype(int) - ds.frame(2).astype(int))
+        assert diff.mean() < 2.0
+    finally:
+        sim.close()
+
+
+def test_collection_is_deterministic_and_resumes(tmp_path: Path, tiny_data: Path) -> None:
+    shard = tiny_data / "train" / "ep-000001.npz"
+    mtime = shard.stat().st_mtime_ns
+    card = collect("train", 2, tiny_data / "train", cfg=CollectConfig(frames_per_episode=4), progress=False)
+    assert shard.stat().st_mtime_ns == mtime and card["episodes"] == 2 and card["frames"] == 8
+    assert episode_seeds("train", 1) == episode_seeds("train", 1) != episode_seeds("train", 2)
+    sim = EyeSim()
+    try:
+        again = record_episode(sim, "train", 1, CollectConfig(frames_per_episode=4))
+    finally:
+        sim.close()
+    with np.load(shard) as z:
+        assert np.array_equal(again["d"], z["d"]) and np.array_equal(again["seeds"], z["seeds"])

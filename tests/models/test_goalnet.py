@@ -1,0 +1,45 @@
+import numpy as np
+import torch
+
+from models.bins import BinSpec
+from models.goalnet import GoalNet
+from models.inputs import InputConfig, make_inputs
+from models.resnet import BasicBlock, ResNet18
+
+
+def test_resnet18_structure_and_shapes() -> None:
+    net = ResNet18(in_channels=4)
+    blocks = [m for m in net.modules() if isinstance(m, BasicBlock)]
+    assert len(blocks) == 8  # [2, 2, 2, 2]
+    n_params = sum(p.numel() for p in net.parameters())
+    assert 11.0e6 < n_params < 11.3e6  # torchvision's resnet18 trunk is 11.18 M with a 3-channel stem
+    assert net(torch.zeros(2, 4, 120, 160)).shape == (2, 512)
+
+
+def test_goalnet_heads_and_inputs() -> None:
+    bins = BinSpec.from_ranges([-3.0, -6.0, -5.0], [10.0, 6.0, 2.0])
+    frame = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    for cfg in (InputConfig("full", (160, 120)), InputConfig("foveated", (128, 96), 64)):
+        x = make_inputs(frame, (600.5, 10.25), cfg)  # near a corner: the crop pads with black
+        assert x["context"].shape == (4, cfg.context[1], cfg.context[0])
+        if cfg.mode == "foveated":
+            f = x["fovea"]
+            assert f.shape == (4, 64, 64)
+            peak = np.unravel_index(np.argmax(f[3]), f[3].shape)
+            assert peak == (32, 32) or abs(peak[0] - 32) <= 1
+        net = GoalNet(cfg, bins).eval()
+        batch = {k: torch.from_numpy(np.stack([v, v])) for k, v in x.items()}
+        logits = net(batch)
+        assert [lg.shape for lg in logits] == [(2, 580), (2, 1345), (2, 320)]
+        d, s = net.predict(batch)
+        assert d.shape == (2, 3) and s.shape == (2, 3)
+
+
+def test_goal_blob_encodes_sub_pixel_position() -> None:
+    frame = np.zeros((480, 640, 3), np.uint8)
+    cfg = InputConfig("full", (160, 120))
+    a = make_inputs(frame, (320.0, 240.0), cfg)["context"][3]
+    b = make_inputs(frame, (321.0, 240.0), cfg)["context"][3]  # a quarter of a context pixel
+    ys, xs = np.mgrid[0:120, 0:160]
+    ca, cb = (a * xs).sum() / a.sum(), (b * xs).sum() / b.sum()
+    assert abs((cb - ca) - 0.25) < 0.01

@@ -1,0 +1,75 @@
+"""Training works end to end: a tiny dataset is overfit, the CLI trains and resumes, DDP runs on gloo."""
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from models.bins import BinSpec
+from models.data import ShardDataset
+from models.goalnet import GoalNet
+from models.inputs import InputConfig
+from server.cli import main
+
+SMALL = ["--input", "foveated", "--context", "64", "48", "--fovea", "32", "--bins", "40", "40", "40"]
+
+
+def test_network_overfits_a_tiny_dataset(tiny_data: Path) -> None:
+    torch.manual_seed(0)
+    cfg = InputConfig("foveated", (64, 48), 32)
+    ds = ShardDataset(tiny_data / "train", cfg)
+    lo, hi = ds.label_ranges()
+    bins = BinSpec.from_ranges(lo, hi, (40, 40, 40))
+    net = GoalNet(cfg, bins)
+    items = [ds[i] for i in range(len(ds))]
+    batch = {k: torch.stack([it[k] for it in items]) for k in ("context", "fovea")}
+    d = torch.stack([it["d"] for it in items])
+    target = bins.encode(d)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(60):
+        loss = net.loss(net(batch), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.1 * losses[0]
+    net.eval()
+    pred, _ = net.predict(batch)
+    widths = torch.tensor([a.width for a in bins.axes])
+    assert torch.all((pred - d).abs() <= 1.5 * widths)
+
+
+def _args(data: Path, out: Path) -> list[str]:
+    """Arguments of `retinav train` / `python -m models.train` for a tiny, quick run."""
+    return ["--train", str(data / "train"), "--val", str(data / "val"), "--out", str(out),
+            "--batch-size", "4", "--workers", "0", "--quiet", *SMALL]  # fmt: skip
+
+
+def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = ["train", *_args(tiny_data, out)]
+    assert main([*args, "--epochs", "1"]) == 0
+    for f in ("last.pt", "best.pt", "metrics.csv", "curves.png"):
+        assert (out / f).exists(), f
+    assert main([*args, "--epochs", "2"]) == 0  # resumes from last.pt for one more epoch
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [int(r["epoch"]) for r in rows] == [1, 2] and int(rows[1]["step"]) == 4
+    assert np.isfinite(float(rows[1]["val_x_mm"]))
+
+
+@pytest.mark.slow
+def test_distributed_training_on_two_cpu_processes_with_gloo(tiny_data: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+           "-m", "models.train", *_args(tiny_data, out), "--epochs", "1", "--device", "cpu"]  # fmt: skip
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert int(rows[0]["step"]) == 2  # 8 frames, 2 processes × 2 frames per step: each process saw half
