@@ -1,14 +1,20 @@
 """Binned regression: each axis of d is a classification over bins, decoded by a local soft-argmax.
 
-The paper discretizes x, y, z into 580, 1345 and 320 bins. Decoding takes the softmax-weighted mean of
-the bin centres in a window around the most likely bin, which lands between bins (finer than a
-bin) without being dragged by far-away modes; the spread reported is the standard deviation of the
-whole distribution, so a prediction torn between two answers says so.
+The paper discretizes x, y, z into 580, 1345 and 320 bins. With bins that fine (7–30 µm) a one-hot
+target says nothing about which wrong bins are nearly right, and a network trained on a few thousand
+frames collapses onto the most common bin (measured here: constant predictions after two epochs). So
+the target may be a Gaussian over the bins (``sigma_mm``, label smoothing by distance), still trained
+with the paper's summed cross-entropy; ``sigma_mm = 0`` is the paper's one-hot. Decoding takes the
+softmax-weighted mean of the bin centres in a window around the most likely bin, which lands between
+bins (finer than a bin) without being dragged by far-away modes; the spread reported is the standard
+deviation of the whole distribution, so a prediction torn between two answers says so.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -38,18 +44,44 @@ class AxisBins:
 @dataclass(frozen=True)
 class BinSpec:
     axes: tuple[AxisBins, AxisBins, AxisBins]
+    sigma_mm: float = 0.0  # width of the Gaussian target; 0: one-hot (the paper)
+
+    def __post_init__(self) -> None:
+        if self.sigma_mm < 0:
+            raise ValueError("sigma_mm must be ≥ 0")
 
     @classmethod
     def from_ranges(
-        cls, lo: list[float], hi: list[float], n: tuple[int, int, int] = (580, 1345, 320)
+        cls,
+        lo: list[float],
+        hi: list[float],
+        n: tuple[int, int, int] = (580, 1345, 320),
+        sigma_mm: float = 0.0,
     ) -> BinSpec:
-        return cls((AxisBins(lo[0], hi[0], n[0]), AxisBins(lo[1], hi[1], n[1]), AxisBins(lo[2], hi[2], n[2])))
+        axes = (AxisBins(lo[0], hi[0], n[0]), AxisBins(lo[1], hi[1], n[1]), AxisBins(lo[2], hi[2], n[2]))
+        return cls(axes, sigma_mm)
+
+    def targets(self, d: torch.Tensor) -> list[torch.Tensor]:
+        """Per-axis target distributions [(B, n_i)] for d (B, 3): one-hot, or a Gaussian of ``sigma_mm``."""
+        out = []
+        for i, a in enumerate(self.axes):
+            if self.sigma_mm <= 0:
+                out.append(torch.nn.functional.one_hot(a.encode(d[:, i]), a.n).float())
+                continue
+            z = (a.centers(d.device)[None, :] - d[:, i : i + 1]) / self.sigma_mm
+            q = torch.exp(-0.5 * z * z)
+            out.append(q / q.sum(1, keepdim=True))
+        return out
+
+    def window(self, a: AxisBins) -> int:
+        """Decode window half-width in bins: covers ±2σ of the target's width."""
+        return max(4, math.ceil(2 * self.sigma_mm / a.width))
 
     def encode(self, d: torch.Tensor) -> torch.Tensor:
         """d (B, 3) → bin indices (B, 3)."""
         return torch.stack([a.encode(d[:, i]) for i, a in enumerate(self.axes)], 1)
 
-    def decode(self, logits: list[torch.Tensor], window: int = 4) -> tuple[torch.Tensor, torch.Tensor]:
+    def decode(self, logits: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-axis logits [(B, n_i)] → (value (B, 3), spread (B, 3))."""
         vals, spreads = [], []
         for a, lg in zip(self.axes, logits, strict=True):
@@ -59,18 +91,21 @@ class BinSpec:
             spreads.append(torch.sqrt(torch.clamp(p @ (c * c) - mean * mean, min=0.0)))
             k = torch.argmax(p, 1, keepdim=True)
             idx = torch.arange(a.n, device=lg.device)[None, :]
-            w = p * ((idx - k).abs() <= window)
+            w = p * ((idx - k).abs() <= self.window(a))
             vals.append((w @ c) / w.sum(1).clamp_min(1e-12))
         return torch.stack(vals, 1), torch.stack(spreads, 1)
 
-    def to_dict(self) -> dict[str, list[float]]:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "lo": [a.lo for a in self.axes],
             "hi": [a.hi for a in self.axes],
             "n": [a.n for a in self.axes],
+            "sigma_mm": self.sigma_mm,
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, list[float]]) -> BinSpec:
-        n = tuple(int(x) for x in d["n"])
-        return cls.from_ranges(list(d["lo"]), list(d["hi"]), (n[0], n[1], n[2]))
+    def from_dict(cls, d: dict[str, Any]) -> BinSpec:
+        n = [int(x) for x in d["n"]]
+        return cls.from_ranges(
+            list(d["lo"]), list(d["hi"]), (n[0], n[1], n[2]), float(d.get("sigma_mm", 0.0))
+        )

@@ -61,10 +61,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
         return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        img = self.frame(i)
+        x = make_inputs(self.frame(i), self.goal_uv[i], self.inputs)
         if self.train:  # fresh augmentation each epoch, reproducible from (seed, epoch, i)
-            img = augment(img, np.random.default_rng([self.seed, self.epoch, i]))
-        x = make_inputs(img, self.goal_uv[i], self.inputs)
+            x = augment(x, np.random.default_rng([self.seed, self.epoch, i]))
         out: dict[str, Any] = {k: torch.from_numpy(v) for k, v in x.items()}
         out["d"] = torch.from_numpy(self.d[i])
         return out

@@ -29,9 +29,10 @@ def predict_dataset(
     for b in DataLoader(ds, batch_size=batch_size, shuffle=False, num_workers=workers):
         x = {k: v.to(device) for k, v in b.items() if k != "d"}
         logits = net(x)
-        tb = net.bins.encode(b["d"]).to(device)
+        targets = net.bins.targets(b["d"].to(device))
         ce = sum(
-            torch.nn.functional.cross_entropy(lg, tb[:, i], reduction="none") for i, lg in enumerate(logits)
+            torch.nn.functional.cross_entropy(lg, q, reduction="none")
+            for lg, q in zip(logits, targets, strict=True)
         )
         p, s = net.bins.decode(logits)
         preds.append(p.cpu().numpy())

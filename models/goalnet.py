@@ -33,10 +33,13 @@ class GoalNet(nn.Module):
         z = torch.cat(feats, 1)
         return [h(z) for h in self.heads]
 
-    def loss(self, logits: list[torch.Tensor], target_bins: torch.Tensor) -> torch.Tensor:
-        """The paper's summed cross-entropy over the three axes; target_bins (B, 3)."""
+    def loss(self, logits: list[torch.Tensor], d: torch.Tensor) -> torch.Tensor:
+        """The paper's cross-entropy summed over the three axes, against the bins' targets for d (B, 3)."""
         ce = nn.functional.cross_entropy
-        return sum((ce(lg, target_bins[:, i]) for i, lg in enumerate(logits)), torch.zeros(()))
+        targets = self.bins.targets(d)
+        return sum(
+            (ce(lg, q) for lg, q in zip(logits, targets, strict=True)), torch.zeros((), device=d.device)
+        )
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

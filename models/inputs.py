@@ -87,15 +87,18 @@ def make_inputs(
     return out
 
 
-def augment(frame: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
+def augment(x: dict[str, NDArray[np.float32]], rng: np.random.Generator) -> dict[str, NDArray[np.float32]]:
     """Photometric changes that keep geometry (and so the label) exact: exposure, white balance,
-    contrast, gamma, sensor noise and a little defocus, to generalize to unseen eyes and lights."""
-    img = frame.astype(np.float32) / 255.0
-    img = img * rng.uniform(0.75, 1.25) * rng.uniform(0.9, 1.1, size=3)[None, None, :]
-    m = img.mean()
-    img = (img - m) * rng.uniform(0.8, 1.2) + m
-    img = np.clip(img, 0, 1) ** rng.uniform(0.8, 1.25)
-    if rng.random() < 0.3:
-        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.3, 0.8))
-    img = img + rng.normal(0, rng.uniform(0, 0.02), size=img.shape).astype(np.float32)
-    return np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)
+    contrast, gamma and sensor noise, drawn once and applied alike to every stream of one sample.
+    Applied to the small network inputs (not the full frame), so it costs little."""
+    gain = rng.uniform(0.75, 1.25) * rng.uniform(0.9, 1.1, size=3).astype(np.float32)
+    contrast, gamma, noise = rng.uniform(0.8, 1.2), rng.uniform(0.8, 1.25), rng.uniform(0.0, 0.02)
+    out = {}
+    for k, v in x.items():
+        rgb = v[:3] + 0.5  # back to [0, 1]
+        rgb = rgb * gain[:, None, None]
+        m = rgb.mean()
+        rgb = np.clip((rgb - m) * contrast + m, 0.0, 1.0) ** gamma
+        rgb = rgb + rng.normal(0.0, noise, size=rgb.shape).astype(np.float32)
+        out[k] = np.concatenate([np.clip(rgb, 0.0, 1.0) - 0.5, v[3:]], 0).astype(np.float32)
+    return out

@@ -38,6 +38,8 @@ class TrainConfig:
     lr: float = 3e-4
     lr_final_frac: float = 0.05  # cosine decay to this fraction of lr over the planned steps
     bins: tuple[int, int, int] = (580, 1345, 320)
+    label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
+    init: str | None = None  # start from this checkpoint's weights (same input layout), fresh optimizer
     inputs: InputConfig = field(default_factory=InputConfig)
     workers: int = 1
     seed: int = 0
@@ -112,8 +114,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         meta = {"inputs": ck["inputs"], "bins": ck["bins"]}
     else:
         lo, hi = train_ds.label_ranges()
-        meta = {"inputs": cfg.inputs.to_dict(), "bins": BinSpec.from_ranges(lo, hi, cfg.bins).to_dict()}
+        bins = BinSpec.from_ranges(lo, hi, cfg.bins, cfg.label_sigma_mm)
+        if cfg.init is not None:  # keep the initial checkpoint's bin ranges so its heads stay meaningful
+            src = torch.load(cfg.init, map_location="cpu", weights_only=False)
+            bins = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
+        meta = {"inputs": cfg.inputs.to_dict(), "bins": bins.to_dict()}
     net: GoalNet = build(meta).to(device)
+    if ck is None and cfg.init is not None:
+        net.load_state_dict(src["model"])
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     start_epoch, step, history, best = 0, 0, [], math.inf
     if ck is not None:
@@ -171,13 +179,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
             x = {k: v.to(device, non_blocking=True) for k, v in b.items() if k != "d"}
-            target = net.bins.encode(b["d"]).to(device)
-            loss = net.loss(model(x), target)
+            loss = net.loss(model(x), b["d"].to(device))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             step += 1
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", lr=f"{lr_at(step):.1e}")
             over_time = cfg.time_budget_min is not None and time.time() - t_start > 60 * cfg.time_budget_min
             if (cfg.max_steps is not None and step >= cfg.max_steps) or over_time:
@@ -260,6 +267,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--context", type=int, nargs=2, default=list(d.inputs.context), metavar=("W", "H"))
     ap.add_argument("--fovea", type=int, default=d.inputs.fovea_px)
     ap.add_argument("--bins", type=int, nargs=3, default=list(d.bins))
+    ap.add_argument("--label-sigma-mm", type=float, default=d.label_sigma_mm)
+    ap.add_argument("--init", default=None, help="start from this checkpoint's weights")
     ap.add_argument("--workers", type=int, default=d.workers)
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--max-steps", type=int, default=None)
@@ -277,6 +286,8 @@ def main(argv: list[str]) -> int:
         batch_size=a.batch_size,
         lr=a.lr,
         bins=(a.bins[0], a.bins[1], a.bins[2]),
+        label_sigma_mm=a.label_sigma_mm,
+        init=a.init,
         inputs=InputConfig(mode=a.input, context=(a.context[0], a.context[1]), fovea_px=a.fovea),
         workers=a.workers,
         seed=a.seed,

@@ -33,3 +33,17 @@ def test_local_soft_argmax_lands_between_bins_and_ignores_far_modes() -> None:
 def test_out_of_range_values_clamp_to_the_end_bins() -> None:
     a = AxisBins(-1.0, 1.0, 20)
     assert a.encode(torch.tensor([-5.0, 5.0])).tolist() == [0, 19]
+
+
+def test_gaussian_targets_are_distributions_peaked_at_the_label() -> None:
+    spec = BinSpec.from_ranges([-3.0, -6.0, -5.0], [10.0, 6.0, 2.0], sigma_mm=0.05)
+    d = torch.tensor([[1.234, -0.5, 0.0], [9.0, 5.0, -4.0]])
+    for i, (a, q) in enumerate(zip(spec.axes, spec.targets(d), strict=True)):
+        assert torch.allclose(q.sum(1), torch.ones(2))
+        mean = q @ a.centers()
+        assert torch.allclose(mean, d[:, i], atol=1e-3)  # symmetric about the label, away from the ends
+        std = torch.sqrt(q @ a.centers() ** 2 - mean**2)
+        assert torch.allclose(std, torch.full((2,), 0.05), rtol=0.05)
+    # decoding the target itself returns the label: the window is wide enough for the Gaussian
+    val, _ = spec.decode([torch.log(q) for q in spec.targets(d)])
+    assert torch.allclose(val, d, atol=2e-3)

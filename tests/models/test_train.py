@@ -29,11 +29,10 @@ def test_network_overfits_a_tiny_dataset(tiny_data: Path) -> None:
     items = [ds[i] for i in range(len(ds))]
     batch = {k: torch.stack([it[k] for it in items]) for k in ("context", "fovea")}
     d = torch.stack([it["d"] for it in items])
-    target = bins.encode(d)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     losses = []
     for _ in range(60):
-        loss = net.loss(net(batch), target)
+        loss = net.loss(net(batch), d)
         opt.zero_grad()
         loss.backward()
         opt.step()
