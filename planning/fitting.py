@@ -3,6 +3,7 @@ and an ellipsoid beside it (the paper's next step for elliptical eyes). Points a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -98,6 +99,39 @@ def _n_samples(n_in: int, n: int, k: int, confidence: float) -> float:
     return float(np.log(1.0 - confidence) / np.log(1.0 - w))
 
 
+def _ransac(
+    P: Array,
+    k: int,
+    fit: Callable[[Array], tuple[Any, ...]],
+    dist: Callable[[tuple[Any, ...]], Array],
+    cfg: RansacConfig,
+    what: str,
+) -> tuple[NDArray[np.bool_], int]:
+    """The hypothesis loop shared by the fits: fit ``k`` random points, count the points within the
+    inlier threshold (ties: lower truncated error), stop adaptively at ``cfg.confidence``.
+    Returns the best inlier mask and the iterations used; ValueError when it has too few inliers."""
+    n = P.shape[0]
+    rng = np.random.default_rng(cfg.seed)
+    best: tuple[int, float, NDArray[np.bool_]] | None = None
+    it, needed = 0, float(cfg.max_iterations)
+    while it < min(cfg.max_iterations, needed):
+        it += 1
+        try:
+            model = fit(P[rng.choice(n, k, replace=False)])
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        d = np.abs(dist(model))
+        mask = d < cfg.inlier_threshold_mm
+        cnt = int(mask.sum())
+        score = float(np.sum(np.minimum(d, cfg.inlier_threshold_mm)))
+        if best is None or cnt > best[0] or (cnt == best[0] and score < best[1]):
+            best = (cnt, score, mask)
+            needed = _n_samples(cnt, n, k, cfg.confidence)
+    if best is None or best[0] < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
+        raise ValueError(f"RANSAC found no {what} with enough inliers")
+    return best[2], it
+
+
 def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> SphereFit:
     """RANSAC over 4-point algebraic fits, scored by the number of inliers (ties: lower inlier error), then
     the algebraic fit on all inliers, then orthogonal-distance refinement (scipy least_squares),
@@ -106,26 +140,7 @@ def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> Sphe
     cfg = config or RansacConfig()
     P = _check_points(points, max(4, cfg.min_inliers))
     n = P.shape[0]
-    rng = np.random.default_rng(cfg.seed)
-    best: tuple[int, float, NDArray[np.bool_]] | None = None
-    it, needed = 0, float(cfg.max_iterations)
-    while it < min(cfg.max_iterations, needed):
-        it += 1
-        idx = rng.choice(n, 4, replace=False)
-        try:
-            c, r = fit_sphere_algebraic(P[idx])
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        d = np.abs(_sphere_dist(P, c, r))
-        mask = d < cfg.inlier_threshold_mm
-        cnt = int(mask.sum())
-        score = float(np.sum(np.minimum(d, cfg.inlier_threshold_mm)))
-        if best is None or cnt > best[0] or (cnt == best[0] and score < best[1]):
-            best = (cnt, score, mask)
-            needed = _n_samples(cnt, n, 4, cfg.confidence)
-    if best is None or best[0] < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
-        raise ValueError("RANSAC found no sphere with enough inliers")
-    mask = best[2]
+    mask, it = _ransac(P, 4, lambda Q: fit_sphere_algebraic(Q), lambda m: _sphere_dist(P, *m), cfg, "sphere")
     c, r = fit_sphere_algebraic(P[mask])
     for _ in range(_ROUNDS):  # fit on the inliers, re-select them, until the set stops changing
         if cfg.refine:
@@ -198,26 +213,9 @@ def fit_ellipsoid(points: Array, config: RansacConfig | None = None) -> Ellipsoi
     cfg = config or RansacConfig()
     P = _check_points(points, max(9, cfg.min_inliers))
     n = P.shape[0]
-    rng = np.random.default_rng(cfg.seed)
-    best: tuple[int, float, NDArray[np.bool_]] | None = None
-    it, needed = 0, float(cfg.max_iterations)
-    while it < min(cfg.max_iterations, needed):
-        it += 1
-        idx = rng.choice(n, 9, replace=False)
-        try:
-            c, V, r = fit_ellipsoid_algebraic(P[idx])
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        d = np.abs(_ellipsoid_radial(P, c, V, r))
-        mask = d < cfg.inlier_threshold_mm
-        cnt = int(mask.sum())
-        score = float(np.sum(np.minimum(d, cfg.inlier_threshold_mm)))
-        if best is None or cnt > best[0] or (cnt == best[0] and score < best[1]):
-            best = (cnt, score, mask)
-            needed = _n_samples(cnt, n, 9, cfg.confidence)
-    if best is None or best[0] < max(cfg.min_inliers, cfg.min_inlier_fraction * n):
-        raise ValueError("RANSAC found no ellipsoid with enough inliers")
-    mask = best[2]
+    mask, it = _ransac(
+        P, 9, lambda Q: fit_ellipsoid_algebraic(Q), lambda m: _ellipsoid_radial(P, *m), cfg, "ellipsoid"
+    )
     c, V, r = fit_ellipsoid_algebraic(P[mask])
     for _ in range(_ROUNDS):  # fit on the inliers, re-select them, until the set stops changing
         if cfg.refine:
