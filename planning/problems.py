@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planning import costs
 from planning.dynamics import RigidBodyDynamics
@@ -67,7 +68,7 @@ def reach_problem(
     return costs.Problem(dynamics, N, tuple(terms))
 
 
-def assign_waypoint_nodes(start: Array, waypoints: Array, N: int) -> Array:
+def assign_waypoint_nodes(start: Array, waypoints: Array, N: int) -> NDArray[np.intp]:
     """Node index (K,) of each waypoint (K, 3), spread by arc length along start → w_1 → … → w_K so the tip
     moves at a roughly even speed; the last is node N, and indices strictly increase (K ≤ N)."""
     W = np.asarray(waypoints, dtype=float).reshape(-1, 3)
@@ -91,7 +92,7 @@ def vessel_problem(
     dynamics: RigidBodyDynamics,
     N: int,
     waypoints: Array,
-    nodes: Array,
+    nodes: Array | NDArray[np.intp],
     sclera_point: Array,
     hover: costs.RetinaHover,
     weights: VesselWeights | None = None,

@@ -16,9 +16,10 @@ from planning.lie import Array, rotations, tool_axes
 
 @dataclass(frozen=True)
 class PlanLimits:
-    """Limits in mm, s, rad. Clearance is the tip's distance inside the retina surface; the nodes within
-    ``landing_radius_mm`` of the plan's final tip (a navigation landing) need only ``landing_clearance_mm``
-    (≤ 0 lets the tip reach the surface, −x allows x mm of contact depth)."""
+    """Limits in mm, s, rad. Clearance is the tip's distance inside the retina surface. Within
+    ``landing_radius_mm`` of the plan's final tip (a navigation landing) the clearance needed falls linearly
+    with the distance to that tip, from ``min_clearance_mm`` down to ``landing_clearance_mm`` (≤ 0 lets the
+    tip reach the surface, −x allows x mm of contact depth)."""
 
     max_sclera_mm: float = 0.05
     min_clearance_mm: float = 0.1
@@ -87,10 +88,11 @@ def validate_plan(
 
     if retina is not None:
         clear = signed_clearance(X[:, 0:3], retina)
-        landing = np.linalg.norm(X[:, 0:3] - X[-1, 0:3], axis=1) <= limits.landing_radius_mm
-        if limits.landing_radius_mm == 0.0:
-            landing[:] = False
-        need = np.where(landing, limits.landing_clearance_mm, limits.min_clearance_mm)
+        need = np.full(len(X), limits.min_clearance_mm)
+        if limits.landing_radius_mm > 0.0:
+            # a ramp: the closer a node is to the landing point, the closer to the wall it may come
+            s = np.linalg.norm(X[:, 0:3] - X[-1, 0:3], axis=1) / limits.landing_radius_mm
+            need = np.clip(limits.min_clearance_mm * s, limits.landing_clearance_mm, limits.min_clearance_mm)
         metrics["min_clearance_mm"] = float(clear.min())
         bad = np.flatnonzero(clear < need)
         if bad.size:

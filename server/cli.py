@@ -13,6 +13,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("sim.collect", "collect expert demonstrations into a sharded dataset"),
     "train": ("models.train", "train GoalNet on collected demonstrations"),
     "eval": ("models.evaluate", "evaluate a GoalNet checkpoint on a split: per-axis error in mm"),
+    "bench": ("autonomy.bench", "the paper's Table 1 in simulation: navigate, distractor, localize, vessel"),
     "bench-render": ("benchmarks.render", "measure the simulator's rendering frame rate"),
     "bench-predict": ("benchmarks.predict", "time GoalNet predictions with the shipped checkpoint"),
     "bench-planner": ("benchmarks.planner", "time the DDP planner on the crocoddyl reference problem"),

@@ -22,6 +22,7 @@ Dataset format (one directory per split, one shard per episode, written atomical
         clearance float32 (F,)   tip-to-retina distance [mm]
         tip_uv   float32 (F, 2)  ground-truth tip pixel
         seeds    int64 (3,)      (eye_seed, episode_seed, episode index)
+        distractor bool ()       forceps in view (absent in shards written before it existed: False)
     DIR/card.json                the dataset card (counts, seeds, sizes, config)
 
 The tool's roll about its shaft is the canonical one of ``geometry.look_rotation`` (a function of
@@ -56,9 +57,12 @@ class CollectConfig:
     goal_margin: float = 0.12  # goals stay this fraction of the frame away from its borders
     spacing_power: float = 2.0  # distance-to-goal of frame i ∝ (1 − i/(F−1))^power
     jpeg_quality: int = 95
+    distractor_prob: float = 0.2  # fraction of episodes with the forceps in view (the paper's distractor)
 
     def __post_init__(self) -> None:
         if self.frames_per_episode < 2 or not (0 <= self.goal_margin < 0.5) or self.spacing_power <= 0:
+            raise ValueError(f"bad collect config: {self}")
+        if not (0.0 <= self.distractor_prob <= 1.0):
             raise ValueError(f"bad collect config: {self}")
         if not (0 < self.start_height_mm[0] <= self.start_height_mm[1]):
             raise ValueError("start heights must be positive and ordered")
@@ -87,7 +91,8 @@ def _worker_sim() -> Any:
 def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict[str, NDArray[Any]]:
     """Run one demonstration on ``sim`` and return its shard arrays."""
     eye_seed, episode_seed = episode_seeds(split, index)
-    sim.reset(eye_seed, episode_seed, distractor=False)
+    distractor = bool(np.random.default_rng([episode_seed, 0xD1]).random() < cfg.distractor_prob)
+    sim.reset(eye_seed, episode_seed, distractor=distractor)
     rng = np.random.default_rng([episode_seed, 0xA1])
     w, h = sim.cfg.camera.width, sim.cfg.camera.height
     m = cfg.goal_margin
@@ -142,6 +147,7 @@ def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict
         "clearance": np.asarray(rec["clearance"], np.float32),
         "tip_uv": np.asarray(rec["tip_uv"], np.float32),
         "seeds": np.array([eye_seed, episode_seed, index], np.int64),
+        "distractor": np.array(distractor),
     }
 
 

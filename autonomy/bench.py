@@ -1,0 +1,417 @@
+"""``retinav bench``: the paper's Table 1 in simulation, on eyes the network never trained on.
+
+Navigation: ``--points`` targets on a pixel grid over the visible retina, spread round-robin over the eye
+seeds; each target is a fresh episode (its own randomization) with the tip started 1.5–3 mm above a pixel
+near it, as a surgeon would bring it. Errors are the landed tip minus the ray cast of the clicked pixel
+(world axes: z is the microscope's optical axis, i.e. depth), in mm and in displayed pixels. The same
+with the forceps in view (distractor). Localization: one frame per eye, the grid of predictions fitted
+with RANSAC. Vessel: waypoints along a curve on each eye, flown at ``hover_mm`` above the localized
+retina; hover error against the true retina along the flight. Writes DIR/bench.json, DIR/BENCH.md and
+PNG figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from autonomy.perception import NetPerception, OraclePerception, Perception
+from autonomy.robot import EyeMotion, SimRobot
+from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
+from planning.lie import Array
+from sim.config import EyeConfig, SimConfig
+
+DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)
+TASKS = ("navigate", "distractor", "localize", "vessel")
+PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
+    "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
+    "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},
+    "localize": {"x": 0.53, "y": 0.084, "z": 0.292, "radius": 0.152},
+    "vessel": {"x": 0.002, "y": 0.003, "z": 0.006, "sclera": 0.059},
+}
+
+
+def _stats(a: Array) -> dict[str, float]:
+    a = np.asarray(a, float)
+    if a.size == 0:
+        return {"mean": float("nan"), "median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {
+        "mean": float(np.mean(a)),
+        "median": float(np.median(a)),
+        "p95": float(np.percentile(a, 95)),
+        "max": float(np.max(a)),
+    }
+
+
+def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:
+    """n pixels (n, 2) on a near-square grid over the image inside ``margin`` (row-major, truncated)."""
+    cols = int(np.ceil(np.sqrt(n * width / height)))
+    rows = int(np.ceil(n / cols))
+    us = np.linspace(margin * width, (1 - margin) * width, cols)
+    vs = np.linspace(margin * height, (1 - margin) * height, rows)
+    return np.array([(u, v) for v in vs for u in us])[:n]
+
+
+def vessel_pixels(width: int, height: int, k: int = 5, phase: float = 0.0) -> Array:
+    """k waypoints (k, 2) along a gentle S-curve through the middle of the image (a vessel's course)."""
+    s = np.linspace(-1.0, 1.0, k)
+    u = width * (0.5 + 0.18 * s)
+    v = height * (0.5 + 0.10 * np.sin(np.pi * s + phase))
+    return np.stack([u, v], 1)
+
+
+class Bench:
+    def __init__(self, args: argparse.Namespace) -> None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from sim.simulator import EyeSim
+
+        r = 0.5 * args.eye_diameter_mm
+        self.sim_cfg = SimConfig(eye=dataclasses.replace(EyeConfig(), semi_axes=(r, r, r)))
+        self.sim = EyeSim(self.sim_cfg, eye_seed=args.eye_seeds[0])
+        self.robot = SimRobot(self.sim, EyeMotion() if args.moving_eye else None)
+        self.perception: Perception = (
+            OraclePerception(self.sim) if args.perception == "oracle" else NetPerception(args.checkpoint)
+        )
+        self.cfg = TaskConfig()
+        self.runner = TaskRunner(
+            self.robot,
+            self.perception,
+            self.cfg,
+            truth=lambda: (self.sim.tip_clearance(), self.sim.sclera_error()),
+        )
+        self.args = args
+        self.records: list[TaskRecord] = []
+        self.images: dict[int, Any] = {}  # one frame per eye (tool removed) for the figures
+
+    def _start_near(self, uv: Array, rng: np.random.Generator) -> None:
+        w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
+        for _ in range(50):
+            s = uv + rng.uniform(-60, 60, 2)
+            if (
+                20 <= s[0] < w - 20
+                and 20 <= s[1] < h - 20
+                and np.all(np.isfinite(self.sim.pixel_to_retina(s[None])))
+            ):
+                self.sim.place_tip_above(s, float(rng.uniform(1.5, 3.0)))
+                return
+        raise RuntimeError(f"no start near {uv}")
+
+    # ---------------------------------------------------------------- navigation
+    def navigate(self, distractor: bool) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        a = self.args
+        w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
+        rows = []
+        for i, uv in enumerate(target_grid(a.points, w, h)):
+            eye = a.eye_seeds[i % len(a.eye_seeds)]
+            self.robot.reset(eye, 10_000 * int(distractor) + i, distractor)
+            if eye not in self.images:
+                self.images[eye] = self.sim.render_without_tool()
+            rng = np.random.default_rng([eye, i, int(distractor)])
+            self._start_near(uv, rng)
+            g_eye = (
+                self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
+            )  # the target moves with the eye
+            rec = self.runner.navigate(float(uv[0]), float(uv[1]))
+            self.records.append(rec)
+            g = g_eye + self.sim.eye_center
+            p = self.sim.state.p
+            tr = np.array(rec.truth) if rec.truth else np.zeros((0, 3))
+            px = np.abs(self.sim.project(p[None])[0] - self.sim.project(g[None])[0])
+            rows.append(
+                {
+                    "i": i,
+                    "eye_seed": eye,
+                    "uv": uv.tolist(),
+                    "status": rec.status,
+                    "reason": rec.reason,
+                    "err": (p - g).tolist(),
+                    "err_px": px.tolist(),
+                    "landing_px": self.sim.project(p[None])[0].tolist(),
+                    "sclera_mean": float(tr[:, 2].mean()) if len(tr) else 0.0,
+                    "sclera_max": float(tr[:, 2].max()) if len(tr) else 0.0,
+                    "penetration": float(max(0.0, -tr[:, 1].min())) if len(tr) else 0.0,
+                    "predict_ms": rec.timings["predict_ms"],
+                    "plan_ms": rec.timings["plan_ms"],
+                }
+            )
+        done = [r for r in rows if r["status"] == "done"]
+        E = np.array([r["err"] for r in done]).reshape(-1, 3)
+        P = np.array([r["err_px"] for r in done]).reshape(-1, 2)
+        e3 = np.linalg.norm(E, axis=1)
+        pen = np.array([r["penetration"] for r in rows])
+        ok = [
+            r["status"] == "done" and np.linalg.norm(r["err"]) <= 0.1 and r["penetration"] <= 0.05
+            for r in rows
+        ]
+        summary = {
+            "n": len(rows),
+            "done": len(done),
+            "x_error_mm": _stats(np.abs(E[:, 0])),
+            "y_error_mm": _stats(np.abs(E[:, 1])),
+            "z_error_mm": _stats(np.abs(E[:, 2])),
+            "xy_error_mm": _stats(np.linalg.norm(E[:, 0:2], axis=1)),
+            "xy_px": {
+                "x": float(np.mean(P[:, 0])) if len(P) else float("nan"),
+                "y": float(np.mean(P[:, 1])) if len(P) else float("nan"),
+            },
+            "err3d_mm": {k: v for k, v in _stats(e3).items() if k in ("mean", "p95", "max")},
+            "sclera_error_mm": {
+                "mean": float(np.mean([r["sclera_mean"] for r in rows])),
+                "max": float(np.max([r["sclera_max"] for r in rows])),
+            },
+            "penetration_mm": {"max": float(pen.max())},
+            "success_rate": float(np.mean(ok)),
+            "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
+        }
+        return summary, rows
+
+    # ---------------------------------------------------------------- localization
+    def localize(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        rows = []
+        for j, eye in enumerate(self.args.eye_seeds):
+            self.robot.reset(eye, 20_000 + j, False)
+            rec = self.runner.localize()
+            self.records.append(rec)
+            row: dict[str, Any] = {"eye_seed": eye, "status": rec.status, "reason": rec.reason}
+            if rec.status == "done":
+                c = np.array(rec.result["centre"])
+                row.update(
+                    centre_err=(c - self.sim.eye_center).tolist(),
+                    radius_err=rec.result["radius"] - self.sim.radius,
+                    true_centre=self.sim.eye_center.tolist(),
+                    true_radius=self.sim.radius,
+                    result=rec.result,
+                )
+            rows.append(row)
+        done = [r for r in rows if r["status"] == "done"]
+        C = np.abs(np.array([r["centre_err"] for r in done]).reshape(-1, 3))
+        nan = float("nan")
+        summary = {
+            "n": len(rows),
+            "done": len(done),
+            "center_error_mm": {k: float(C[:, i].mean()) if len(C) else nan for i, k in enumerate("xyz")},
+            "radius_error_mm": float(np.mean([abs(r["radius_err"]) for r in done])) if done else nan,
+        }
+        return summary, rows
+
+    # ---------------------------------------------------------------- vessel following
+    def vessel(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        a = self.args
+        w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
+        rows = []
+        for j, eye in enumerate(a.eye_seeds):
+            self.robot.reset(eye, 30_000 + j, False)
+            if eye not in self.images:
+                self.images[eye] = self.sim.render_without_tool()
+            uv = vessel_pixels(w, h, 5, phase=0.7 * j)
+            self.sim.place_tip_above(uv[0] + np.array([-30.0, 20.0]), 2.0)
+            rec = self.runner.follow_vessel(uv, a.hover_mm)
+            self.records.append(rec)
+            row: dict[str, Any] = {
+                "eye_seed": eye,
+                "status": rec.status,
+                "reason": rec.reason,
+                "uv": uv.tolist(),
+            }
+            if rec.status == "done":
+                res = rec.result
+                tr = np.array(rec.truth)
+                flight = tr[res["path_start"] :]
+                at = np.array(res["tip_at_waypoints"])
+                Wp = np.array(res["waypoints"])
+                path = np.array(rec.path)[:, 1:4]
+                row.update(
+                    tracking=np.abs(at - Wp).tolist(),
+                    hover_err=np.abs(flight[:, 1] - a.hover_mm).tolist(),
+                    sclera=tr[:, 2].tolist(),
+                    penetration=float(max(0.0, -tr[:, 1].min())),
+                    path_px=self.sim.project(path).tolist(),
+                    clearance=tr[:, 1].tolist(),
+                    path_start=res["path_start"],
+                )
+            rows.append(row)
+        done = [r for r in rows if r["status"] == "done"]
+        nan = float("nan")
+        T = np.vstack([r["tracking"] for r in done]) if done else np.zeros((0, 3))
+        H = np.concatenate([r["hover_err"] for r in done]) if done else np.zeros(0)
+        S = np.concatenate([r["sclera"] for r in done]) if done else np.zeros(0)
+        summary = {
+            "n": len(rows),
+            "done": len(done),
+            "tracking_error_mm": {k: float(T[:, i].mean()) if len(T) else nan for i, k in enumerate("xyz")},
+            "hover_error_mm": {
+                "mean": float(H.mean()) if H.size else nan,
+                "max": float(H.max()) if H.size else nan,
+            },
+            "sclera_error_mm": {
+                "mean": float(S.mean()) if S.size else nan,
+                "max": float(S.max()) if S.size else nan,
+            },
+            "penetration_mm": {"max": float(max((r["penetration"] for r in done), default=nan))},
+        }
+        return summary, rows
+
+    def render_ms(self, n: int = 5) -> float:
+        ts = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            self.sim.render()
+            ts.append(time.perf_counter() - t0)
+        return 1e3 * float(np.median(ts))
+
+
+def run_bench(args: argparse.Namespace) -> dict[str, Any]:
+    b = Bench(args)
+    out: dict[str, Any] = {}
+    rows: dict[str, Any] = {}
+    t0 = time.time()
+    for task in args.tasks:
+        if task in ("navigate", "distractor"):
+            out[task], rows[task] = b.navigate(task == "distractor")
+        elif task == "localize":
+            out[task], rows[task] = b.localize()
+        elif task == "vessel":
+            out[task], rows[task] = b.vessel()
+    pred = [t for r in b.records for t in r.timings["predict_ms"]]
+    plan = [t for r in b.records for t in r.timings["plan_ms"]]
+    p_ms = float(np.median(pred)) if pred else float("nan")
+    q_ms = float(np.median(plan)) if plan else float("nan")
+    out["timing"] = {
+        "predict_ms": p_ms,
+        "plan_ms": q_ms,
+        "loop_hz": 1e3 / (p_ms + q_ms),  # one perceive + replan cycle, rendering excluded (the camera's cost)
+        "planner_hz": 1e3 / q_ms,
+        "perception_hz": 1e3 / p_ms,
+        "render_ms": b.render_ms(),
+        "bench_seconds": time.time() - t0,
+    }
+    out["config"] = {
+        "perception": args.perception,
+        "checkpoint": str(args.checkpoint) if args.perception == "net" else None,
+        "eye_seeds": list(args.eye_seeds),
+        "eye_diameter_mm": args.eye_diameter_mm,
+        "points": args.points,
+        "moving_eye": dataclasses.asdict(EyeMotion()) if args.moving_eye else None,
+        "hover_mm": args.hover_mm,
+        "tasks": list(args.tasks),
+        "task_config": _jsonable(dataclasses.asdict(b.cfg)),
+    }
+    b.sim.close()
+    outdir = Path(args.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    (outdir / "bench.json").write_text(json.dumps(out, indent=2, allow_nan=True))
+    (outdir / "rows.json").write_text(json.dumps(rows))
+    (outdir / "BENCH.md").write_text(bench_markdown(out))
+    from autonomy.figures import bench_figures  # matplotlib only here
+
+    bench_figures(args, rows, b.images, outdir)
+    return out
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def bench_markdown(b: dict[str, Any]) -> str:
+    def f(x: Any, nd: int = 3) -> str:
+        return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
+
+    lines = [
+        "# RetiNav benchmark: the paper's Table 1 and ours",
+        "",
+        f"Perception: **{b['config']['perception']}**; eyes {b['config']['eye_seeds']} "
+        f"(diameter {b['config']['eye_diameter_mm']} mm); moving eye: {bool(b['config']['moving_eye'])}. "
+        "Paper numbers are its phantom experiments (Table 1); ours are simulation on held-out eyes. "
+        "Errors are mean absolute per axis (z = depth along the optical axis, which the paper does not "
+        "report).",
+        "",
+        "| error | paper nav | ours nav | paper distractor | ours distractor | paper localize "
+        "| ours localize | paper vessel | ours vessel |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    nav, dis = b.get("navigate", {}), b.get("distractor", {})
+    loc, ves = b.get("localize", {}), b.get("vessel", {})
+
+    def nav_cell(s: dict[str, Any], ax: str) -> str:
+        if not s:
+            return "—"
+        mm = s[f"{ax}_error_mm"]["mean"]
+        px = s["xy_px"][ax] if ax in ("x", "y") else None
+        return f"{f(mm)}" + (f", {f(px, 2)} px" if px is not None else "")
+
+    for ax in ("x", "y", "z"):
+        pn = PAPER["navigate"].get(ax)
+        pdx = PAPER["distractor"].get(ax)
+        lines.append(
+            f"| {ax} | {f'{pn[0]}, {pn[1]} px' if pn else 'NA'} | {nav_cell(nav, ax)} | "
+            f"{f'{pdx[0]}, {pdx[1]} px' if pdx else 'NA'} | {nav_cell(dis, ax)} | {PAPER['localize'][ax]} | "
+            f"{f(loc.get('center_error_mm', {}).get(ax))} | {PAPER['vessel'][ax]} | "
+            f"{f(ves.get('tracking_error_mm', {}).get(ax), 4)} |"
+        )
+    lines.append(
+        f"| sclera (mean) | {PAPER['navigate']['sclera']} | "
+        f"{f(nav.get('sclera_error_mm', {}).get('mean'), 4)} | "
+        f"{PAPER['distractor']['sclera']} | {f(dis.get('sclera_error_mm', {}).get('mean'), 4)} | NA | NA | "
+        f"{PAPER['vessel']['sclera']} | {f(ves.get('sclera_error_mm', {}).get('mean'), 4)} |"
+    )
+    lines.append(
+        f"| radius | NA | NA | NA | NA | {PAPER['localize']['radius']} | {f(loc.get('radius_error_mm'))} "
+        "| NA | NA |"
+    )
+    t = b["timing"]
+    lines += [
+        "",
+        "Beyond the paper's table:",
+        "",
+        f"- navigation: 3-D error mean {f(nav.get('err3d_mm', {}).get('mean'))} mm, p95 "
+        f"{f(nav.get('err3d_mm', {}).get('p95'))}, max {f(nav.get('err3d_mm', {}).get('max'))}; "
+        f"max penetration {f(nav.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
+        f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
+        f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
+        f"{f(dis.get('success_rate'), 2)}",
+        f"- vessel: hover error vs the true retina mean "
+        f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "
+        "max "
+        f"{f(ves.get('hover_error_mm', {}).get('max'), 4)} mm; max penetration "
+        f"{f(ves.get('penetration_mm', {}).get('max'), 4)} mm",
+        f"- timing (medians): predict {f(t['predict_ms'], 1)} ms, plan {f(t['plan_ms'], 2)} ms, "
+        f"perceive+plan loop {f(t['loop_hz'], 1)} Hz (planner {f(t['planner_hz'], 0)} Hz, perception "
+        f"{f(t['perception_hz'], 1)} Hz); "
+        f"render {f(t['render_ms'], 1)} ms",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="retinav bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--eye-seeds", default=",".join(map(str, DEFAULT_EYES)))
+    ap.add_argument("--eye-diameter-mm", type=float, default=25.4)
+    ap.add_argument("--perception", choices=["net", "oracle"], default="net")
+    ap.add_argument("--checkpoint", default=None, help="GoalNet checkpoint (default: the shipped one)")
+    ap.add_argument("--points", type=int, default=50)
+    ap.add_argument("--hover-mm", type=float, default=0.2)
+    ap.add_argument("--moving-eye", action="store_true")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    a.tasks = [t for t in a.tasks.split(",") if t]
+    bad = set(a.tasks) - set(TASKS)
+    if bad:
+        ap.error(f"unknown tasks {sorted(bad)}; choose from {TASKS}")
+    a.eye_seeds = [int(s) for s in a.eye_seeds.split(",") if s]
+    if not a.eye_seeds or a.points < 1 or a.eye_diameter_mm <= 0:
+        ap.error("need at least one eye seed, one point and a positive diameter")
+    out = run_bench(a)
+    print(json.dumps({k: v for k, v in out.items() if k != "config"}, indent=1))

@@ -1,0 +1,122 @@
+"""The benchmark's PNG figures (matplotlib, headless): targets and landings on the retina, the fitted
+sphere against the true one, the vessel path against the retina."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+
+def bench_figures(
+    args: argparse.Namespace, rows: dict[str, Any], images: dict[int, NDArray[np.uint8]], out: Path
+) -> None:
+    for task in ("navigate", "distractor"):
+        if task in rows:
+            _landings(rows[task], images, out / f"{task}.png", task)
+    if "localize" in rows:
+        _sphere(rows["localize"], out / "localize.png")
+    if "vessel" in rows:
+        _vessel(rows["vessel"], images, args.hover_mm, out / "vessel.png")
+
+
+def _landings(
+    rows: list[dict[str, Any]], images: dict[int, NDArray[np.uint8]], path: Path, title: str
+) -> None:
+    eyes = sorted({r["eye_seed"] for r in rows})
+    fig, axs = plt.subplots(1, len(eyes), figsize=(4.2 * len(eyes), 3.6), squeeze=False)
+    for ax, eye in zip(axs[0], eyes, strict=True):
+        if eye in images:
+            ax.imshow(images[eye])
+        rs = [r for r in rows if r["eye_seed"] == eye]
+        T = np.array([r["uv"] for r in rs])
+        ax.scatter(T[:, 0], T[:, 1], s=30, marker="s", facecolors="none", edgecolors="white", label="target")
+        L = np.array([r["landing_px"] for r in rs if r["status"] == "done"]).reshape(-1, 2)
+        ax.scatter(L[:, 0], L[:, 1], s=8, marker="s", c="deepskyblue", label="landing")
+        bad = [r for r in rs if r["status"] != "done"]
+        for r in bad:
+            ax.annotate(r["status"], r["uv"], color="red", fontsize=6)
+        e = [np.linalg.norm(r["err"]) for r in rs if r["status"] == "done"]
+        ax.set_title(f"eye {eye}: mean 3-D error {np.mean(e) if e else float('nan'):.3f} mm", fontsize=9)
+        ax.axis("off")
+    axs[0][0].legend(loc="lower left", fontsize=7)
+    fig.suptitle(f"{title}: targets (white) and landings (blue)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _sphere(rows: list[dict[str, Any]], path: Path) -> None:
+    done = [r for r in rows if r["status"] == "done"]
+    if not done:
+        return
+    r = done[0]
+    res = r["result"]
+    P = np.array(res["points"])
+    inl = np.array(res["inlier_mask"], bool)
+    c_true, r_true = np.array(r["true_centre"]), r["true_radius"]
+    c_fit, r_fit = np.array(res["centre"]), res["radius"]
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4.6))
+    th = np.linspace(0, 2 * np.pi, 400)
+    for ax, (i, j, name) in zip(axs, [(0, 2, "x–z"), (1, 2, "y–z")], strict=True):
+        ax.plot(
+            c_true[i] + r_true * np.cos(th), c_true[j] + r_true * np.sin(th), "g-", lw=2, label="true retina"
+        )
+        ax.plot(
+            c_fit[i] + r_fit * np.cos(th), c_fit[j] + r_fit * np.sin(th), "m--", lw=1.2, label="fitted sphere"
+        )
+        ax.scatter(P[inl, i], P[inl, j], s=10, c="b", label="predicted points (inliers)")
+        ax.scatter(P[~inl, i], P[~inl, j], s=14, c="r", marker="x", label="outliers")
+        lo = P[:, j].min() - 2
+        ax.set_ylim(lo, lo + 8)
+        ax.set_xlim(P[:, i].min() - 2, P[:, i].max() + 2)
+        ax.set_aspect("equal")
+        ax.set_title(f"eye {r['eye_seed']}, {name} section [mm]", fontsize=9)
+    axs[0].legend(fontsize=7, loc="upper left")
+    err = np.array(r["centre_err"])
+    fig.suptitle(
+        f"centre error {np.round(err, 4).tolist()} mm, radius error {r['radius_err']:+.4f} mm", fontsize=10
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _vessel(
+    rows: list[dict[str, Any]], images: dict[int, NDArray[np.uint8]], hover: float, path: Path
+) -> None:
+    done = [r for r in rows if r["status"] == "done"]
+    if not done:
+        return
+    r = done[0]
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+    if r["eye_seed"] in images:
+        axs[0].imshow(images[r["eye_seed"]])
+    P = np.array(r["path_px"])
+    W = np.array(r["uv"])
+    axs[0].plot(P[:, 0], P[:, 1], "c-", lw=1, label="executed tip path")
+    axs[0].scatter(
+        W[:, 0], W[:, 1], s=40, marker="o", facecolors="none", edgecolors="yellow", label="waypoints"
+    )
+    axs[0].legend(fontsize=7)
+    axs[0].axis("off")
+    axs[0].set_title(f"eye {r['eye_seed']}: vessel waypoints and the flown path", fontsize=9)
+    c = np.array(r["clearance"])
+    t = np.arange(len(c)) * 0.01
+    axs[1].plot(t, c, "b-", label="true clearance to the retina")
+    axs[1].axhline(hover, color="g", ls="--", label=f"hover {hover} mm")
+    axs[1].axvline(r["path_start"] * 0.01, color="k", ls=":", label="flight starts")
+    axs[1].set_ylim(0, max(1.0, hover * 3))
+    axs[1].set_xlabel("time [s]")
+    axs[1].set_ylabel("mm")
+    axs[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

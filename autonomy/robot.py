@@ -1,0 +1,132 @@
+"""The robot the tasks drive, as a protocol, and the simulator's implementation of it.
+
+A task sees only what a real robot would give it: camera frames (with an id and a time), the tool state
+in the robot's own base frame, the sclera port it was inserted through, and a way to apply one control
+step. Ground truth (the true retina, penetration) stays on ``SimRobot`` for the benchmark and the oracle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planning.lie import Array, pack_state
+from sim.robot import RobotConfig
+from sim.simulator import EyeSim
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One microscope image (H, W, 3) uint8 RGB, its id (increasing per robot) and its time [s]."""
+
+    image: NDArray[np.uint8]
+    frame_id: int
+    time: float
+    episode: int  # increments at each reset: a frame from an earlier episode is stale
+
+
+class Robot(Protocol):
+    """What the tasks need from a robot (the simulator here; a hardware driver could implement it)."""
+
+    @property
+    def config(self) -> RobotConfig: ...
+
+    @property
+    def time(self) -> float: ...
+
+    @property
+    def episode(self) -> int: ...
+
+    def camera(self) -> Frame: ...
+
+    def state(self) -> Array:
+        """x (18,) = (p, R, v, ω), body-frame twist, world (robot base) frame."""
+        ...
+
+    def sclera_point(self) -> Array: ...
+
+    def apply(self, u: Array) -> Array:
+        """One control step with body wrench u (6,); returns the new state x (18,)."""
+        ...
+
+    def hold(self) -> None:
+        """Stop at once: zero velocity where the tool is (the brake of a real arm)."""
+        ...
+
+
+@dataclass(frozen=True)
+class EyeMotion:
+    """A patient's eye drifting under the microscope: the stage oscillates along ``direction`` with
+    ``amplitude_mm`` at ``frequency_hz`` about where the episode put it."""
+
+    amplitude_mm: float = 0.3
+    frequency_hz: float = 0.2
+    direction: tuple[float, float, float] = (1.0, 1.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (self.amplitude_mm >= 0 and self.frequency_hz >= 0 and np.linalg.norm(self.direction) > 0):
+            raise ValueError(f"bad eye motion: {self}")
+
+    def offset(self, t: float) -> Array:
+        d = np.asarray(self.direction, float)
+        return self.amplitude_mm * math.sin(2 * math.pi * self.frequency_hz * t) * d / np.linalg.norm(d)
+
+
+class SimRobot:
+    """``Robot`` over ``sim.EyeSim``; frames are rendered on demand and cached per control step."""
+
+    def __init__(self, sim: EyeSim, motion: EyeMotion | None = None) -> None:
+        self.sim = sim
+        self.motion = motion
+        self._frame_id = 0
+        self._episode = 0
+        self._frame: Frame | None = None
+        self._stage0 = sim.eye_center
+
+    def reset(
+        self, eye_seed: int | None = None, episode_seed: int | None = None, distractor: bool | None = None
+    ) -> None:
+        self.sim.reset(eye_seed, episode_seed, distractor)
+        self._stage0 = self.sim.eye_center
+        self._episode += 1
+        self._frame = None
+
+    @property
+    def config(self) -> RobotConfig:
+        return self.sim.cfg.robot
+
+    @property
+    def time(self) -> float:
+        return self.sim.time
+
+    @property
+    def episode(self) -> int:
+        return self._episode
+
+    def camera(self) -> Frame:
+        if self._frame is None or self._frame.time != self.sim.time:
+            self._frame_id += 1
+            self._frame = Frame(self.sim.render(), self._frame_id, self.sim.time, self._episode)
+        return self._frame
+
+    def state(self) -> Array:
+        s = self.sim.state
+        return pack_state(s.p, s.R, s.v, s.w)
+
+    def sclera_point(self) -> Array:
+        return self.sim.port
+
+    def apply(self, u: Array, push_world: Array | None = None) -> Array:
+        if self.motion is not None:
+            # the eye moves first, then the tool: the port (and the tool's pivot) move with the eye
+            self.sim.set_stage(self._stage0 + self.motion.offset(self.sim.time + self.config.dt))
+        self.sim.step(np.asarray(u, float), push_world)
+        return self.state()
+
+    def hold(self) -> None:
+        s = self.sim.state
+        self.sim.set_tool_pose(s.p, s.R)

@@ -1,0 +1,465 @@
+"""The three tasks of the paper as closed loops over a ``Robot``: navigate, localize, follow a vessel.
+
+Each task validates every plan before the tool moves and records what it did (``TaskRecord``): the
+plans, the executed path, the predictions, the timings. A task ends in one of four ways: done; refused
+(a plan or an estimate failed a check before anything moved along it — the tool holds where it is);
+stopped (the caller's stop flag, checked every control step); failed (a fault: tracking, simulator).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from autonomy.perception import Estimate, Perception
+from autonomy.robot import Robot
+from planning import costs
+from planning.ddp import DDPConfig, DDPResult, WarmStart, solve
+from planning.dynamics import RigidBodyDynamics
+from planning.fitting import EllipsoidFit, RansacConfig, SphereFit, fit_ellipsoid, fit_sphere_ransac
+from planning.lie import Array
+from planning.problems import (
+    ReachWeights,
+    VesselWeights,
+    assign_waypoint_nodes,
+    reach_problem,
+    vessel_problem,
+)
+from planning.tracking import TrackingController
+from planning.validation import PlanLimits, validate_plan
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Units mm, s. Horizons are in control steps of the robot's dt."""
+
+    speed_mm_s: float = 6.0  # nominal mean speed: sets a plan's duration from its length
+    vessel_speed_mm_s: float = 4.0
+    min_nodes: int = 40
+    max_nodes: int = 300
+    replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
+    min_replan_nodes: int = 10  # the last steps of a landing fly the plan as it is
+    freeze_depth_mm: float = 0.1  # within this depth of the goal the goal estimate is no longer updated
+    fuse_window: int = 3  # successive goal estimates fused (inverse-variance) into one
+    spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
+    max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
+    max_uncertain: int = 3  # in flight: this many uncertain predictions in a row pause the task
+    max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
+    max_force: float = 400.0  # |f| ≤ m·a: the commanded wrench is clamped (mass 1 → 400 mm/s²)
+    max_torque: float = 20.0
+    track_tolerance_mm: float = 0.15  # tip further than this from the plan …
+    track_fault_s: float = 0.05  # … for longer than this is a tracking fault
+    vessel_min_clearance_mm: float = 0.05
+    hover_band_mm: float = 1.0
+    max_goal_off_retina_mm: float = 0.5  # a predicted waypoint this far from the fitted retina is refused
+    grid: tuple[int, int] = (8, 6)  # localize: pixels across the image (columns, rows)
+    grid_margin: float = 0.12  # fraction of the image kept clear of the grid at each border
+    reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
+    vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
+    ddp: DDPConfig = field(default_factory=DDPConfig)
+    ransac: RansacConfig = field(default_factory=RansacConfig)
+    limits: PlanLimits = field(default_factory=lambda: PlanLimits(max_sclera_mm=0.05, landing_radius_mm=2.0))
+
+    def __post_init__(self) -> None:
+        if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
+            raise ValueError(f"bad task speeds/horizons: {self}")
+        if not (self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0):
+            raise ValueError(f"bad replanning settings: {self}")
+        if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
+            raise ValueError(f"bad fault settings: {self}")
+
+
+class TaskRefused(Exception):
+    """A check failed before the tool moved along the offending plan or estimate."""
+
+
+class TaskFault(Exception):
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.code = code
+
+
+class TaskStopped(Exception):
+    pass
+
+
+@dataclass
+class TaskRecord:
+    """Everything a task did, in plain lists (JSON-ready through ``to_dict``)."""
+
+    kind: str
+    request: dict[str, Any]
+    status: str = "pending"
+    reason: str = ""
+    fault: str = ""
+    result: dict[str, Any] = field(default_factory=dict)
+    plans: list[dict[str, Any]] = field(default_factory=list)
+    path: list[list[float]] = field(default_factory=list)  # [t, x, y, z] per control step
+    truth: list[list[float]] = field(default_factory=list)  # [t, clearance, sclera error] (sim only)
+    predictions: list[dict[str, Any]] = field(default_factory=list)
+    timings: dict[str, list[float]] = field(default_factory=lambda: {"predict_ms": [], "plan_ms": []})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "request": self.request,
+            "status": self.status,
+            "reason": self.reason,
+            "fault": self.fault,
+            "result": self.result,
+            "plans": self.plans,
+            "path": self.path,
+            "truth": self.truth,
+            "predictions": self.predictions,
+            "timings": self.timings,
+        }
+
+
+StepHook = Callable[[], None]
+
+
+class TaskRunner:
+    """Runs tasks on one robot with one perception; ``stop`` is polled every control step and ``on_step``
+    called after each (the service publishes state there); ``truth`` (sim only) returns the true
+    (clearance, sclera error) of the tool for the record."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        perception: Perception,
+        cfg: TaskConfig | None = None,
+        stop: Callable[[], bool] | None = None,
+        on_step: StepHook | None = None,
+        truth: Callable[[], tuple[float, float]] | None = None,
+    ) -> None:
+        self.robot = robot
+        self.perception = perception
+        self.cfg = cfg or TaskConfig()
+        self.stop = stop or (lambda: False)
+        self.on_step = on_step
+        self.truth = truth
+        rc = robot.config
+        self.dynamics = RigidBodyDynamics(mass=rc.mass, inertia=rc.inertia, dt=rc.dt)
+        self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
+        self.eye_episode = -1
+
+    # ------------------------------------------------------------------ running a task
+    def run(self, record: TaskRecord, body: Callable[[TaskRecord], dict[str, Any]]) -> TaskRecord:
+        record.status = "running"
+        try:
+            record.result = body(record)
+            record.status = "done"
+        except TaskRefused as e:
+            record.status, record.reason = "refused", str(e)
+            self.robot.hold()
+        except TaskStopped:
+            record.status, record.reason = "stopped", "stopped by request"
+            self.robot.hold()
+        except TaskFault as e:
+            record.status, record.reason, record.fault = "failed", str(e), e.code
+            self._hold_quietly()
+        except Exception as e:  # a simulator fault or a bug: fail loudly, stop the tool
+            record.status, record.reason, record.fault = "failed", f"{type(e).__name__}: {e}", "internal"
+            self._hold_quietly()
+        return record
+
+    def _hold_quietly(self) -> None:
+        try:
+            self.robot.hold()
+        except Exception:  # noqa: BLE001 — the robot itself faulted; nothing more to command
+            pass
+
+    def current_eye(self) -> SphereFit | None:
+        return self.eye if self.eye_episode == self.robot.episode else None
+
+    # ------------------------------------------------------------------ building blocks
+    def _check_stop(self) -> None:
+        if self.stop():
+            raise TaskStopped()
+
+    def perceive(self, record: TaskRecord, goals_uv: Array) -> Estimate:
+        frame = self.robot.camera()
+        x = self.robot.state()
+        t0 = time.perf_counter()
+        est = self.perception.predict(frame, goals_uv, x)
+        record.timings["predict_ms"].append(1e3 * (time.perf_counter() - t0))
+        record.predictions.append(
+            {
+                "frame_id": est.frame_id,
+                "t": est.time,
+                "d": est.d.tolist(),
+                "spread": est.spread.tolist(),
+                "world": est.world.tolist(),
+            }
+        )
+        return est
+
+    def check_fresh(self, est: Estimate) -> None:
+        """Property: no motion on a stale estimate (too old, or from before a reset)."""
+        if est.episode != self.robot.episode:
+            raise TaskRefused("the estimate is from before a reset")
+        age = self.robot.time - est.time
+        if age > self.cfg.max_estimate_age_s:
+            raise TaskRefused(f"the estimate is {age:.3f} s old (limit {self.cfg.max_estimate_age_s} s)")
+
+    def horizon(self, length_mm: float, speed: float) -> int:
+        n = math.ceil(length_mm / speed / self.robot.config.dt)
+        return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
+
+    def plan(
+        self, record: TaskRecord, problem: costs.Problem, x0: Array, init: WarmStart | None, label: str
+    ) -> DDPResult:
+        t0 = time.perf_counter()
+        res = solve(problem, x0, init, self.cfg.ddp)
+        ms = 1e3 * (time.perf_counter() - t0)
+        record.timings["plan_ms"].append(ms)
+        record.plans.append(
+            {
+                "label": label,
+                "t": self.robot.time,
+                "N": problem.N,
+                "status": res.status.value,
+                "iterations": res.iterations,
+                "cost": res.cost if math.isfinite(res.cost) else None,
+                "ms": ms,
+                "tip": np.where(np.isfinite(res.X[:, 0:3]), res.X[:, 0:3], 0.0).tolist(),
+            }
+        )
+        return res
+
+    def validate(
+        self, record: TaskRecord, res: DDPResult, limits: PlanLimits, retina: SphereFit | None
+    ) -> None:
+        rep = validate_plan(res, self.robot.config.dt, limits, self.robot.sclera_point(), retina)
+        record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
+        if not rep.ok:
+            raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
+
+    def clamp(self, u: Array) -> Array:
+        """The commanded wrench within the configured force and torque limits (direction kept)."""
+        u = np.array(u, float)
+        for sl, lim in ((slice(0, 3), self.cfg.max_force), (slice(3, 6), self.cfg.max_torque)):
+            n = float(np.linalg.norm(u[sl]))
+            if n > lim:
+                u[sl] *= lim / n
+        return u
+
+    def execute(self, record: TaskRecord, plan: DDPResult, k0: int, k1: int) -> None:
+        """Fly nodes k0 → k1 of ``plan`` with its feedback gains, watching stop and tracking."""
+        ctl = TrackingController(plan, self.dynamics)
+        off_since: float | None = None
+        x = self.robot.state()
+        for k in range(k0, k1):
+            self._check_stop()
+            u = self.clamp(ctl.control(k, x))
+            x = self.robot.apply(u)
+            t = self.robot.time
+            record.path.append([t, *x[0:3].tolist()])
+            if self.truth is not None:
+                record.truth.append([t, *self.truth()])
+            err = float(np.linalg.norm(x[0:3] - plan.X[k + 1, 0:3]))
+            if err > self.cfg.track_tolerance_mm:
+                off_since = t if off_since is None else off_since
+                if t - off_since >= self.cfg.track_fault_s:
+                    raise TaskFault("tracking", f"tip {err:.3f} mm off the plan for {t - off_since:.3f} s")
+            else:
+                off_since = None
+            if self.on_step is not None:
+                self.on_step()
+
+    # ------------------------------------------------------------------ the tasks
+    def navigate(self, u: float, v: float, record: TaskRecord | None = None) -> TaskRecord:
+        rec = record or TaskRecord("navigate", {"u": u, "v": v})
+        return self.run(rec, lambda r: self._navigate(r, np.array([[u, v]], float)))
+
+    def _fuse(self, ests: list[Estimate]) -> tuple[Array, float]:
+        recent = ests[-self.cfg.fuse_window :]
+        G = np.array([e.world[0] for e in recent])
+        S = np.array([max(float(np.max(e.spread[0])), self.cfg.spread_floor_mm) for e in recent])
+        w = 1.0 / S**2
+        return (w[:, None] * G).sum(0) / w.sum(), float(1.0 / math.sqrt(w.sum()))
+
+    def _good(self, est: Estimate) -> bool:
+        return bool(np.all(np.isfinite(est.world)) and np.max(est.spread) <= self.cfg.max_spread_mm)
+
+    def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
+        cfg, robot = self.cfg, self.robot
+        est = self.perceive(rec, uv)
+        if not np.all(np.isfinite(est.world)):
+            raise TaskRefused("the clicked pixel does not see the retina")
+        if not self._good(est):
+            raise TaskRefused(
+                f"prediction uncertainty {float(np.max(est.spread)):.3f} mm is above {cfg.max_spread_mm} mm:"
+                " move the tool or click again"
+            )
+        self.check_fresh(est)
+        ests = [est]
+        goal, sigma = self._fuse(ests)
+        x = robot.state()
+        N = self.horizon(float(np.linalg.norm(goal - x[0:3])), cfg.speed_mm_s)
+        limits = cfg.limits
+        eye = self.current_eye()
+        plan = self.plan(
+            rec, reach_problem(self.dynamics, N, goal, robot.sclera_point(), cfg.reach), x, None, "reach"
+        )
+        self.validate(rec, plan, limits, eye)
+        k, frozen, uncertain = 0, False, 0
+        while k < plan.U.shape[0]:
+            steps = min(cfg.replan_every, plan.U.shape[0] - k)
+            self.execute(rec, plan, k, k + steps)
+            k += steps
+            remaining = plan.U.shape[0] - k
+            if remaining == 0 or frozen:
+                continue
+            est = self.perceive(rec, uv)
+            if not self._good(est):
+                uncertain += 1
+                if uncertain >= cfg.max_uncertain:
+                    raise TaskRefused(f"{uncertain} uncertain predictions in a row: paused, confirm the goal")
+                continue
+            uncertain = 0
+            self.check_fresh(est)
+            ests.append(est)
+            goal, sigma = self._fuse(ests)
+            x = robot.state()
+            if abs(goal[2] - x[2]) < cfg.freeze_depth_mm:
+                frozen = True
+            if remaining < cfg.min_replan_nodes:
+                continue
+            warm = WarmStart(plan.X[k:], plan.U[k:], plan.K[k:])
+            problem = reach_problem(self.dynamics, remaining, goal, robot.sclera_point(), cfg.reach)
+            new = self.plan(rec, problem, x, warm, "replan")
+            self.validate(rec, new, limits, eye)
+            plan, k = new, 0
+        robot.hold()  # at the goal: brake to exactly zero velocity
+        self._check_stop()
+        p = robot.state()[0:3]
+        return {"goal": goal.tolist(), "goal_sigma_mm": sigma, "tip": p.tolist(), "frames": len(ests)}
+
+    def localize(self, record: TaskRecord | None = None) -> TaskRecord:
+        rec = record or TaskRecord("localize", {})
+        return self.run(rec, self._localize)
+
+    def grid_pixels(self) -> Array:
+        """(K, 2) pixels of the localization grid, on the camera's frame."""
+        frame = self.robot.camera()
+        h, w = frame.image.shape[:2]
+        nu, nv = self.cfg.grid
+        m = self.cfg.grid_margin
+        us = np.linspace(m * w, (1 - m) * w, nu)
+        vs = np.linspace(m * h, (1 - m) * h, nv)
+        return np.array([(u, v) for v in vs for u in us])
+
+    def _localize(self, rec: TaskRecord) -> dict[str, Any]:
+        uv = self.grid_pixels()
+        est = self.perceive(rec, uv)
+        self.check_fresh(est)
+        ok = np.all(np.isfinite(est.world), axis=1)
+        pts = est.world[ok]
+        t0 = time.perf_counter()
+        try:
+            sphere = fit_sphere_ransac(pts, self.cfg.ransac)
+        except ValueError as e:
+            raise TaskRefused(f"no sphere fits the predicted retina points: {e}") from e
+        try:
+            ell: EllipsoidFit | None = fit_ellipsoid(pts, self.cfg.ransac)
+        except ValueError:
+            ell = None
+        rec.timings["fit_ms"] = [1e3 * (time.perf_counter() - t0)]
+        self.eye, self.eye_episode = sphere, self.robot.episode
+        out: dict[str, Any] = {
+            "centre": sphere.centre.tolist(),
+            "radius": sphere.radius,
+            "rms_mm": sphere.rms_mm,
+            "inliers": int(sphere.inliers.sum()),
+            "points": pts.tolist(),
+            "pixels": uv[ok].tolist(),
+            "inlier_mask": sphere.inliers.tolist(),
+            "frame_id": est.frame_id,
+        }
+        if ell is not None:
+            out["ellipsoid"] = {
+                "centre": ell.centre.tolist(),
+                "radii": ell.radii.tolist(),
+                "rms_mm": ell.rms_mm,
+            }
+        return out
+
+    def follow_vessel(
+        self, waypoints_uv: Array, hover_mm: float = 0.2, record: TaskRecord | None = None
+    ) -> TaskRecord:
+        W = np.asarray(waypoints_uv, float)
+        rec = record or TaskRecord("vessel", {"waypoints": W.tolist(), "hover_mm": hover_mm})
+        return self.run(rec, lambda r: self._vessel(r, W, hover_mm))
+
+    def _vessel(self, rec: TaskRecord, uv: Array, hover_mm: float) -> dict[str, Any]:
+        cfg, robot = self.cfg, self.robot
+        if uv.ndim != 2 or uv.shape[1] != 2 or len(uv) < 1:
+            raise TaskRefused("waypoints must be a (K, 2) list of pixels")
+        eye = self.current_eye()
+        if eye is None:
+            self._localize(rec)  # the hover height needs the retina: localize from the current frame
+            eye = self.current_eye()
+            assert eye is not None
+        est = self.perceive(rec, uv)
+        self.check_fresh(est)
+        if not np.all(np.isfinite(est.world)):
+            raise TaskRefused("a waypoint pixel does not see the retina")
+        if not self._good(est):
+            raise TaskRefused(
+                f"waypoint uncertainty {float(np.max(est.spread)):.3f} mm above {cfg.max_spread_mm} mm"
+            )
+        c, rho = eye.centre, eye.radius
+        radial = np.linalg.norm(est.world - c, axis=1)
+        off = np.abs(radial - rho)
+        if off.max() > cfg.max_goal_off_retina_mm:
+            raise TaskRefused(f"waypoint {int(np.argmax(off))} is {off.max():.3f} mm off the fitted retina")
+        W = c + (rho - hover_mm) * (est.world - c) / radial[:, None]  # each waypoint at hover height
+        clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
+        limits = PlanLimits(
+            max_sclera_mm=cfg.limits.max_sclera_mm,
+            min_clearance_mm=clearance,
+            max_speed_mm_s=cfg.limits.max_speed_mm_s,
+            max_angular_speed=cfg.limits.max_angular_speed,
+            max_accel_mm_s2=cfg.limits.max_accel_mm_s2,
+        )
+        # Approach: come to rest at hover height over the first waypoint (the hover term's gate is then
+        # on from the first node of the flight, which keeps DDP's Gauss–Newton steps well conditioned).
+        x = robot.state()
+        N0 = self.horizon(float(np.linalg.norm(W[0] - x[0:3])), cfg.speed_mm_s)
+        approach = self.plan(
+            rec, reach_problem(self.dynamics, N0, W[0], robot.sclera_point(), cfg.reach), x, None, "approach"
+        )
+        self.validate(rec, approach, limits, eye)
+        # Plan (and check) the flight from where the approach comes to rest before anything moves.
+        x1 = approach.X[-1].copy()
+        x1[12:18] = 0.0
+        nodes = np.zeros(0, np.intp)
+        flight: DDPResult | None = None
+        if len(W) > 1:
+            length = float(np.linalg.norm(np.diff(W, axis=0), axis=1).sum())
+            N = max(self.horizon(length, cfg.vessel_speed_mm_s), len(W) - 1)
+            nodes = assign_waypoint_nodes(x1[0:3], W[1:], N)
+            hover = costs.RetinaHover(c, rho, hover_mm, band=cfg.hover_band_mm)
+            problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
+            flight = self.plan(rec, problem, x1, None, "vessel")
+            self.validate(rec, flight, limits, eye)
+        self.execute(rec, approach, 0, N0)
+        start = len(rec.path)
+        if flight is not None:
+            self.execute(rec, flight, 0, flight.U.shape[0])
+        robot.hold()
+        path = np.array(rec.path)[:, 1:4]
+        at = np.vstack([path[start - 1 : start], path[start + nodes - 1]])  # path[i]: the state after step i
+        return {
+            "waypoints": W.tolist(),
+            "nodes": nodes.tolist(),
+            "tip_at_waypoints": at.tolist(),
+            "path_start": start,
+            "hover_mm": hover_mm,
+        }

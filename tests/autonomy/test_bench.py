@@ -1,0 +1,46 @@
+"""A short benchmark runs end to end and its JSON has every key the issue names."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from autonomy.bench import main
+
+KEYS = {
+    "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
+                 "penetration_mm", "success_rate"],
+    "localize": ["center_error_mm", "radius_error_mm"],
+    "vessel": ["tracking_error_mm", "hover_error_mm", "sclera_error_mm", "penetration_mm"],
+    "timing": ["predict_ms", "plan_ms", "loop_hz"],
+}  # fmt: skip
+
+
+def test_short_bench_writes_every_key(tmp_path: Path) -> None:
+    main(["--perception", "oracle", "--points", "2", "--eye-seeds", "3003", "--out", str(tmp_path)])
+    b = json.loads((tmp_path / "bench.json").read_text())
+    for task, keys in KEYS.items():
+        assert all(k in b[task] for k in keys), (task, set(keys) - set(b[task]))
+    for task in ("navigate", "distractor"):
+        assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
+        assert set(b[task]["xy_px"]) == {"x", "y"} and b[task]["n"] == 2
+        assert b[task]["success_rate"] == 1.0 and b[task]["penetration_mm"]["max"] <= 0.0
+    assert set(b["localize"]["center_error_mm"]) == {"x", "y", "z"}
+    assert set(b["vessel"]["tracking_error_mm"]) == {"x", "y", "z"}
+    assert b["vessel"]["hover_error_mm"]["max"] <= 0.01
+    assert b["config"]["eye_seeds"] == [3003] and b["config"]["perception"] == "oracle"
+    assert np.isfinite(b["timing"]["loop_hz"])
+    for name in ("BENCH.md", "navigate.png", "distractor.png", "localize.png", "vessel.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "0.072" in (tmp_path / "BENCH.md").read_text()  # the paper's numbers beside ours
+
+
+def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
+    main(["--perception", "oracle", "--tasks", "navigate,localize", "--points", "1", "--eye-seeds", "3040",
+          "--eye-diameter-mm", "22", "--out", str(tmp_path)])  # fmt: skip
+    b = json.loads((tmp_path / "bench.json").read_text())
+    assert b["config"]["eye_diameter_mm"] == 22.0
+    assert b["navigate"]["success_rate"] == 1.0
+    assert b["localize"]["radius_error_mm"] <= 0.02 and "vessel" not in b

@@ -1,0 +1,107 @@
+"""The three tasks with ground-truth perception: the bars of the issue for the oracle upper bound."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from autonomy.tasks import TaskConfig, TaskRunner
+from planning.validation import PlanLimits
+from sim.simulator import EyeSim
+from tests.autonomy.conftest import make_runner
+
+
+@pytest.mark.parametrize("uv", [(200.0, 150.0), (460.0, 330.0), (330.0, 260.0)])
+def test_navigate_lands_on_the_clicked_retina_point(sim: EyeSim, uv: tuple[float, float]) -> None:
+    run = make_runner(sim)
+    run.robot.reset(3000, int(uv[0]), False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array(uv) + np.array([50.0, -40.0]), 2.5)
+    goal = sim.pixel_to_retina(np.array([uv]))[0]
+    rec = run.navigate(*uv)
+    assert rec.status == "done", rec.reason
+    assert np.linalg.norm(sim.state.p - goal) <= 0.02
+    clear = np.array(rec.truth)[:, 1]
+    assert clear.min() >= 0.0  # zero penetration along the whole flight
+    assert np.linalg.norm(sim.state.v) == 0.0  # landed at rest
+    assert len(rec.plans) >= 2  # it replanned as new frames arrived
+    assert all(p["validation"]["ok"] for p in rec.plans)
+
+
+def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    run.robot.reset(3001, 7, False)  # type: ignore[attr-defined]
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
+    assert np.all(np.abs(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02)
+    assert abs(rec.result["radius"] - sim.radius) <= 0.02
+    assert rec.result["inliers"] == len(rec.result["points"]) >= 40
+    assert run.current_eye() is not None
+    run.robot.reset()  # type: ignore[attr-defined]
+    assert run.current_eye() is None  # an eye fit from before a reset is never used
+
+
+def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
+    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
+    sim.place_tip_above(W[0] + np.array([-30.0, 20.0]), 2.0)
+    rec = run.follow_vessel(W, 0.2)
+    assert rec.status == "done", rec.reason
+    res = rec.result
+    flight = np.array(rec.truth)[res["path_start"] :]
+    assert np.max(np.abs(flight[:, 1] - 0.2)) <= 0.01  # hover height vs the true retina, all the way
+    assert np.array(rec.truth)[:, 1].min() > 0.1  # never touches the retina
+    at, Wp = np.array(res["tip_at_waypoints"]), np.array(res["waypoints"])
+    assert np.max(np.linalg.norm(at - Wp, axis=1)) <= 0.005
+    speeds = np.linalg.norm(np.diff(np.array(rec.path)[:, 1:4], axis=0), axis=1) / 0.01
+    mid = np.array(res["nodes"][:-1]) + res["path_start"] - 1
+    assert np.all(speeds[mid] > 0.5)  # flies through the waypoints without stopping
+
+
+def test_a_plan_that_breaks_a_limit_is_refused_and_nothing_moves(sim: EyeSim) -> None:
+    slow = dataclasses.replace(TaskConfig(), limits=PlanLimits(max_speed_mm_s=0.5))
+    run = make_runner(sim, cfg=slow)
+    run.robot.reset(3000, 11, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 2.0)
+    p0 = sim.state.p.copy()
+    t0 = sim.time
+    rec = run.navigate(350.0, 280.0)
+    assert rec.status == "refused" and "tip speed" in rec.reason
+    assert rec.path == [] and sim.time == t0 and np.array_equal(sim.state.p, p0)
+
+
+def test_stop_halts_within_one_step_and_does_not_resume(sim: EyeSim) -> None:
+    steps = {"n": 0}
+
+    def on_step() -> None:
+        steps["n"] += 1
+
+    run: TaskRunner = make_runner(sim, stop=lambda: steps["n"] >= 15, on_step=on_step)
+    run.robot.reset(3000, 12, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
+    rec = run.navigate(380.0, 300.0)
+    assert rec.status == "stopped"
+    assert len(rec.path) == 15  # the step after the flag was raised never ran
+    assert np.linalg.norm(sim.state.v) == 0.0
+
+
+def test_uncertain_perception_is_not_acted_on(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 2.0)
+    inner = run.perception
+
+    class Vague:
+        name = "vague"
+
+        def predict(self, frame, goals_uv, x):  # type: ignore[no-untyped-def]
+            e = inner.predict(frame, goals_uv, x)
+            return dataclasses.replace(e, spread=np.full_like(e.d, 2.0))
+
+    run.perception = Vague()
+    p0 = sim.state.p.copy()
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "refused" and "uncertainty" in rec.reason
+    assert np.array_equal(sim.state.p, p0)
