@@ -13,11 +13,10 @@ $(BIN)/retinav: pyproject.toml
 
 venv: $(BIN)/retinav
 
-# Until the service lands this renders a frame and a contact sheet of the simulated eye into out/.
+# The service: simulator, API, page and 3-D view on loopback; it prints the page's URL with the control token.
+# RETINAV_* environment variables (see README) configure it, e.g. RETINAV_PERCEPTION=oracle make run.
 run: venv
-	mkdir -p out
-	$(BIN)/retinav render --eye-seed 1 --episode-seed 0 --tip-height-mm 1.0 --out out/frame.png
-	$(BIN)/retinav render --eye-seed 1 --sheet --out out/sheet.png
+	$(BIN)/retinav serve
 
 lint: venv
 	$(BIN)/ruff check .

@@ -394,7 +394,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="retinav bench", description=__doc__.split("\n")[0])
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--eye-seeds", default=",".join(map(str, DEFAULT_EYES)))
@@ -415,3 +415,4 @@ def main(argv: list[str] | None = None) -> None:
         ap.error("need at least one eye seed, one point and a positive diameter")
     out = run_bench(a)
     print(json.dumps({k: v for k, v in out.items() if k != "config"}, indent=1))
+    return 0

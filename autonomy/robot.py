@@ -8,6 +8,7 @@ step. Ground truth (the true retina, penetration) stays on ``SimRobot`` for the 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -79,9 +80,12 @@ class EyeMotion:
 class SimRobot:
     """``Robot`` over ``sim.EyeSim``; frames are rendered on demand and cached per control step."""
 
-    def __init__(self, sim: EyeSim, motion: EyeMotion | None = None) -> None:
+    def __init__(
+        self, sim: EyeSim, motion: EyeMotion | None = None, on_frame: Callable[[Frame], None] | None = None
+    ) -> None:
         self.sim = sim
         self.motion = motion
+        self.on_frame = on_frame  # told of every new frame (the service streams them)
         self._frame_id = 0
         self._episode = 0
         self._frame: Frame | None = None
@@ -111,6 +115,8 @@ class SimRobot:
         if self._frame is None or self._frame.time != self.sim.time:
             self._frame_id += 1
             self._frame = Frame(self.sim.render(), self._frame_id, self.sim.time, self._episode)
+            if self.on_frame is not None:
+                self.on_frame(self._frame)
         return self._frame
 
     def state(self) -> Array:

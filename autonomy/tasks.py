@@ -8,6 +8,7 @@ stopped (the caller's stop flag, checked every control step); failed (a fault: t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -61,9 +62,11 @@ class TaskConfig:
     grid_margin: float = 0.12  # fraction of the image kept clear of the grid at each border
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
-    ddp: DDPConfig = field(default_factory=DDPConfig)
+    ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
     ransac: RansacConfig = field(default_factory=RansacConfig)
-    limits: PlanLimits = field(default_factory=lambda: PlanLimits(max_sclera_mm=0.05, landing_radius_mm=2.0))
+    limits: PlanLimits = field(
+        default_factory=lambda: PlanLimits(max_sclera_mm=0.05, landing_radius_mm=2.0, start_radius_mm=1.0)
+    )
 
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
@@ -435,7 +438,7 @@ class TaskRunner:
         approach = self.plan(
             rec, reach_problem(self.dynamics, N0, W[0], robot.sclera_point(), cfg.reach), x, None, "approach"
         )
-        self.validate(rec, approach, limits, eye)
+        self.validate(rec, approach, dataclasses.replace(limits, start_radius_mm=1.0), eye)
         # Plan (and check) the flight from where the approach comes to rest before anything moves.
         x1 = approach.X[-1].copy()
         x1[12:18] = 0.0

@@ -19,12 +19,15 @@ class PlanLimits:
     """Limits in mm, s, rad. Clearance is the tip's distance inside the retina surface. Within
     ``landing_radius_mm`` of the plan's final tip (a navigation landing) the clearance needed falls linearly
     with the distance to that tip, from ``min_clearance_mm`` down to ``landing_clearance_mm`` (≤ 0 lets the
-    tip reach the surface, −x allows x mm of contact depth)."""
+    tip reach the surface, −x allows x mm of contact depth). Likewise within ``start_radius_mm`` of the start
+    the clearance needed rises from the start's own clearance to ``min_clearance_mm``: a plan may leave
+    from contact, but only by moving away from the wall."""
 
     max_sclera_mm: float = 0.05
     min_clearance_mm: float = 0.1
     landing_radius_mm: float = 0.0
     landing_clearance_mm: float = -0.02
+    start_radius_mm: float = 0.0  # > 0: a plan may leave from closer than min_clearance (e.g. from contact)
     max_speed_mm_s: float = 40.0
     max_angular_speed: float = 2.0  # rad/s
     max_accel_mm_s2: float = 400.0
@@ -32,7 +35,11 @@ class PlanLimits:
 
     def __post_init__(self) -> None:
         pos = (self.max_sclera_mm, self.max_speed_mm_s, self.max_angular_speed, self.max_accel_mm_s2)
-        if min(pos) <= 0 or self.landing_radius_mm < 0 or self.landing_clearance_mm > self.min_clearance_mm:
+        if (
+            min(pos) <= 0
+            or min(self.landing_radius_mm, self.start_radius_mm) < 0
+            or self.landing_clearance_mm > self.min_clearance_mm
+        ):
             raise ValueError(f"limits must be positive and landing_clearance ≤ min_clearance: {self}")
 
 
@@ -93,6 +100,10 @@ def validate_plan(
             # a ramp: the closer a node is to the landing point, the closer to the wall it may come
             s = np.linalg.norm(X[:, 0:3] - X[-1, 0:3], axis=1) / limits.landing_radius_mm
             need = np.clip(limits.min_clearance_mm * s, limits.landing_clearance_mm, limits.min_clearance_mm)
+        if limits.start_radius_mm > 0.0:
+            s0 = np.clip(np.linalg.norm(X[:, 0:3] - X[0, 0:3], axis=1) / limits.start_radius_mm, 0.0, 1.0)
+            c0 = min(float(clear[0]), limits.min_clearance_mm) - 1e-3
+            need = np.minimum(need, c0 + (limits.min_clearance_mm - c0) * s0)
         metrics["min_clearance_mm"] = float(clear.min())
         bad = np.flatnonzero(clear < need)
         if bad.size:

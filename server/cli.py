@@ -9,11 +9,13 @@ import os
 import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
+    "serve": ("server.serve", "run the service: simulator, REST + WebSocket API, web page and 3-D view"),
     "render": ("sim.render_cli", "render a microscope frame or a contact sheet of the simulated eye"),
     "collect": ("sim.collect", "collect expert demonstrations into a sharded dataset"),
     "train": ("models.train", "train GoalNet on collected demonstrations"),
     "eval": ("models.evaluate", "evaluate a GoalNet checkpoint on a split: per-axis error in mm"),
     "bench": ("autonomy.bench", "the paper's Table 1 in simulation: navigate, distractor, localize, vessel"),
+    "bench-stream": ("benchmarks.stream", "WebSocket viewers on loopback: fps per viewer and frame latency"),
     "bench-render": ("benchmarks.render", "measure the simulator's rendering frame rate"),
     "bench-predict": ("benchmarks.predict", "time GoalNet predictions with the shipped checkpoint"),
     "bench-planner": ("benchmarks.planner", "time the DDP planner on the crocoddyl reference problem"),

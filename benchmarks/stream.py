@@ -1,0 +1,110 @@
+"""``retinav bench-stream``: 1, 4 and 16 WebSocket viewers on loopback while a task runs; frames per
+second per viewer and frame latency (publish → receipt, p50/p95). Starts its own ``retinav serve``.
+The bar (issue #6): one viewer ≥ 15 fps and p95 ≤ 150 ms while a task runs. Latency is the receipt time
+minus the publish wall time the frame header carries (one clock on loopback). Prints JSON."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+import urllib.request
+from typing import Any
+
+import numpy as np
+
+VESSEL = [[200.0, 150.0], [300.0, 200.0], [400.0, 260.0], [460.0, 340.0], [380.0, 400.0]]  # a long task
+HEADER = struct.Struct("<Qdd")  # frame id, sim time, publish wall time (same clock on loopback)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _req(url: str, body: dict[str, Any] | None = None, token: str | None = None) -> Any:
+    data = None if body is None else json.dumps(body).encode()
+    headers = {"Content-Type": "application/json"}
+    if token:
+        headers["Authorization"] = f"Bearer {token}"
+    r = urllib.request.Request(url, data=data, headers=headers, method="POST" if body is not None else "GET")
+    with urllib.request.urlopen(r, timeout=10) as resp:
+        return json.loads(resp.read())
+
+
+async def _viewer(url: str, seconds: float) -> dict[str, Any]:
+    import websockets
+
+    lat, n = [], 0
+    async with websockets.connect(url, max_size=None) as ws:
+        t0 = time.time()
+        while time.time() - t0 < seconds:
+            try:
+                msg = await asyncio.wait_for(ws.recv(), timeout=max(0.01, seconds - (time.time() - t0)))
+            except TimeoutError:
+                break
+            if isinstance(msg, bytes):
+                _, _, wall = HEADER.unpack(msg[:24])
+                n += 1
+                lat.append(time.time() - wall)
+    return {"frames": n, "fps": n / seconds, "latency_ms": [1e3 * x for x in lat]}
+
+
+async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: float) -> dict[str, Any]:
+    state = _req(base + "/api/v1/state")
+    far = {"type": "vessel", "waypoints": VESSEL, "hover_mm": 0.2, "frame_id": state["frame_id"]}
+    task = _req(base + "/api/v1/tasks", far, token)
+    await asyncio.sleep(0.2)
+    res = await asyncio.gather(*[_viewer(ws_url, seconds) for _ in range(viewers)])
+    t = _req(base + f"/api/v1/tasks/{task['id']}")
+    _req(base + "/api/v1/stop", {})
+    while _req(base + "/api/v1/state")["active_task"] is not None:
+        await asyncio.sleep(0.1)
+    _req(base + "/api/v1/reset", {}, token)
+    fps = [r["fps"] for r in res]
+    lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
+    return {
+        "viewers": viewers,
+        "fps_per_viewer": {"median": float(np.median(fps)), "min": float(np.min(fps))},
+        "latency_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95))},
+        "task_status_during": t["status"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="retinav bench-stream", description=__doc__.split("\n")[0])
+    ap.add_argument("--viewers", default="1,4,16")
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--perception", default="oracle", choices=["oracle", "net"])
+    a = ap.parse_args(argv)
+    port = _free_port()
+    token = "bench"
+    env = dict(
+        os.environ, MUJOCO_GL="egl", RETINAV_DB=f"/tmp/retinav-bench-{port}.db", RETINAV_VISER_PORT="0"
+    )
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--token", token,
+           "--perception", a.perception]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(120):
+            try:
+                _req(base + "/api/v1/health")
+                break
+            except OSError:
+                time.sleep(0.5)
+        ws_url = f"ws://127.0.0.1:{port}/api/v1/ws"
+        for n in [int(x) for x in a.viewers.split(",")]:
+            out = asyncio.run(_round(base, ws_url, token, n, a.seconds))
+            print(json.dumps(out), flush=True)
+    finally:
+        proc.terminate()
+        proc.wait(20)
+    return 0

@@ -1,0 +1,387 @@
+"""The HTTP face of the engine: REST and WebSocket under /api/v1, the page at /. Routes stay thin: parse,
+authorize, hand to the engine, map its exceptions to status codes."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import secrets
+import struct
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import Depends, FastAPI, HTTPException, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from server.engine import Conflict, Engine, Invalid, Published
+from server.settings import Settings
+from sim.config import CameraConfig
+
+WEB = Path(__file__).resolve().parent.parent / "web"
+WIDTH, HEIGHT = CameraConfig().width, CameraConfig().height
+FRAME_HEADER = struct.Struct("<Qdd")  # frame id, simulator time [s], publish wall time [s]; then the JPEG
+MAX_WAYPOINTS = 32
+MAX_BODY = 64 * 1024
+BEARER = HTTPBearer(auto_error=False)
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _check_pixel(u: float, v: float) -> None:
+    if not (0 <= u < WIDTH and 0 <= v < HEIGHT):
+        raise ValueError(f"pixel ({u}, {v}) is off the {WIDTH}×{HEIGHT} image")
+
+
+class NavigateTask(Strict):
+    type: Literal["navigate"]
+    u: Finite
+    v: Finite
+    frame_id: int = Field(ge=1)
+
+    @model_validator(mode="after")
+    def _on_image(self) -> NavigateTask:
+        _check_pixel(self.u, self.v)
+        return self
+
+
+class LocalizeTask(Strict):
+    type: Literal["localize"]
+
+
+class VesselTask(Strict):
+    type: Literal["vessel"]
+    waypoints: list[tuple[Finite, Finite]] = Field(min_length=1, max_length=MAX_WAYPOINTS)
+    hover_mm: Finite = Field(0.2, ge=0.05, le=1.0)
+    frame_id: int = Field(ge=1)
+
+    @model_validator(mode="after")
+    def _on_image(self) -> VesselTask:
+        for u, v in self.waypoints:
+            _check_pixel(u, v)
+        return self
+
+
+TaskRequest = Annotated[NavigateTask | LocalizeTask | VesselTask, Field(discriminator="type")]
+
+
+class ResetRequest(Strict):
+    eye_seed: int | None = Field(None, ge=0, le=2**31 - 1)
+    episode_seed: int | None = Field(None, ge=0, le=2**31 - 1)
+    distractor: bool | None = None
+
+
+class TaskCreated(BaseModel):
+    id: str
+    url: str
+    status: str
+
+
+class TaskView(BaseModel):
+    id: str
+    kind: str
+    status: str
+    request: dict[str, Any]
+    progress: float | None
+    reason: str
+    fault: str
+    result: dict[str, Any]
+    created: float
+    updated: float
+    url: str
+    record: dict[str, Any] | None = None
+
+
+def create_app(settings: Settings | None = None, engine: Engine | None = None) -> FastAPI:
+    settings = settings or Settings()
+    state: dict[str, Engine] = {} if engine is None else {"engine": engine}  # a given engine is the caller's
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if engine is not None:
+            yield
+            return
+        state["engine"] = Engine(settings)
+        yield
+        state.pop("engine").close()
+
+    app = FastAPI(title="RetiNav", version="0.1.0", lifespan=lifespan)
+    origins = [f"http://{h}:{settings.port}" for h in ("127.0.0.1", "localhost")] + settings.allowed_origins
+    app.add_middleware(
+        CORSMiddleware, allow_origins=origins, allow_methods=["GET", "POST"], allow_headers=["Authorization"]
+    )
+
+    def eng() -> Engine:
+        return state["engine"]
+
+    def control(creds: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)]) -> None:
+        if creds is None or not secrets.compare_digest(creds.credentials, settings.token):
+            raise HTTPException(
+                401, "control needs the bearer token printed at start-up", {"WWW-Authenticate": "Bearer"}
+            )
+
+    @app.middleware("http")
+    async def limit_body(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        n = request.headers.get("content-length")
+        if n is not None and (not n.isdigit() or int(n) > MAX_BODY):
+            return JSONResponse({"detail": f"body over {MAX_BODY} bytes"}, status_code=413)
+        return await call_next(request)
+
+    @app.exception_handler(Conflict)
+    async def _conflict(_: Request, e: Conflict) -> JSONResponse:
+        return JSONResponse({"detail": str(e)}, status_code=409)
+
+    @app.exception_handler(Invalid)
+    async def _invalid(_: Request, e: Invalid) -> JSONResponse:
+        return JSONResponse({"detail": str(e)}, status_code=422)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_: Request, e: RequestValidationError) -> JSONResponse:
+        errs = [{k: v for k, v in err.items() if k in ("loc", "msg", "type")} for err in e.errors()]
+        return JSONResponse({"detail": errs}, status_code=422)
+
+    def view(row: dict[str, Any], full: bool) -> TaskView:
+        rec = row["record"] or {}
+        e = eng()
+        progress: float | None = 1.0 if row["status"] == "done" else None
+        active = e.state().get("active_task")
+        if active and active["id"] == row["id"]:
+            progress = active["progress"]
+        return TaskView(
+            id=row["id"],
+            kind=row["kind"],
+            status=row["status"],
+            request=row["request"],
+            progress=progress,
+            reason=rec.get("reason", ""),
+            fault=rec.get("fault", ""),
+            result={
+                k: v for k, v in (rec.get("result") or {}).items() if full or k not in ("points", "pixels")
+            },
+            created=row["created"],
+            updated=row["updated"],
+            url=f"/api/v1/tasks/{row['id']}",
+            record={k: rec.get(k) for k in ("plans", "path", "predictions", "timings")} if full else None,
+        )
+
+    api = "/api/v1"
+
+    @app.get(f"{api}/health")
+    def health() -> dict[str, Any]:
+        s = eng().state()
+        return {
+            "status": "ok",
+            "perception": s["perception"],
+            "frame_id": s["frame_id"],
+            "stopped": s["stopped"],
+        }
+
+    @app.get(f"{api}/state")
+    def get_state() -> dict[str, Any]:
+        return eng().state()
+
+    @app.get(f"{api}/frame.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}})
+    def frame() -> Response:
+        pub = eng().latest
+        if pub is None:
+            raise HTTPException(503, "no frame yet")
+        return Response(pub.jpeg, media_type="image/jpeg", headers=_frame_headers(pub))
+
+    @app.get(f"{api}/stream.mjpg")
+    async def mjpeg() -> StreamingResponse:
+        async def gen() -> AsyncIterator[bytes]:
+            last = -1
+            while True:
+                pub = eng().latest
+                if pub is not None and pub.frame_id != last:
+                    last = pub.frame_id
+                    yield b"--frame\r\nContent-Type: image/jpeg\r\n\r\n" + pub.jpeg + b"\r\n"
+                await asyncio.sleep(1.0 / 60)
+
+        return StreamingResponse(gen(), media_type="multipart/x-mixed-replace; boundary=frame")
+
+    @app.post(f"{api}/tasks", status_code=201, dependencies=[Depends(control)])
+    def create_task(body: TaskRequest, response: Response) -> TaskCreated:
+        params = body.model_dump(exclude={"type"})
+        task_id = eng().submit(body.type, params)
+        url = f"{api}/tasks/{task_id}"
+        response.headers["Location"] = url
+        return TaskCreated(id=task_id, url=url, status="pending")
+
+    @app.get(f"{api}/tasks")
+    def list_tasks(limit: Annotated[int, Field(ge=1, le=500)] = 100) -> list[TaskView]:
+        return [view(r, False) for r in eng().store.list(limit)]
+
+    @app.get(f"{api}/tasks/{{task_id}}")
+    def get_task(task_id: str) -> TaskView:
+        row = eng().store.get(task_id)
+        if row is None:
+            raise HTTPException(404, f"no task {task_id}")
+        return view(row, True)
+
+    @app.post(f"{api}/stop")
+    def stop() -> dict[str, Any]:
+        eng().stop()  # anyone may stop (an emergency stop needs no token); only reset needs control
+        return {"stopped": True}
+
+    @app.post(f"{api}/reset", dependencies=[Depends(control)])
+    def reset(body: ResetRequest | None = None) -> dict[str, Any]:
+        b = body or ResetRequest()
+        eng().reset(b.eye_seed, b.episode_seed, b.distractor)
+        return eng().state()
+
+    @app.websocket(f"{api}/ws")
+    async def ws(sock: WebSocket) -> None:
+        await _serve_socket(sock, eng(), settings, origins)
+
+    if WEB.is_dir():
+        app.mount("/static", StaticFiles(directory=WEB), name="static")
+
+        @app.get("/", include_in_schema=False)
+        def index() -> FileResponse:
+            return FileResponse(WEB / "index.html")
+
+    return app
+
+
+def _frame_headers(pub: Published) -> dict[str, str]:
+    return {"X-Frame-Id": str(pub.frame_id), "X-Frame-Time": f"{pub.time:.4f}", "Cache-Control": "no-store"}
+
+
+class _Latest:
+    """One slot per viewer: the engine thread overwrites it, the sender takes what is there (latest wins)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+        self.frame: Published | None = None
+        self.event = asyncio.Event()
+
+    def put(self, pub: Published) -> None:  # engine thread
+        self.frame = pub
+        self.loop.call_soon_threadsafe(self.event.set)
+
+
+async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, origins: list[str]) -> None:
+    origin = sock.headers.get("origin")
+    if origin is not None and origin not in origins:
+        await sock.close(code=1008, reason="origin not allowed")
+        return
+    token = sock.query_params.get("token")
+    if token is not None and not secrets.compare_digest(token, settings.token):
+        await sock.close(code=1008, reason="bad token")
+        return
+    await sock.accept()
+    is_controller = token is not None
+    slot = _Latest(asyncio.get_running_loop())
+    if engine.latest is not None:
+        slot.put(engine.latest)
+    engine.add_listener(slot.put)
+    last_heard = time.monotonic()
+    owns_task = {"id": None}
+
+    async def send_frames() -> None:
+        while True:
+            await slot.event.wait()
+            slot.event.clear()
+            pub = slot.frame
+            if pub is not None:
+                await sock.send_bytes(FRAME_HEADER.pack(pub.frame_id, pub.time, pub.wall) + pub.jpeg)
+
+    async def send_state() -> None:
+        while True:
+            await sock.send_text(json.dumps({"type": "state", **engine.state()}))
+            await asyncio.sleep(0.2)
+
+    async def watchdog() -> None:
+        while True:
+            await asyncio.sleep(0.05)
+            active = engine.state().get("active_task")
+            mine = active is not None and active["id"] == owns_task["id"]
+            if mine and time.monotonic() - last_heard > settings.heartbeat_timeout_s:
+                engine.stop()  # the controlling client went quiet mid-task: stop the tool
+                await sock.send_text(
+                    json.dumps({"type": "error", "status": 408, "detail": "heartbeat lost: stopped"})
+                )
+
+    async def receive() -> None:
+        nonlocal last_heard
+        while True:
+            msg = await sock.receive()
+            if msg["type"] == "websocket.disconnect":
+                raise WebSocketDisconnect(msg.get("code", 1000))
+            last_heard = time.monotonic()
+            text = msg.get("text")
+            if text is None:
+                await sock.close(code=1003, reason="text JSON messages only")
+                raise WebSocketDisconnect(1003)
+            reply = _handle_message(text, engine, is_controller, owns_task)
+            if reply is not None:
+                await sock.send_text(json.dumps(reply))
+
+    tasks = [asyncio.create_task(c()) for c in (send_frames, send_state, watchdog, receive)]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for t in tasks:
+            t.cancel()
+        engine.remove_listener(slot.put)
+        active = engine.state().get("active_task")
+        if owns_task["id"] is not None and active is not None and active["id"] == owns_task["id"]:
+            engine.stop()  # the controlling socket closed mid-task
+
+
+_WS_KINDS = {"click": "navigate", "navigate": "navigate", "vessel": "vessel", "localize": "localize"}
+
+
+def _handle_message(
+    text: str, engine: Engine, is_controller: bool, owns: dict[str, Any]
+) -> dict[str, Any] | None:
+    try:
+        msg = json.loads(text)
+    except json.JSONDecodeError:
+        return {"type": "error", "status": 400, "detail": "malformed JSON"}
+    if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
+        return {"type": "error", "status": 400, "detail": "a message is a JSON object with a 'type'"}
+    kind = msg["type"]
+    if kind == "heartbeat":
+        return None
+    if kind == "stop":
+        engine.stop()
+        return {"type": "stopped"}
+    if kind not in _WS_KINDS:
+        return {"type": "error", "status": 400, "detail": f"unknown message type {kind!r}"}
+    if not is_controller:
+        return {"type": "error", "status": 401, "detail": "control needs the token (connect with ?token=...)"}
+    body = dict(msg, type=_WS_KINDS[kind])
+    try:
+        req = _TASK_ADAPTER.validate_python(body)
+    except ValidationError as e:
+        return {
+            "type": "error",
+            "status": 422,
+            "detail": [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()],
+        }
+    try:
+        task_id = engine.submit(req.type, req.model_dump(exclude={"type"}))
+    except Conflict as e:
+        return {"type": "error", "status": 409, "detail": str(e)}
+    except Invalid as e:
+        return {"type": "error", "status": 422, "detail": str(e)}
+    owns["id"] = task_id
+    return {"type": "task", "id": task_id, "url": f"/api/v1/tasks/{task_id}"}
+
+
+from pydantic import TypeAdapter  # noqa: E402
+
+_TASK_ADAPTER: TypeAdapter[NavigateTask | LocalizeTask | VesselTask] = TypeAdapter(TaskRequest)

@@ -1,0 +1,372 @@
+"""The service's engine: one simulator, one task at a time, frames out. No HTTP here (routes are thin).
+
+Threads: one thread owns the simulator (MuJoCo's GL context is bound to the thread that made it). It runs
+tasks one at a time and, between them, keeps the camera live by advancing the simulator at rest. HTTP
+handlers read a snapshot and the latest frame, so state and frames never wait on a task; commands reach
+the simulator thread through a job queue.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import os
+import queue
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from autonomy.perception import NetPerception, OraclePerception, Perception
+from autonomy.robot import EyeMotion, Frame, SimRobot
+from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
+from server.settings import Settings
+from server.store import TaskStore
+
+
+class Conflict(Exception):
+    """The request is well formed but the system's state forbids it now (HTTP 409)."""
+
+
+class Invalid(Exception):
+    """The request names something that does not exist or cannot be (HTTP 422)."""
+
+
+@dataclass(frozen=True)
+class Published:
+    frame_id: int
+    time: float  # simulator time [s]
+    wall: float  # wall time it was published
+    episode: int
+    jpeg: bytes
+
+
+FrameListener = Callable[[Published], None]
+
+
+class Engine:
+    def __init__(self, settings: Settings, perception: Perception | None = None) -> None:
+        self.settings = settings
+        self.store = TaskStore(settings.db)
+        self.interrupted = self.store.fail_interrupted()
+        self.stopped = False  # STOP latches until reset
+        self.active: tuple[str, TaskRecord] | None = None
+        self.latest: Published | None = None
+        self._ring: collections.deque[Published] = collections.deque(maxlen=256)
+        self._listeners: list[FrameListener] = []
+        self._listeners_lock = threading.Lock()
+        self._snapshot: dict[str, Any] = {}
+        self._pace: tuple[float, float] | None = None  # (wall, sim time) when pacing started
+        self._last_pub = -1.0
+        self._last_persist = 0
+        self._last_scene = 0.0
+        self._closing = threading.Event()
+        self._jobs: queue.Queue[Callable[[], None]] = queue.Queue()
+        self._ready = threading.Event()
+        self._done = threading.Event()  # set while no task runs
+        self._done.set()
+        self._submit_lock = threading.Lock()  # one task at a time, even under concurrent requests
+        self._startup_error: BaseException | None = None
+        self.scene = None
+        if settings.viser_port:
+            from server.scene3d import Scene3D
+
+            self.scene = Scene3D(settings.viser_port)
+        # One thread owns the simulator: its GL context is bound to the thread that created it.
+        self._thread = threading.Thread(
+            target=self._sim_thread, args=(perception,), name="retinav-sim", daemon=True
+        )
+        self._thread.start()
+        self._ready.wait()
+        if self._startup_error is not None:
+            raise RuntimeError(f"the simulator did not start: {self._startup_error}") from self._startup_error
+
+    def _build(self, perception: Perception | None) -> None:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from sim.simulator import EyeSim
+
+        s = self.settings
+        self.sim = EyeSim(eye_seed=s.eye_seed, episode_seed=s.episode_seed, distractor=s.distractor)
+        self.robot = SimRobot(self.sim, EyeMotion() if s.moving_eye else None, on_frame=self._on_frame)
+        if perception is None:
+            perception = (
+                OraclePerception(self.sim) if s.perception == "oracle" else NetPerception(s.checkpoint)
+            )
+        self.perception = perception
+        self.task_config = TaskConfig()
+        self.runner = TaskRunner(
+            self.robot,
+            perception,
+            self.task_config,
+            stop=lambda: self.stopped,
+            on_step=self._on_step,
+            truth=lambda: (self.sim.tip_clearance(), self.sim.sclera_error()),
+        )
+        self._new_episode_scene()
+        self.robot.camera()
+        self._update_snapshot()
+
+    # ------------------------------------------------------------------ frames
+    def add_listener(self, fn: FrameListener) -> None:
+        with self._listeners_lock:
+            self._listeners.append(fn)
+
+    def remove_listener(self, fn: FrameListener) -> None:
+        with self._listeners_lock:
+            if fn in self._listeners:
+                self._listeners.remove(fn)
+
+    def _on_frame(self, frame: Frame) -> None:
+        ok, buf = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, self.settings.jpeg_quality],
+        )
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        pub = Published(frame.frame_id, frame.time, time.time(), frame.episode, buf.tobytes())
+        self.latest = pub
+        self._ring.append(pub)
+        self._last_pub = frame.time
+        with self._listeners_lock:
+            listeners = list(self._listeners)
+        for fn in listeners:
+            fn(pub)
+
+    def check_frame(self, frame_id: int) -> None:
+        """A click names the frame it was made on: it must exist, be of this episode and be recent."""
+        latest = self.latest
+        if latest is None or frame_id > latest.frame_id or frame_id < 1:
+            raise Invalid(f"unknown frame id {frame_id}")
+        pub = next((p for p in self._ring if p.frame_id == frame_id), None)
+        if pub is None or pub.episode != self.robot.episode:
+            raise Conflict(
+                f"frame {frame_id} is stale (from before a reset, or too old): click on a live frame"
+            )
+        age = self.sim.time - pub.time
+        if age > self.settings.max_click_age_s:
+            raise Conflict(f"frame {frame_id} is {age:.1f} s old (limit {self.settings.max_click_age_s} s)")
+
+    # ------------------------------------------------------------------ loops
+    def _sim_thread(self, perception: Perception | None) -> None:
+        try:
+            self._build(perception)
+        except BaseException as e:  # noqa: BLE001 — reported to the constructor
+            self._startup_error = e
+            self._ready.set()
+            return
+        self._ready.set()
+        while not self._closing.is_set():
+            try:
+                job = self._jobs.get(timeout=1.0 / self.settings.idle_fps)
+            except queue.Empty:
+                self._idle_tick()
+                continue
+            job()
+        self.sim.close()
+
+    def _idle_tick(self) -> None:
+        try:
+            n = max(1, round(1.0 / self.settings.idle_fps / self.robot.config.dt))
+            for _ in range(n):  # the tool at rest; a moving eye keeps moving
+                self.robot.apply(np.zeros(6))
+            self.robot.camera()
+            self._update_snapshot()
+        except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why
+            self.stopped = True
+            self._snapshot["fault"] = f"{type(e).__name__}: {e}"
+
+    def _call(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
+        """Run ``fn`` on the simulator thread and wait for its result."""
+        fut: concurrent.futures.Future[Any] = concurrent.futures.Future()
+
+        def job() -> None:
+            try:
+                fut.set_result(fn())
+            except BaseException as e:  # noqa: BLE001 — handed to the caller
+                fut.set_exception(e)
+
+        self._jobs.put(job)
+        return fut.result(timeout)
+
+    def _on_step(self) -> None:
+        """After every control step of a task (simulator thread)."""
+        s = self.settings
+        t = self.sim.time
+        if self._pace is not None and s.realtime > 0:
+            wall0, t0 = self._pace
+            ahead = (t - t0) / s.realtime - (time.time() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+        if t - self._last_pub >= 1.0 / s.camera_fps - 1e-9:
+            self.robot.camera()
+        self._update_snapshot()
+        active = self.active
+        if active is not None:
+            task_id, rec = active
+            n = len(rec.path)
+            if n - self._last_persist >= 25:  # the record so far survives a crash
+                self._last_persist = n
+                self.store.update(task_id, "running", rec.to_dict())
+            if self.scene is not None and time.time() - self._last_scene > 0.1:
+                self._last_scene = time.time()
+                self._scene_task(rec)
+
+    # ------------------------------------------------------------------ tasks
+    def submit(self, kind: str, params: dict[str, Any]) -> str:
+        with self._submit_lock:
+            if self.stopped:
+                raise Conflict("STOP is latched: POST /api/v1/reset before new tasks")
+            if self.active is not None:
+                raise Conflict("a task is running: wait for it or POST /api/v1/stop")
+            if params.get("frame_id") is not None:
+                self.check_frame(int(params["frame_id"]))
+            task_id = uuid.uuid4().hex[:12]
+            rec = TaskRecord(kind, dict(params))
+            self.store.create(task_id, kind, rec.request)  # recorded before anything moves
+            self.active = (task_id, rec)
+            self._done.clear()
+            self._jobs.put(lambda: self._run(task_id, rec))
+        return task_id
+
+    def _run(self, task_id: str, rec: TaskRecord) -> None:
+        try:
+            self._pace = (time.time(), self.sim.time)
+            self._last_persist = 0
+            rec.status = "running"
+            self.store.update(task_id, "running", rec.to_dict())
+            p = rec.request
+            if rec.kind == "navigate":
+                self.runner.navigate(float(p["u"]), float(p["v"]), rec)
+            elif rec.kind == "localize":
+                self.runner.localize(rec)
+            elif rec.kind == "vessel":
+                self.runner.follow_vessel(np.asarray(p["waypoints"], float), float(p["hover_mm"]), rec)
+            else:
+                rec.status, rec.reason = "failed", f"unknown task kind {rec.kind!r}"
+        finally:
+            self._pace = None
+            self.store.update(task_id, rec.status, rec.to_dict())
+            if self.scene is not None:
+                self._scene_task(rec)
+                if rec.kind == "localize" and rec.status == "done":
+                    r = rec.result
+                    self.scene.fit(
+                        np.array(r["centre"]),
+                        r["radius"],
+                        np.array(r["points"]),
+                        np.array(r["inlier_mask"]),
+                    )
+            self.active = None
+            self.robot.camera()
+            self._update_snapshot()
+            self._done.set()
+
+    def wait_idle(self, timeout: float | None = None) -> bool:
+        return self._done.wait(timeout)
+
+    def stop(self) -> None:
+        """Latch STOP: the running task halts at its next control step; nothing new starts until reset."""
+        self.stopped = True
+        if self.active is None:
+            self._jobs.put(self.robot.hold)
+
+    def reset(self, eye_seed: int | None, episode_seed: int | None, distractor: bool | None) -> None:
+        self.stopped = True  # a running task stops first
+        if not self.wait_idle(10.0):
+            raise Conflict("the running task did not stop in time")
+
+        def do() -> None:
+            self.robot.reset(eye_seed, episode_seed, distractor)
+            self._snapshot.pop("fault", None)
+            self._new_episode_scene()
+            self.stopped = False
+            self.robot.camera()
+            self._update_snapshot()
+
+        self._call(do)
+
+    # ------------------------------------------------------------------ state
+    def _update_snapshot(self) -> None:
+        st = self.sim.state
+        eye = self.runner.current_eye()
+        active = self.active
+        progress = None
+        if active is not None:
+            rec = active[1]
+            if rec.plans:
+                last = rec.plans[-1]
+                n = len(rec.path)
+                before = n - _steps_since(rec, last)  # steps flown before the latest plan was made
+                progress = min(1.0, n / max(1, before + last["N"]))
+        latest = self.latest
+        self._snapshot = {
+            "time": self.sim.time,
+            "episode": self.robot.episode,
+            "eye_seed": self.sim.episode.eye_seed,
+            "episode_seed": self.sim.episode.episode_seed,
+            "distractor": self.sim.episode.distractor,
+            "tool": {
+                "tip": st.p.tolist(),
+                "axis": st.axis.tolist(),
+                "R": st.R.tolist(),
+                "speed_mm_s": float(np.linalg.norm(st.v)),
+            },
+            "tip_to_retina_mm": self.sim.tip_clearance(),  # the simulator's truth
+            "tip_to_estimate_mm": (eye.radius - float(np.linalg.norm(st.p - eye.centre))) if eye else None,
+            "sclera_error_mm": self.sim.sclera_error(),
+            "sclera_port": self.sim.port.tolist(),
+            "active_task": None
+            if active is None
+            else {"id": active[0], "kind": active[1].kind, "progress": progress},
+            "eye_estimate": None if eye is None else {"centre": eye.centre.tolist(), "radius": eye.radius},
+            "frame_id": None if latest is None else latest.frame_id,
+            "stopped": self.stopped,
+            "perception": self.perception.name,
+            "viser_port": None if self.scene is None else self.scene.port,
+            "uncertainty_mm": _last_spread(active[1]) if active else None,
+            **({"fault": self._snapshot["fault"]} if "fault" in self._snapshot else {}),
+        }
+
+    def state(self) -> dict[str, Any]:
+        return dict(self._snapshot, stopped=self.stopped)
+
+    # ------------------------------------------------------------------ 3-D view
+    def _new_episode_scene(self) -> None:
+        if self.scene is not None:
+            self.scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port)
+            self.scene.tool(self.sim.state.p, self.sim.state.axis)
+
+    def _scene_task(self, rec: TaskRecord) -> None:
+        assert self.scene is not None
+        self.scene.tool(self.sim.state.p, self.sim.state.axis)
+        goal = rec.result.get("goal") if rec.result else None
+        if goal is None and rec.predictions and rec.kind == "navigate":
+            goal = rec.predictions[-1]["world"][0]
+        self.scene.goal(None if goal is None else np.array(goal))
+        self.scene.task(rec.to_dict())
+
+    def close(self) -> None:
+        self.stopped = True
+        self.wait_idle(10.0)
+        self._closing.set()
+        self._thread.join(10.0)
+        if self.scene is not None:
+            self.scene.close()
+        self.store.close()
+
+
+def _steps_since(rec: TaskRecord, plan: dict[str, Any]) -> int:
+    """Control steps executed since ``plan`` was made (path entries after its time)."""
+    return sum(1 for p in rec.path if p[0] > plan["t"] + 1e-9)
+
+
+def _last_spread(rec: TaskRecord) -> float | None:
+    if not rec.predictions:
+        return None
+    return float(np.max(rec.predictions[-1]["spread"]))

@@ -1,0 +1,78 @@
+"""The viser 3-D view: the eye (true sphere translucent, the fitted one as a wireframe), the retina points
+localization predicted, the needle and its axis, the sclera port, the goal, the plan and the executed path.
+Scene units are mm, as everywhere."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from planning.lie import Array
+
+
+class Scene3D:
+    def __init__(self, port: int) -> None:
+        import viser  # only the service needs it
+
+        self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+        self.port = int(self.server.get_port())
+        self.scene = self.server.scene
+        # look down into the eye from above and to the side, as the microscope does (units: mm)
+        self.server.initial_camera.position = (0.0, -45.0, 35.0)
+        self.server.initial_camera.look_at = (0.0, 0.0, -8.0)
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+
+    def close(self) -> None:
+        self.server.stop()
+
+    def eye(self, centre: Array, radius: float, port: Array) -> None:
+        self.scene.add_icosphere(
+            "/eye/true",
+            radius=radius,
+            color=(230, 120, 70),
+            subdivisions=4,
+            opacity=0.15,
+            position=tuple(centre),
+        )
+        self.scene.add_icosphere("/eye/port", radius=0.4, color=(255, 255, 0), position=tuple(port))
+
+    def fit(self, centre: Array, radius: float, points: Array, inliers: Array) -> None:
+        self.scene.add_icosphere(
+            "/eye/fit",
+            radius=radius,
+            color=(200, 60, 255),
+            subdivisions=3,
+            wireframe=True,
+            position=tuple(centre),
+        )
+        colors = np.where(np.asarray(inliers, bool)[:, None], [[40, 120, 255]], [[255, 40, 40]]).astype(
+            np.uint8
+        )
+        self.scene.add_point_cloud("/eye/points", np.asarray(points, np.float32), colors, point_size=0.3)
+
+    def tool(self, tip: Array, axis: Array, shaft_mm: float = 14.0) -> None:
+        seg = np.array([[tip - shaft_mm * axis, tip]], np.float32)
+        self.scene.add_line_segments("/tool/needle", seg, (200, 200, 210), thickness=0.32)
+        self.scene.add_icosphere("/tool/tip", radius=0.2, color=(0, 220, 255), position=tuple(tip))
+
+    def goal(self, p: Array | None) -> None:
+        if p is None:
+            self.scene.remove_by_name("/task/goal")
+            return
+        self.scene.add_icosphere("/task/goal", radius=0.15, color=(0, 255, 0), position=tuple(p))
+
+    def polyline(self, name: str, pts: Array, color: tuple[int, int, int]) -> None:
+        P = np.asarray(pts, np.float32)
+        if len(P) < 2:
+            return
+        seg = np.stack([P[:-1], P[1:]], axis=1)
+        self.scene.add_line_segments(name, seg, color, thickness=0.08)
+
+    def task(self, record: dict[str, Any]) -> None:
+        plans = record.get("plans") or []
+        if plans:
+            self.polyline("/task/plan", np.array(plans[-1]["tip"]), (255, 200, 0))
+        path = record.get("path") or []
+        if path:
+            self.polyline("/task/path", np.array(path)[:, 1:4], (0, 255, 120))

@@ -1,0 +1,35 @@
+"""``retinav serve``: the simulator, its control loop, the API and the 3-D view in one process."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    ap = argparse.ArgumentParser(prog="retinav serve", description=__doc__)
+    ap.add_argument("--host")
+    ap.add_argument("--port", type=int)
+    ap.add_argument("--viser-port", type=int)
+    ap.add_argument("--eye-seed", type=int)
+    ap.add_argument("--perception", choices=["net", "oracle"])
+    ap.add_argument("--checkpoint")
+    ap.add_argument("--db")
+    ap.add_argument("--token")
+    ap.add_argument("--realtime", type=float)
+    a = ap.parse_args(argv)
+    from server.settings import Settings
+
+    flags: dict[str, Any] = {k: v for k, v in vars(a).items() if v is not None}
+    settings = Settings(**flags)  # flags over RETINAV_* environment variables over defaults
+    import uvicorn
+
+    from server.app import create_app
+
+    app = create_app(settings)
+    url = f"http://{settings.host}:{settings.port}/?token={settings.token}"
+    print(f"RetiNav: open {url}\ncontrol token: {settings.token}", flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning", ws_ping_interval=None)
+    return 0

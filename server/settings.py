@@ -1,0 +1,34 @@
+"""Service settings: command-line flags of ``retinav serve`` over environment variables of the same names
+with the ``RETINAV_`` prefix (``RETINAV_PORT=8001``), over these defaults. Only ``server/`` reads them."""
+
+from __future__ import annotations
+
+import secrets
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="RETINAV_", extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+    viser_port: int = Field(8080, ge=0, le=65535)  # 0: no 3-D view
+    eye_seed: int = 3000
+    episode_seed: int = 0
+    distractor: bool = False
+    perception: Literal["net", "oracle"] = "net"
+    checkpoint: Path | None = None  # GoalNet checkpoint; None: the shipped one
+    db: Path = Path("out/retinav.db")
+    token: str = Field(default_factory=lambda: secrets.token_urlsafe(16))  # bearer token for control
+    allowed_origins: list[str] = Field(default_factory=list)  # extra page origins (CORS, WebSocket)
+    camera_fps: float = Field(15.0, gt=0, le=60)  # frames published while a task runs
+    idle_fps: float = Field(5.0, gt=0, le=60)  # frames published while nothing moves
+    jpeg_quality: int = Field(80, ge=30, le=100)
+    realtime: float = Field(1.0, ge=0)  # sim seconds per wall second at most (0: as fast as possible)
+    heartbeat_timeout_s: float = Field(1.0, gt=0)  # the controlling socket's silence that stops motion
+    max_click_age_s: float = Field(5.0, gt=0)  # a click names a frame at most this old (sim time)
+    moving_eye: bool = False

@@ -1,0 +1,144 @@
+"""The page in a real browser (Debian's chromium, headless) against a real ``retinav serve`` on loopback:
+frames arrive, a click lands the needle on the retina, a three-waypoint vessel flies, STOP stops."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+SHOTS = Path(os.environ.get("RETINAV_E2E_SHOTS", "out/e2e"))
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)"
+    ),
+]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _get(url: str) -> Any:
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    port, vport = _free_port(), _free_port()
+    db = tmp_path_factory.mktemp("e2e") / "tasks.db"
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--perception", "oracle", "--port", str(port),
+           "--viser-port", str(vport), "--db", str(db), "--token", "e2e-token",
+           "--eye-seed", "3005"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(120):
+            try:
+                _get(base + "/api/v1/health")
+                break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            raise RuntimeError("server did not start")
+        yield base
+    finally:
+        proc.terminate()
+        proc.wait(20)
+
+
+@pytest.fixture(scope="module")
+def page(server: str) -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+        )
+        pg = browser.new_page(viewport={"width": 1400, "height": 900})
+        pg.goto(f"{server}/?token=e2e-token")
+        yield pg
+        browser.close()
+
+
+def _frame_id(page: Any) -> int:
+    t = page.text_content("#frame-id")
+    return int(t) if t and t.isdigit() else -1
+
+
+def _wait_task(server: str, kind: str, timeout: float = 60.0) -> dict[str, Any]:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        tasks = [t for t in _get(server + "/api/v1/tasks") if t["kind"] == kind]
+        if tasks and tasks[0]["status"] not in ("pending", "running"):
+            return dict(tasks[0])
+        time.sleep(0.2)
+    raise TimeoutError(f"{kind} did not finish")
+
+
+def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -> None:
+    page.wait_for_function("() => Number(document.querySelector('#frame-id').textContent) > 0", timeout=30000)
+    a = _frame_id(page)
+    page.wait_for_function(
+        f"() => Number(document.querySelector('#frame-id').textContent) > {a + 2}", timeout=30000
+    )
+    page.screenshot(path=str(SHOTS / "1-live.png"))
+    page.click("#frame", position={"x": 380, "y": 280})
+    task = _wait_task(server, "navigate")
+    assert task["status"] == "done", task["reason"]
+    state = _get(server + "/api/v1/state")
+    assert abs(state["tip_to_retina_mm"]) < 0.02  # the tip is at the retina
+    page.wait_for_function(
+        "() => document.querySelector('#task-status').textContent.includes('done')", timeout=10000
+    )
+    page.screenshot(path=str(SHOTS / "2-navigated.png"))
+
+
+def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
+    page.check("input[value=vessel]")
+    for x, y in [(260, 200), (320, 230), (380, 240)]:
+        page.click("#frame", position={"x": x, "y": y})
+    page.screenshot(path=str(SHOTS / "3-waypoints.png"))
+    page.click("#run-vessel")
+    task = _wait_task(server, "vessel", 90.0)
+    assert task["status"] == "done", task["reason"]
+    page.wait_for_function(
+        "() => document.querySelector('#task-status').textContent.includes('vessel')", timeout=10000
+    )
+    page.screenshot(path=str(SHOTS / "4-vessel.png"))
+
+
+def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
+    page.click("#clear-waypoints")
+    page.check("input[value=navigate]")
+    page.click("#frame", position={"x": 150, "y": 120})  # far from the tip: a flight of a few seconds
+    t0 = time.time()
+    while time.time() - t0 < 20 and _get(server + "/api/v1/state")["active_task"] is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    page.keyboard.press("Escape")
+    task = _wait_task(server, "navigate")
+    assert task["status"] == "stopped"
+    s1 = _get(server + "/api/v1/state")
+    time.sleep(1.0)
+    s2 = _get(server + "/api/v1/state")
+    assert s1["tool"]["tip"] == s2["tool"]["tip"] and s2["tool"]["speed_mm_s"] == 0.0
+    assert s2["stopped"] is True
+    page.screenshot(path=str(SHOTS / "5-stopped.png"))

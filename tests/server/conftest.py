@@ -1,0 +1,33 @@
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient  # an httpx client over the app's ASGI interface
+
+from server.app import create_app
+from server.engine import Engine
+from server.settings import Settings
+
+TOKEN = "test-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def make_settings(db: Path) -> Settings:
+    # realtime 0: tasks fly as fast as the CPU allows; idle frames often enough for the tests
+    return Settings(perception="oracle", db=db, token=TOKEN, viser_port=0, realtime=0.0, idle_fps=20.0)
+
+
+@pytest.fixture(scope="module")
+def engine(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Engine]:
+    e = Engine(make_settings(tmp_path_factory.mktemp("srv") / "tasks.db"))
+    yield e
+    e.close()
+
+
+@pytest.fixture
+def client(engine: Engine) -> Iterator[TestClient]:
+    with TestClient(create_app(engine.settings, engine), base_url="http://127.0.0.1:8000") as c:
+        yield c
+    engine.stop()
+    engine.wait_idle(30)
+    engine.reset(None, None, None)  # each test starts unlatched, idle

@@ -1,0 +1,246 @@
+"""Every endpoint through httpx against the app, bad input included: a clear 4xx and no motion."""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.engine import Engine
+from tests.server.conftest import AUTH, make_settings
+
+
+def _wait(client: TestClient, task_id: str, timeout: float = 60.0) -> dict[str, Any]:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        t = client.get(f"/api/v1/tasks/{task_id}").json()
+        if t["status"] not in ("pending", "running"):
+            return dict(t)
+        time.sleep(0.05)
+    raise TimeoutError(task_id)
+
+
+def _frame(client: TestClient) -> int:
+    return int(client.get("/api/v1/state").json()["frame_id"])
+
+
+def test_health_state_frame_and_schema(client: TestClient) -> None:
+    h = client.get("/api/v1/health").json()
+    assert h["status"] == "ok" and h["perception"] == "oracle"
+    s = client.get("/api/v1/state").json()
+    for k in (
+        "tool",
+        "tip_to_retina_mm",
+        "sclera_error_mm",
+        "active_task",
+        "eye_estimate",
+        "frame_id",
+        "stopped",
+    ):
+        assert k in s
+    r = client.get("/api/v1/frame.jpg")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg" and r.content[:2] == b"\xff\xd8"
+    assert int(r.headers["x-frame-id"]) >= 1
+    paths = client.get("/openapi.json").json()["paths"]
+    assert {
+        "/api/v1/tasks",
+        "/api/v1/tasks/{task_id}",
+        "/api/v1/stop",
+        "/api/v1/reset",
+        "/api/v1/state",
+    } <= set(paths)
+    assert client.get("/").status_code == 200 and "RetiNav" in client.get("/").text
+
+
+def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
+    r = client.post(
+        "/api/v1/tasks",
+        json={"type": "navigate", "u": 350, "v": 260, "frame_id": _frame(client)},
+        headers=AUTH,
+    )
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert r.headers["location"] == body["url"] == f"/api/v1/tasks/{body['id']}"
+    t = _wait(client, body["id"])
+    assert t["status"] == "done" and t["progress"] == 1.0, t["reason"]
+    assert t["record"]["plans"] and t["record"]["path"]
+    goal = engine.sim.pixel_to_retina(np.array([[350.0, 260.0]]))[0]
+    assert np.linalg.norm(np.array(t["result"]["tip"]) - goal) < 0.02
+    assert any(x["id"] == body["id"] for x in client.get("/api/v1/tasks").json())
+    assert client.get("/api/v1/tasks/nope").status_code == 404
+
+
+def test_localize_and_vessel_tasks(client: TestClient) -> None:
+    r = client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH)
+    t = _wait(client, r.json()["id"])
+    assert t["status"] == "done" and abs(t["result"]["radius"] - 12.7) < 0.02
+    assert client.get("/api/v1/state").json()["eye_estimate"] is not None
+    wp = [[260, 200], [300, 220], [340, 230]]
+    r = client.post(
+        "/api/v1/tasks",
+        json={"type": "vessel", "waypoints": wp, "hover_mm": 0.2, "frame_id": _frame(client)},
+        headers=AUTH,
+    )
+    assert r.status_code == 201, r.text
+    t = _wait(client, r.json()["id"])
+    assert t["status"] == "done", t["reason"]
+
+
+BAD = [
+    ({"type": "navigate", "u": 700, "v": 100, "frame_id": 1}, 422),  # off the image
+    ({"type": "navigate", "u": -1, "v": 100, "frame_id": 1}, 422),
+    ({"type": "navigate", "u": 100, "v": 100}, 422),  # no frame id
+    ({"type": "navigate", "u": 100, "v": 100, "frame_id": 1, "speed": 3}, 422),  # unknown field
+    ({"type": "navigate", "u": "a", "v": 100, "frame_id": 1}, 422),  # wrong type
+    ({"type": "teleport"}, 422),
+    ({"type": "vessel", "waypoints": [], "frame_id": 1}, 422),  # empty
+    ({"type": "vessel", "waypoints": [[100, 100]] * 33, "frame_id": 1}, 422),  # over-long
+    ({"type": "vessel", "waypoints": [[100, 100, 3]], "frame_id": 1}, 422),
+    ({"type": "vessel", "waypoints": [[100, 100]], "hover_mm": 5, "frame_id": 1}, 422),
+    ({"type": "navigate", "u": 100, "v": 100, "frame_id": 10**9}, 422),  # unknown frame id
+]
+
+
+@pytest.mark.parametrize(("body", "code"), BAD)
+def test_bad_task_requests_are_refused_without_motion(
+    client: TestClient, engine: Engine, body: Any, code: int
+) -> None:
+    p0 = engine.sim.state.p.copy()
+    n0 = len(client.get("/api/v1/tasks").json())
+    r = client.post("/api/v1/tasks", json=body, headers=AUTH)
+    assert r.status_code == code, r.text
+    assert "detail" in r.json()
+    assert np.array_equal(engine.sim.state.p, p0) and len(client.get("/api/v1/tasks").json()) == n0
+
+
+@pytest.mark.parametrize("raw", ['{"type": "navigate", "u": NaN, "v": 1, "frame_id": 1}',
+                                 '{"type": "navigate", "u": Infinity, "v": 1, "frame_id": 1}',
+                                 '{"type": "navigate", "u": 1,', "\x00\x01binary"])  # fmt: skip
+def test_non_finite_and_malformed_json_is_refused(client: TestClient, raw: str) -> None:
+    r = client.post("/api/v1/tasks", content=raw, headers={**AUTH, "Content-Type": "application/json"})
+    assert r.status_code == 422, r.text
+
+
+def test_control_needs_the_token_and_huge_bodies_are_refused(client: TestClient) -> None:
+    body = {"type": "localize"}
+    assert client.post("/api/v1/tasks", json=body).status_code == 401
+    assert (
+        client.post("/api/v1/tasks", json=body, headers={"Authorization": "Bearer wrong"}).status_code == 401
+    )
+    assert client.post("/api/v1/reset", json={}).status_code == 401
+    big = json.dumps({"type": "vessel", "waypoints": [[1, 1]] * 20000, "frame_id": 1})
+    r = client.post("/api/v1/tasks", content=big, headers={**AUTH, "Content-Type": "application/json"})
+    assert r.status_code == 413
+
+
+def test_stale_frame_after_reset_is_refused(client: TestClient) -> None:
+    old = _frame(client)
+    assert (
+        client.post("/api/v1/reset", json={"eye_seed": 3001, "episode_seed": 4}, headers=AUTH).status_code
+        == 200
+    )
+    r = client.post(
+        "/api/v1/tasks", json={"type": "navigate", "u": 300, "v": 200, "frame_id": old}, headers=AUTH
+    )
+    assert r.status_code == 409 and "stale" in r.json()["detail"]
+    assert client.post("/api/v1/reset", json={"eye_seed": -1}, headers=AUTH).status_code == 422
+    assert client.post("/api/v1/reset", json={"colour": 1}, headers=AUTH).status_code == 422
+
+
+def test_stop_latches_until_reset(client: TestClient, engine: Engine) -> None:
+    engine.sim.place_tip_above(np.array([500.0, 400.0]), 3.0)
+    r = client.post(
+        "/api/v1/tasks",
+        json={"type": "navigate", "u": 120, "v": 100, "frame_id": _frame(client)},
+        headers=AUTH,
+    )
+    assert r.status_code == 201
+    while client.get("/api/v1/state").json()["active_task"] is None and _wait_started(client, r.json()["id"]):
+        pass
+    assert client.post("/api/v1/stop").json() == {"stopped": True}
+    t = _wait(client, r.json()["id"])
+    assert t["status"] == "stopped", t["reason"]
+    p = engine.sim.state.p.copy()
+    time.sleep(0.3)
+    assert np.array_equal(engine.sim.state.p, p) and np.linalg.norm(engine.sim.state.v) == 0.0
+    r2 = client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH)
+    assert r2.status_code == 409 and "reset" in r2.json()["detail"]
+    assert client.post("/api/v1/reset", json={}, headers=AUTH).status_code == 200
+    assert client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH).status_code == 201
+
+
+def _wait_started(client: TestClient, task_id: str) -> bool:
+    return client.get(f"/api/v1/tasks/{task_id}").json()["status"] == "pending"
+
+
+def test_websocket_frames_carry_ids_and_state(client: TestClient) -> None:
+    with client.websocket_connect("/api/v1/ws") as ws:
+        ids: list[int] = []
+        states = 0
+        while len(ids) < 3 or states < 1:
+            m = ws.receive()
+            if m.get("bytes") is not None:
+                fid, t, wall = struct.unpack("<Qdd", m["bytes"][:24])
+                assert m["bytes"][24:26] == b"\xff\xd8" and abs(wall - time.time()) < 60
+                ids.append(fid)
+            elif m.get("text") is not None:
+                states += json.loads(m["text"])["type"] == "state"
+        assert ids == sorted(ids) and len(set(ids)) == len(ids)
+        ws.send_text(json.dumps({"type": "click", "u": 100, "v": 100, "frame_id": ids[-1]}))
+        reply = _next_text(ws, "error")
+        assert reply["status"] == 401  # a viewer (no token) is read-only
+        ws.send_text("{not json")
+        assert _next_text(ws, "error")["status"] == 400
+
+
+def _next_text(ws: Any, kind: str) -> dict[str, Any]:
+    for _ in range(500):
+        m = ws.receive()
+        if m.get("text") is not None:
+            d = json.loads(m["text"])
+            if d["type"] == kind:
+                return dict(d)
+    raise AssertionError(f"no {kind} message")
+
+
+def test_websocket_rejects_bad_token_and_origin(client: TestClient) -> None:
+    from starlette.websockets import WebSocketDisconnect
+
+    with pytest.raises(WebSocketDisconnect) as e:
+        with client.websocket_connect("/api/v1/ws?token=wrong") as ws:
+            ws.receive()
+    assert e.value.code == 1008
+    with pytest.raises(WebSocketDisconnect) as e:
+        with client.websocket_connect("/api/v1/ws", headers={"origin": "http://evil.example"}) as ws:
+            ws.receive()
+    assert e.value.code == 1008
+
+
+def test_task_records_survive_a_restart(tmp_path: Path) -> None:
+    db = tmp_path / "tasks.db"
+    e1 = Engine(make_settings(db))
+    with TestClient(create_app(e1.settings, e1)) as c:
+        r = c.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH)
+        done = _wait(c, r.json()["id"])
+    e1.close()
+    # a task cut short: pending in the database as a crash would leave it
+    e1.store.__init__(db)  # type: ignore[misc]
+    e1.store.create("crashed00001", "navigate", {"u": 1.0, "v": 2.0, "frame_id": 1})
+    e1.store.close()
+    e2 = Engine(make_settings(db))
+    try:
+        assert e2.interrupted == 1
+        with TestClient(create_app(e2.settings, e2)) as c:
+            again = c.get(f"/api/v1/tasks/{done['id']}").json()
+            assert again["status"] == "done" and again["result"]["radius"] == done["result"]["radius"]
+            crashed = c.get("/api/v1/tasks/crashed00001").json()
+            assert crashed["status"] == "failed" and "interrupted" in crashed["reason"]
+    finally:
+        e2.close()

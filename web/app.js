@@ -1,0 +1,196 @@
+// RetiNav page: live microscope frames over the WebSocket, clicks become tasks, STOP always at hand.
+"use strict";
+
+const params = new URLSearchParams(location.search);
+const token = params.get("token");
+const $ = (id) => document.getElementById(id);
+const canvas = $("frame");
+const ctx = canvas.getContext("2d");
+const plot = $("plot");
+const pctx = plot.getContext("2d");
+
+let ws = null;
+let shownFrame = null;   // id of the frame on screen: a click names it
+let lastBitmap = null;
+let goal = null;         // [u, v] of the last navigation click
+let waypoints = [];      // [[u, v], ...] in vessel mode
+let dragging = -1;
+let state = null;
+const history = [];      // [t, distance]
+
+function mode() { return document.querySelector("input[name=mode]:checked").value; }
+function message(text) { $("message").textContent = text; }
+
+function headers() {
+  const h = { "Content-Type": "application/json" };
+  if (token) h["Authorization"] = "Bearer " + token;
+  return h;
+}
+
+async function post(path, body) {
+  const r = await fetch("/api/v1" + path, { method: "POST", headers: headers(), body: JSON.stringify(body ?? {}) });
+  const data = await r.json().catch(() => ({}));
+  if (!r.ok) message(`${r.status}: ${typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)}`);
+  return { ok: r.ok, data };
+}
+
+function connect() {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  const q = token ? "?token=" + encodeURIComponent(token) : "";
+  ws = new WebSocket(`${proto}//${location.host}/api/v1/ws${q}`);
+  ws.binaryType = "arraybuffer";
+  ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill ok"; };
+  ws.onclose = () => {
+    $("conn").textContent = "disconnected"; $("conn").className = "pill bad";
+    setTimeout(connect, 1000);
+  };
+  ws.onmessage = async (ev) => {
+    if (typeof ev.data === "string") { onText(JSON.parse(ev.data)); return; }
+    const view = new DataView(ev.data);
+    const id = Number(view.getBigUint64(0, true));
+    const blob = new Blob([ev.data.slice(24)], { type: "image/jpeg" });
+    const bmp = await createImageBitmap(blob);
+    if (shownFrame !== null && id < shownFrame) return;  // frames only move forward
+    lastBitmap = bmp;
+    shownFrame = id;
+    $("frame-id").textContent = String(id);
+    draw();
+  };
+}
+
+function onText(msg) {
+  if (msg.type === "state") { state = msg; showState(); }
+  else if (msg.type === "task") { message(`task ${msg.id} started`); }
+  else if (msg.type === "error") { message(`${msg.status}: ${typeof msg.detail === "string" ? msg.detail : JSON.stringify(msg.detail)}`); }
+  else if (msg.type === "stopped") { message("stopped"); }
+}
+
+function fmt(x, d = 3) { return x === null || x === undefined ? "—" : Number(x).toFixed(d); }
+
+let lastTaskId = null;
+async function showState() {
+  const s = state;
+  $("distance").textContent = fmt(s.tip_to_retina_mm) + " mm";
+  $("sclera").textContent = fmt(s.sclera_error_mm, 4) + " mm";
+  $("perception").textContent = s.perception;
+  $("uncertainty").textContent = s.uncertainty_mm == null ? "—" : fmt(s.uncertainty_mm) + " mm";
+  $("eye").textContent = s.eye_estimate ? `r = ${fmt(s.eye_estimate.radius)} mm` : "not localized";
+  $("stop").classList.toggle("latched", s.stopped);
+  $("role").textContent = token ? "controller" : "viewer (read-only)";
+  if (s.active_task) {
+    lastTaskId = s.active_task.id;
+    $("task-status").textContent = `${s.active_task.kind} ${s.active_task.id}: running`;
+    $("progress").textContent = s.active_task.progress == null ? "—" : Math.round(100 * s.active_task.progress) + "%";
+  } else if (lastTaskId) {
+    const r = await fetch(`/api/v1/tasks/${lastTaskId}`);
+    if (r.ok) {
+      const t = await r.json();
+      $("task-status").textContent = `${t.kind} ${t.id}: ${t.status}`;
+      $("progress").textContent = t.progress == null ? "—" : Math.round(100 * t.progress) + "%";
+      if (t.status !== "running" && t.status !== "pending") {
+        if (t.reason) message(t.reason);
+        lastTaskId = null;
+      }
+    }
+  }
+  if (s.viser_port && !$("viser").src) $("viser").src = `http://${location.hostname}:${s.viser_port}/`;
+  history.push([s.time, s.tip_to_retina_mm]);
+  while (history.length && history[history.length - 1][0] - history[0][0] > 20) history.shift();
+  if (history.length > 1 && history[history.length - 1][0] < history[history.length - 2][0]) history.splice(0, history.length - 1);
+  drawPlot();
+}
+
+function drawPlot() {
+  const w = plot.width, h = plot.height;
+  pctx.clearRect(0, 0, w, h);
+  if (history.length < 2) return;
+  const t1 = history[history.length - 1][0], t0 = Math.max(history[0][0], t1 - 20);
+  const dmax = Math.max(1, ...history.map((p) => p[1]));
+  pctx.strokeStyle = "#444"; pctx.beginPath(); pctx.moveTo(0, h - 1); pctx.lineTo(w, h - 1); pctx.stroke();
+  pctx.strokeStyle = "#3fa9f5"; pctx.beginPath();
+  history.forEach(([t, d], i) => {
+    const x = ((t - t0) / Math.max(1e-6, t1 - t0)) * (w - 4) + 2, y = h - 2 - (d / dmax) * (h - 8);
+    i ? pctx.lineTo(x, y) : pctx.moveTo(x, y);
+  });
+  pctx.stroke();
+  pctx.fillStyle = "#888"; pctx.fillText(`${dmax.toFixed(1)} mm`, 4, 10); pctx.fillText("0", 4, h - 4);
+}
+
+function draw() {
+  if (lastBitmap) ctx.drawImage(lastBitmap, 0, 0, canvas.width, canvas.height);
+  if (goal) marker(goal, "#30ff60", 8);
+  if (waypoints.length) {
+    ctx.strokeStyle = "#ffd400"; ctx.lineWidth = 1.5; ctx.beginPath();
+    waypoints.forEach((p, i) => (i ? ctx.lineTo(p[0], p[1]) : ctx.moveTo(p[0], p[1])));
+    ctx.stroke();
+    waypoints.forEach((p, i) => { marker(p, "#ffd400", 6); ctx.fillStyle = "#ffd400"; ctx.fillText(String(i + 1), p[0] + 7, p[1] - 7); });
+  }
+}
+
+function marker(p, color, r) {
+  ctx.strokeStyle = color; ctx.lineWidth = 2;
+  ctx.beginPath(); ctx.arc(p[0], p[1], r, 0, 2 * Math.PI); ctx.stroke();
+  ctx.beginPath(); ctx.moveTo(p[0] - r - 4, p[1]); ctx.lineTo(p[0] + r + 4, p[1]);
+  ctx.moveTo(p[0], p[1] - r - 4); ctx.lineTo(p[0], p[1] + r + 4); ctx.stroke();
+}
+
+function pixel(ev) {
+  const r = canvas.getBoundingClientRect();
+  return [((ev.clientX - r.left) * canvas.width) / r.width, ((ev.clientY - r.top) * canvas.height) / r.height];
+}
+
+function nearest(p) {
+  let best = -1, bd = 12;
+  waypoints.forEach((q, i) => { const d = Math.hypot(q[0] - p[0], q[1] - p[1]); if (d < bd) { bd = d; best = i; } });
+  return best;
+}
+
+function send(msg) {
+  if (!ws || ws.readyState !== WebSocket.OPEN) { message("not connected"); return; }
+  ws.send(JSON.stringify(msg));
+}
+
+canvas.addEventListener("mousedown", (ev) => {
+  if (ev.button !== 0) return;
+  const p = pixel(ev);
+  if (mode() === "navigate") {
+    if (shownFrame === null) return;
+    goal = p; draw();
+    send({ type: "click", u: p[0], v: p[1], frame_id: shownFrame });
+    return;
+  }
+  const i = nearest(p);
+  if (i >= 0) { dragging = i; return; }
+  waypoints.push(p); $("run-vessel").disabled = false; draw();
+});
+canvas.addEventListener("mousemove", (ev) => { if (dragging >= 0) { waypoints[dragging] = pixel(ev); draw(); } });
+window.addEventListener("mouseup", () => { dragging = -1; });
+canvas.addEventListener("contextmenu", (ev) => {
+  ev.preventDefault();
+  const i = nearest(pixel(ev));
+  if (i >= 0) { waypoints.splice(i, 1); $("run-vessel").disabled = waypoints.length === 0; draw(); }
+});
+
+$("run-vessel").onclick = () => {
+  if (!waypoints.length || shownFrame === null) return;
+  send({ type: "vessel", waypoints, hover_mm: Number($("hover").value), frame_id: shownFrame });
+};
+$("clear-waypoints").onclick = () => { waypoints = []; $("run-vessel").disabled = true; draw(); };
+$("localize").onclick = () => send({ type: "localize" });
+function stopNow() {
+  send({ type: "stop" });
+  fetch("/api/v1/stop", { method: "POST" });  // a second path, in case the socket is down
+  message("STOP sent");
+}
+$("stop").onclick = stopNow;
+window.addEventListener("keydown", (ev) => { if (ev.key === "Escape") stopNow(); });
+$("new-eye").onclick = async () => {
+  const eye = 3000 + Math.floor(Math.random() * 50);
+  goal = null; waypoints = []; draw();
+  const r = await post("/reset", { eye_seed: eye, episode_seed: Math.floor(Math.random() * 1e6) });
+  if (r.ok) message(`new eye ${eye}`);
+};
+$("reset").onclick = async () => { const r = await post("/reset", {}); if (r.ok) message("reset: ready"); };
+
+setInterval(() => { if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "heartbeat" })); }, 250);
+connect();
