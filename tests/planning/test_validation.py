@@ -141,3 +141,14 @@ def test_limits_are_validated() -> None:
         PlanLimits(max_speed_mm_s=0.0)
     with pytest.raises(ValueError):
         PlanLimits(min_clearance_mm=0.1, landing_clearance_mm=0.2)
+
+
+def test_a_plan_may_leave_from_contact_only_by_moving_away(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, plan = ref100
+    n = (GOAL - P0) / np.linalg.norm(GOAL - P0)
+    away = _sphere(P0 + 12.0 * n, 12.0)  # the start touches this retina; the plan heads into the eye
+    assert not validate_plan(plan, DT, PlanLimits(), P_S, away).ok
+    assert validate_plan(plan, DT, PlanLimits(start_radius_mm=1.0), P_S, away).ok
+    graze = _sphere(P0 - 12.0 * n, 12.0)  # the same start on a retina the plan would cut through
+    rep = validate_plan(plan, DT, PlanLimits(start_radius_mm=1.0), P_S, graze)
+    assert not rep.ok and "retina clearance" in rep.reasons[0]
