@@ -86,6 +86,7 @@ class SimRobot:
         self.sim = sim
         self.motion = motion
         self.on_frame = on_frame  # told of every new frame (the service streams them)
+        self.push: Callable[[float], Array] | None = None  # external world force at time t (fault tests)
         self._frame_id = 0
         self._episode = 0
         self._frame: Frame | None = None
@@ -130,6 +131,8 @@ class SimRobot:
         if self.motion is not None:
             # the eye moves first, then the tool: the port (and the tool's pivot) move with the eye
             self.sim.set_stage(self._stage0 + self.motion.offset(self.sim.time + self.config.dt))
+        if push_world is None and self.push is not None:
+            push_world = self.push(self.sim.time)
         self.sim.step(np.asarray(u, float), push_world)
         return self.state()
 

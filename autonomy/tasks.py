@@ -33,6 +33,7 @@ from planning.problems import (
 )
 from planning.tracking import TrackingController
 from planning.validation import PlanLimits, validate_plan
+from sim.simulator import SimFault
 
 
 @dataclass(frozen=True)
@@ -51,8 +52,7 @@ class TaskConfig:
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
     max_uncertain: int = 3  # in flight: this many uncertain predictions in a row pause the task
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
-    max_force: float = 400.0  # |f| ≤ m·a: the commanded wrench is clamped (mass 1 → 400 mm/s²)
-    max_torque: float = 20.0
+    max_torque: float = 20.0  # commanded torque clamp (force and speed are clamped to ``limits``)
     track_tolerance_mm: float = 0.15  # tip further than this from the plan …
     track_fault_s: float = 0.05  # … for longer than this is a tracking fault
     vessel_min_clearance_mm: float = 0.05
@@ -166,7 +166,10 @@ class TaskRunner:
         except TaskFault as e:
             record.status, record.reason, record.fault = "failed", str(e), e.code
             self._hold_quietly()
-        except Exception as e:  # a simulator fault or a bug: fail loudly, stop the tool
+        except SimFault as e:  # a NaN or a MuJoCo warning: the task faults, the tool stays where it was
+            record.status, record.reason, record.fault = "failed", f"simulator fault: {e}", "simulator"
+            self._hold_quietly()
+        except Exception as e:  # a bug: fail loudly, stop the tool
             record.status, record.reason, record.fault = "failed", f"{type(e).__name__}: {e}", "internal"
             self._hold_quietly()
         return record
@@ -210,6 +213,18 @@ class TaskRunner:
         if age > self.cfg.max_estimate_age_s:
             raise TaskRefused(f"the estimate is {age:.3f} s old (limit {self.cfg.max_estimate_age_s} s)")
 
+    def check_on_retina(self, points: Array) -> None:
+        """Property: a predicted goal far off the localized retina is not acted on (pause and ask)."""
+        eye = self.current_eye()
+        if eye is None:
+            return
+        off = np.abs(np.linalg.norm(np.atleast_2d(points) - eye.centre, axis=1) - eye.radius)
+        if off.max() > self.cfg.max_goal_off_retina_mm:
+            raise TaskRefused(
+                f"predicted goal {off.max():.3f} mm off the localized retina (limit "
+                f"{self.cfg.max_goal_off_retina_mm} mm): paused, confirm the goal or localize again"
+            )
+
     def horizon(self, length_mm: float, speed: float) -> int:
         n = math.ceil(length_mm / speed / self.robot.config.dt)
         return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
@@ -243,13 +258,22 @@ class TaskRunner:
         if not rep.ok:
             raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
 
-    def clamp(self, u: Array) -> Array:
-        """The commanded wrench within the configured force and torque limits (direction kept)."""
+    def clamp(self, u: Array, x: Array) -> Array:
+        """The commanded wrench u (6,) at state x (18,) within the limits: the next speed at most
+        ``limits.max_speed_mm_s``, the force at most mass · ``limits.max_accel_mm_s2``, the torque at most
+        ``max_torque`` (directions kept)."""
         u = np.array(u, float)
-        for sl, lim in ((slice(0, 3), self.cfg.max_force), (slice(3, 6), self.cfg.max_torque)):
+        lim, rc = self.cfg.limits, self.robot.config
+        v, w = x[12:15], x[15:18]
+        coriolis = np.cross(w, v)
+        v_next = v + (u[0:3] / rc.mass - coriolis) * rc.dt
+        s = float(np.linalg.norm(v_next))
+        if s > lim.max_speed_mm_s:  # brake to the speed limit along the commanded direction
+            u[0:3] = rc.mass * ((v_next * (lim.max_speed_mm_s / s) - v) / rc.dt + coriolis)
+        for sl, cap in ((slice(0, 3), rc.mass * lim.max_accel_mm_s2), (slice(3, 6), self.cfg.max_torque)):
             n = float(np.linalg.norm(u[sl]))
-            if n > lim:
-                u[sl] *= lim / n
+            if n > cap:
+                u[sl] *= cap / n
         return u
 
     def execute(self, record: TaskRecord, plan: DDPResult, k0: int, k1: int) -> None:
@@ -259,12 +283,17 @@ class TaskRunner:
         x = self.robot.state()
         for k in range(k0, k1):
             self._check_stop()
-            u = self.clamp(ctl.control(k, x))
+            u = self.clamp(ctl.control(k, x), x)
             x = self.robot.apply(u)
             t = self.robot.time
             record.path.append([t, *x[0:3].tolist()])
             if self.truth is not None:
                 record.truth.append([t, *self.truth()])
+            speed = float(np.linalg.norm(x[12:15]))
+            if speed > self.cfg.limits.max_speed_mm_s * (1 + 1e-6):  # only an outside push gets here
+                raise TaskFault(
+                    "speed", f"tip speed {speed:.2f} mm/s above {self.cfg.limits.max_speed_mm_s} mm/s"
+                )
             err = float(np.linalg.norm(x[0:3] - plan.X[k + 1, 0:3]))
             if err > self.cfg.track_tolerance_mm:
                 off_since = t if off_since is None else off_since
@@ -301,6 +330,7 @@ class TaskRunner:
                 " move the tool or click again"
             )
         self.check_fresh(est)
+        self.check_on_retina(est.world)
         ests = [est]
         goal, sigma = self._fuse(ests)
         x = robot.state()
@@ -417,11 +447,9 @@ class TaskRunner:
             raise TaskRefused(
                 f"waypoint uncertainty {float(np.max(est.spread)):.3f} mm above {cfg.max_spread_mm} mm"
             )
+        self.check_on_retina(est.world)
         c, rho = eye.centre, eye.radius
         radial = np.linalg.norm(est.world - c, axis=1)
-        off = np.abs(radial - rho)
-        if off.max() > cfg.max_goal_off_retina_mm:
-            raise TaskRefused(f"waypoint {int(np.argmax(off))} is {off.max():.3f} mm off the fitted retina")
         W = c + (rho - hover_mm) * (est.world - c) / radial[:, None]  # each waypoint at hover height
         clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
         limits = PlanLimits(

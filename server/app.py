@@ -13,13 +13,14 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from fastapi import Depends, FastAPI, HTTPException, Request, Response, WebSocket, WebSocketDisconnect
+from fastapi import Depends, FastAPI, Header, HTTPException, Request, Response, WebSocket, WebSocketDisconnect
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
+from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from server.engine import Conflict, Engine, Invalid, Published
 from server.settings import Settings
@@ -32,28 +33,22 @@ MAX_WAYPOINTS = 32
 MAX_BODY = 64 * 1024
 BEARER = HTTPBearer(auto_error=False)
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+# Strict scalars: "1" is not a number and true is not 1; JSON's NaN/Infinity are refused.
+U = Annotated[float, Field(ge=0, lt=WIDTH, allow_inf_nan=False, strict=True)]  # pixel column
+V = Annotated[float, Field(ge=0, lt=HEIGHT, allow_inf_nan=False, strict=True)]  # pixel row
+FrameId = Annotated[int, Field(ge=1, strict=True)]
+Seed = Annotated[int, Field(ge=0, le=2**31 - 1, strict=True)]
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-def _check_pixel(u: float, v: float) -> None:
-    if not (0 <= u < WIDTH and 0 <= v < HEIGHT):
-        raise ValueError(f"pixel ({u}, {v}) is off the {WIDTH}×{HEIGHT} image")
-
-
 class NavigateTask(Strict):
     type: Literal["navigate"]
-    u: Finite
-    v: Finite
-    frame_id: int = Field(ge=1)
-
-    @model_validator(mode="after")
-    def _on_image(self) -> NavigateTask:
-        _check_pixel(self.u, self.v)
-        return self
+    u: U
+    v: V
+    frame_id: FrameId
 
 
 class LocalizeTask(Strict):
@@ -62,24 +57,27 @@ class LocalizeTask(Strict):
 
 class VesselTask(Strict):
     type: Literal["vessel"]
-    waypoints: list[tuple[Finite, Finite]] = Field(min_length=1, max_length=MAX_WAYPOINTS)
-    hover_mm: Finite = Field(0.2, ge=0.05, le=1.0)
-    frame_id: int = Field(ge=1)
-
-    @model_validator(mode="after")
-    def _on_image(self) -> VesselTask:
-        for u, v in self.waypoints:
-            _check_pixel(u, v)
-        return self
+    waypoints: list[tuple[U, V]] = Field(min_length=1, max_length=MAX_WAYPOINTS)
+    hover_mm: Annotated[float, Field(ge=0.05, le=1.0, allow_inf_nan=False, strict=True)] = 0.2
+    frame_id: FrameId
 
 
 TaskRequest = Annotated[NavigateTask | LocalizeTask | VesselTask, Field(discriminator="type")]
 
 
 class ResetRequest(Strict):
-    eye_seed: int | None = Field(None, ge=0, le=2**31 - 1)
-    episode_seed: int | None = Field(None, ge=0, le=2**31 - 1)
-    distractor: bool | None = None
+    eye_seed: Seed | None = None
+    episode_seed: Seed | None = None
+    distractor: Annotated[bool, Field(strict=True)] | None = None
+
+
+class ErrorOut(BaseModel):
+    detail: Any
+
+
+def _errors(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """The 4xx/5xx answers a route gives, for the OpenAPI schema (clients and fuzzers read it)."""
+    return {c: {"model": ErrorOut} for c in codes}
 
 
 class TaskCreated(BaseModel):
@@ -125,11 +123,15 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     def eng() -> Engine:
         return state["engine"]
 
-    def control(creds: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)]) -> None:
+    def control(
+        creds: Annotated[HTTPAuthorizationCredentials | None, Depends(BEARER)],
+        x_client_id: Annotated[str, Header(max_length=64)] = "rest",
+    ) -> None:
         if creds is None or not secrets.compare_digest(creds.credentials, settings.token):
             raise HTTPException(
                 401, "control needs the bearer token printed at start-up", {"WWW-Authenticate": "Bearer"}
             )
+        eng().claim("rest:" + x_client_id)  # 409 while another client is in control
 
     @app.middleware("http")
     async def limit_body(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
@@ -138,13 +140,27 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
             return JSONResponse({"detail": f"body over {MAX_BODY} bytes"}, status_code=413)
         return await call_next(request)
 
+    @app.middleware("http")
+    async def allow_header(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        response = await call_next(request)
+        if response.status_code == 405:  # Starlette lists one route's methods; a path may have several
+            path = request.url.path
+            methods = {
+                m
+                for r in app.routes
+                if isinstance(r, APIRoute) and r.path_regex.match(path)
+                for m in (r.methods or ())
+            }
+            response.headers["allow"] = ", ".join(sorted(methods))
+        return response
+
     @app.exception_handler(Conflict)
     async def _conflict(_: Request, e: Conflict) -> JSONResponse:
         return JSONResponse({"detail": str(e)}, status_code=409)
 
     @app.exception_handler(Invalid)
     async def _invalid(_: Request, e: Invalid) -> JSONResponse:
-        return JSONResponse({"detail": str(e)}, status_code=422)
+        return JSONResponse({"detail": str(e)}, status_code=404)  # names a frame that does not exist
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, e: RequestValidationError) -> JSONResponse:
@@ -191,7 +207,11 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     def get_state() -> dict[str, Any]:
         return eng().state()
 
-    @app.get(f"{api}/frame.jpg", response_class=Response, responses={200: {"content": {"image/jpeg": {}}}})
+    @app.get(
+        f"{api}/frame.jpg",
+        response_class=Response,
+        responses={200: {"content": {"image/jpeg": {}}}, **_errors(503)},
+    )
     def frame() -> Response:
         pub = eng().latest
         if pub is None:
@@ -211,7 +231,12 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
 
         return StreamingResponse(gen(), media_type="multipart/x-mixed-replace; boundary=frame")
 
-    @app.post(f"{api}/tasks", status_code=201, dependencies=[Depends(control)])
+    @app.post(
+        f"{api}/tasks",
+        status_code=201,
+        dependencies=[Depends(control)],
+        responses=_errors(400, 401, 404, 409, 413, 422),
+    )
     def create_task(body: TaskRequest, response: Response) -> TaskCreated:
         params = body.model_dump(exclude={"type"})
         task_id = eng().submit(body.type, params)
@@ -219,23 +244,23 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         response.headers["Location"] = url
         return TaskCreated(id=task_id, url=url, status="pending")
 
-    @app.get(f"{api}/tasks")
+    @app.get(f"{api}/tasks", responses=_errors(422))
     def list_tasks(limit: Annotated[int, Field(ge=1, le=500)] = 100) -> list[TaskView]:
         return [view(r, False) for r in eng().store.list(limit)]
 
-    @app.get(f"{api}/tasks/{{task_id}}")
+    @app.get(f"{api}/tasks/{{task_id}}", responses=_errors(404, 422))
     def get_task(task_id: str) -> TaskView:
         row = eng().store.get(task_id)
         if row is None:
             raise HTTPException(404, f"no task {task_id}")
         return view(row, True)
 
-    @app.post(f"{api}/stop")
+    @app.post(f"{api}/stop", responses=_errors(400, 413))
     def stop() -> dict[str, Any]:
         eng().stop()  # anyone may stop (an emergency stop needs no token); only reset needs control
         return {"stopped": True}
 
-    @app.post(f"{api}/reset", dependencies=[Depends(control)])
+    @app.post(f"{api}/reset", dependencies=[Depends(control)], responses=_errors(400, 401, 409, 413, 422))
     def reset(body: ResetRequest | None = None) -> dict[str, Any]:
         b = body or ResetRequest()
         eng().reset(b.eye_seed, b.episode_seed, b.distractor)
@@ -283,6 +308,7 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
         return
     await sock.accept()
     is_controller = token is not None
+    client_id = "ws:" + secrets.token_hex(6)
     slot = _Latest(asyncio.get_running_loop())
     if engine.latest is not None:
         slot.put(engine.latest)
@@ -321,11 +347,12 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             if msg["type"] == "websocket.disconnect":
                 raise WebSocketDisconnect(msg.get("code", 1000))
             last_heard = time.monotonic()
+            engine.touch(client_id)
             text = msg.get("text")
             if text is None:
                 await sock.close(code=1003, reason="text JSON messages only")
                 raise WebSocketDisconnect(1003)
-            reply = _handle_message(text, engine, is_controller, owns_task)
+            reply = _handle_message(text, engine, is_controller, owns_task, client_id)
             if reply is not None:
                 await sock.send_text(json.dumps(reply))
 
@@ -336,6 +363,7 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
         for t in tasks:
             t.cancel()
         engine.remove_listener(slot.put)
+        engine.release(client_id)
         active = engine.state().get("active_task")
         if owns_task["id"] is not None and active is not None and active["id"] == owns_task["id"]:
             engine.stop()  # the controlling socket closed mid-task
@@ -345,7 +373,7 @@ _WS_KINDS = {"click": "navigate", "navigate": "navigate", "vessel": "vessel", "l
 
 
 def _handle_message(
-    text: str, engine: Engine, is_controller: bool, owns: dict[str, Any]
+    text: str, engine: Engine, is_controller: bool, owns: dict[str, Any], client_id: str
 ) -> dict[str, Any] | None:
     try:
         msg = json.loads(text)
@@ -373,11 +401,12 @@ def _handle_message(
             "detail": [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()],
         }
     try:
+        engine.claim(client_id)
         task_id = engine.submit(req.type, req.model_dump(exclude={"type"}))
     except Conflict as e:
         return {"type": "error", "status": 409, "detail": str(e)}
     except Invalid as e:
-        return {"type": "error", "status": 422, "detail": str(e)}
+        return {"type": "error", "status": 404, "detail": str(e)}
     owns["id"] = task_id
     return {"type": "task", "id": task_id, "url": f"/api/v1/tasks/{task_id}"}
 

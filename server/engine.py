@@ -34,7 +34,7 @@ class Conflict(Exception):
 
 
 class Invalid(Exception):
-    """The request names something that does not exist or cannot be (HTTP 422)."""
+    """The request names something that does not exist (HTTP 404)."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,7 @@ class Engine:
         self._done = threading.Event()  # set while no task runs
         self._done.set()
         self._submit_lock = threading.Lock()  # one task at a time, even under concurrent requests
+        self._controller: tuple[str, float] | None = None  # (client id, last heard, monotonic s)
         self._startup_error: BaseException | None = None
         self.scene = None
         if settings.viser_port:
@@ -216,6 +217,28 @@ class Engine:
             if self.scene is not None and time.time() - self._last_scene > 0.1:
                 self._last_scene = time.time()
                 self._scene_task(rec)
+
+    # ------------------------------------------------------------------ control
+    def claim(self, client: str) -> None:
+        """One controller at a time: ``client`` takes control unless another holds a live claim."""
+        now = time.monotonic()
+        with self._submit_lock:
+            c = self._controller
+            if c is not None and c[0] != client and now - c[1] < self.settings.control_lease_s:
+                raise Conflict(
+                    "another client is in control; its claim ends when it disconnects or goes quiet"
+                )
+            self._controller = (client, now)
+
+    def touch(self, client: str) -> None:
+        c = self._controller
+        if c is not None and c[0] == client:
+            self._controller = (client, time.monotonic())
+
+    def release(self, client: str) -> None:
+        with self._submit_lock:
+            if self._controller is not None and self._controller[0] == client:
+                self._controller = None
 
     # ------------------------------------------------------------------ tasks
     def submit(self, kind: str, params: dict[str, Any]) -> str:

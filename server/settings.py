@@ -29,6 +29,7 @@ class Settings(BaseSettings):
     idle_fps: float = Field(5.0, gt=0, le=60)  # frames published while nothing moves
     jpeg_quality: int = Field(80, ge=30, le=100)
     realtime: float = Field(1.0, ge=0)  # sim seconds per wall second at most (0: as fast as possible)
-    heartbeat_timeout_s: float = Field(1.0, gt=0)  # the controlling socket's silence that stops motion
+    heartbeat_timeout_s: float = Field(0.75, gt=0)  # the controlling socket's silence that stops motion
+    control_lease_s: float = Field(5.0, gt=0)  # a controller's claim lapses after this long unheard
     max_click_age_s: float = Field(5.0, gt=0)  # a click names a frame at most this old (sim time)
     moving_eye: bool = False

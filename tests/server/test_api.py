@@ -104,7 +104,9 @@ BAD = [
     ({"type": "vessel", "waypoints": [[100, 100]] * 33, "frame_id": 1}, 422),  # over-long
     ({"type": "vessel", "waypoints": [[100, 100, 3]], "frame_id": 1}, 422),
     ({"type": "vessel", "waypoints": [[100, 100]], "hover_mm": 5, "frame_id": 1}, 422),
-    ({"type": "navigate", "u": 100, "v": 100, "frame_id": 10**9}, 422),  # unknown frame id
+    ({"type": "navigate", "u": 100, "v": 100, "frame_id": 10**9}, 404),  # unknown frame id
+    ({"type": "navigate", "u": 100, "v": 100, "frame_id": "1"}, 422),  # a string is not a frame id
+    ({"type": "navigate", "u": True, "v": 100, "frame_id": 1}, 422),
 ]
 
 

@@ -1,0 +1,145 @@
+"""Safety properties of the tasks (docs/SAFETY.md lists property → test). Oracle perception, test eyes."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+
+import autonomy.tasks as tasks_mod
+from autonomy.perception import Estimate
+from autonomy.tasks import TaskConfig, TaskRunner
+from planning.ddp import DDPConfig
+from planning.validation import PlanLimits
+from sim.simulator import EyeSim, SimFault
+from tests.autonomy.conftest import make_runner
+
+UV = (330.0, 250.0)
+
+
+def _start(run: TaskRunner, sim: EyeSim, seed: int) -> None:
+    run.robot.reset(3000, seed, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([290.0, 230.0]), 2.5)
+
+
+class Tampered:
+    """Oracle perception with its output changed by ``edit``."""
+
+    name = "tampered"
+
+    def __init__(self, inner: Any, edit: Any) -> None:
+        self.inner, self.edit = inner, edit
+
+    def predict(self, frame: Any, goals_uv: Any, x: Any) -> Estimate:
+        return self.edit(self.inner.predict(frame, goals_uv, x))  # type: ignore[no-any-return]
+
+
+def test_p1_a_stale_estimate_is_never_acted_on(sim: EyeSim) -> None:
+    old = (lambda e: dataclasses.replace(e, time=e.time - 1.0), "old")
+    before_reset = (lambda e: dataclasses.replace(e, episode=e.episode - 1), "before a reset")
+    for edit, why in [old, before_reset]:
+        run = make_runner(sim)
+        _start(run, sim, 21)
+        run.perception = Tampered(run.perception, edit)
+        p0 = sim.state.p.copy()
+        rec = run.navigate(*UV)
+        assert rec.status == "refused" and why in rec.reason
+        assert np.array_equal(sim.state.p, p0) and rec.path == []
+
+
+def test_p2_a_plan_breaking_the_sclera_limit_is_refused(sim: EyeSim) -> None:
+    cfg = dataclasses.replace(TaskConfig(), limits=PlanLimits(max_sclera_mm=1e-9))
+    run = make_runner(sim, cfg=cfg)
+    _start(run, sim, 22)
+    rec = run.navigate(*UV)
+    assert rec.status == "refused" and "sclera error" in rec.reason and rec.path == []
+    assert rec.plans[-1]["validation"]["ok"] is False
+
+
+def test_p3_commands_are_clamped_and_no_executed_state_leaves_the_limits(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    _start(run, sim, 23)
+    x = run.robot.state()
+    lim = run.cfg.limits
+    u = run.clamp(np.array([1e6, -1e6, 1e6, 1e3, 0.0, 0.0]), x)
+    v_next = x[12:15] + u[0:3] * run.robot.config.dt
+    assert (
+        np.linalg.norm(u[0:3]) <= lim.max_accel_mm_s2 + 1e-9 and np.linalg.norm(u[3:6]) <= run.cfg.max_torque
+    )
+    assert np.linalg.norm(v_next) <= lim.max_speed_mm_s + 1e-9
+    rec = run.navigate(*UV)
+    assert rec.status == "done", rec.reason
+    P = np.array(rec.path)[:, 1:4]
+    v = np.diff(P, axis=0) / run.robot.config.dt
+    assert np.linalg.norm(v, axis=1).max() <= lim.max_speed_mm_s
+    assert (np.linalg.norm(np.diff(v, axis=0), axis=1) / run.robot.config.dt).max() <= lim.max_accel_mm_s2
+
+
+def test_p6_an_external_push_off_the_plan_is_a_tracking_fault(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    _start(run, sim, 24)
+    t0 = sim.time
+    run.robot.push = lambda t: np.array([250.0, 0.0, 0.0]) if t > t0 + 0.1 else np.zeros(3)  # type: ignore[attr-defined]
+    try:
+        rec = run.navigate(*UV)
+    finally:
+        run.robot.push = None  # type: ignore[attr-defined]
+    assert rec.status == "failed" and rec.fault == "tracking", rec.reason
+    assert np.linalg.norm(sim.state.v) == 0.0  # held where the fault was found
+
+
+def test_p7_a_simulator_fault_fails_the_task_and_the_tool_does_not_teleport(
+    sim: EyeSim, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run = make_runner(sim)
+    _start(run, sim, 25)
+    real_step, calls = sim.step, {"n": 0}
+
+    def faulty(u: Any, push_world: Any = None) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 20:
+            raise SimFault("MuJoCo warning(s): mjWARN_BADQACC")
+        return real_step(u, push_world)
+
+    monkeypatch.setattr(sim, "step", faulty)
+    rec = run.navigate(*UV)
+    assert rec.status == "failed" and rec.fault == "simulator" and "BADQACC" in rec.reason
+    assert len(rec.path) == 19 and np.allclose(sim.state.p, rec.path[-1][1:4])  # stays at the last good state
+
+
+def test_p8_planner_failure_is_a_refused_task(sim: EyeSim, monkeypatch: pytest.MonkeyPatch) -> None:
+    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), ddp=DDPConfig(max_iterations=1)))
+    _start(run, sim, 26)
+    rec = run.navigate(*UV)
+    assert rec.status == "refused" and "solver status is max_iterations" in rec.reason and rec.path == []
+
+    real = tasks_mod.solve
+
+    def nan_solve(*a: Any, **k: Any) -> Any:
+        res = real(*a, **k)
+        X = res.X.copy()
+        X[5, 0] = np.nan
+        return dataclasses.replace(res, X=X)
+
+    monkeypatch.setattr(tasks_mod, "solve", nan_solve)
+    run = make_runner(sim)
+    rec = run.navigate(*UV)
+    assert rec.status == "refused" and "non-finite" in rec.reason and rec.path == []
+
+
+def test_p9_a_predicted_goal_off_the_fitted_retina_pauses(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    _start(run, sim, 27)
+    assert run.localize().status == "done"
+
+    def deeper(e: Estimate) -> Estimate:  # 2 mm beyond the retina along the view ray
+        w = e.world + np.array([0.0, 0.0, -2.0])
+        return dataclasses.replace(e, world=w)
+
+    run.perception = Tampered(run.perception, deeper)
+    p0 = sim.state.p.copy()
+    rec = run.navigate(*UV)
+    assert rec.status == "refused" and "off the localized retina" in rec.reason
+    assert np.array_equal(sim.state.p, p0)

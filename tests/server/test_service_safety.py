@@ -1,0 +1,167 @@
+"""Safety properties at the service boundary (docs/SAFETY.md lists property → test)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from server.engine import Engine
+from tests.server.conftest import AUTH, TOKEN
+
+
+@pytest.fixture
+def realtime(engine: Engine) -> Iterator[None]:
+    engine.settings.realtime = 1.0  # flights take wall time, so there is a "mid-task"
+    yield
+    engine.settings.realtime = 0.0
+
+
+def _state(client: TestClient) -> dict[str, Any]:
+    return dict(client.get("/api/v1/state").json())
+
+
+def _far_click(client: TestClient) -> dict[str, Any]:
+    return {"type": "click", "u": 120.0, "v": 100.0, "frame_id": _state(client)["frame_id"]}
+
+
+def _until(cond: Any, timeout: float = 10.0) -> float:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if cond():
+            return time.time() - t0
+        time.sleep(0.01)
+    raise TimeoutError
+
+
+def _last_task(client: TestClient) -> dict[str, Any]:
+    return dict(client.get("/api/v1/tasks?limit=1").json()[0])
+
+
+def test_p5_watchdog_stops_motion_when_the_controller_goes_quiet(
+    client: TestClient, engine: Engine, realtime: None
+) -> None:
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        ws.send_text(json.dumps(_far_click(client)))
+        t_sent = time.time()
+        _until(lambda: _state(client)["active_task"] is not None)
+        _until(lambda: _last_task(client)["status"] == "stopped", 5.0)
+        elapsed = time.time() - t_sent
+        timeout = engine.settings.heartbeat_timeout_s
+        assert elapsed <= timeout + 0.4, elapsed  # silence → stop within the timeout (+ start-up, a step)
+    assert _state(client)["stopped"] is True
+
+
+def test_p5_closing_the_controlling_socket_mid_task_stops_motion(client: TestClient, realtime: None) -> None:
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        ws.send_text(json.dumps(_far_click(client)))
+        _until(lambda: _state(client)["active_task"] is not None)
+    t0 = time.time()
+    _until(lambda: _last_task(client)["status"] == "stopped", 5.0)
+    assert time.time() - t0 <= 0.5
+
+
+def test_p10_one_controller_at_a_time(client: TestClient) -> None:
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        ws.send_text(json.dumps({"type": "localize"}))
+        _until(lambda: _last_task(client)["kind"] == "localize" and _last_task(client)["status"] == "done")
+        ws.send_text(json.dumps({"type": "heartbeat"}))
+        r = client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH)
+        assert r.status_code == 409 and "another client" in r.json()["detail"]
+        # read-only access stays open to everyone
+        assert client.get("/api/v1/state").status_code == 200
+        assert client.get("/api/v1/frame.jpg").status_code == 200
+    # the controller left: control is free again
+    assert client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH).status_code == 201
+
+
+def test_p11_cors_lists_explicit_origins(client: TestClient) -> None:
+    pre = {"Access-Control-Request-Method": "POST", "Access-Control-Request-Headers": "authorization"}
+    ok = client.options("/api/v1/tasks", headers={"Origin": "http://127.0.0.1:8000", **pre})
+    assert ok.headers.get("access-control-allow-origin") == "http://127.0.0.1:8000"
+    bad = client.options("/api/v1/tasks", headers={"Origin": "http://evil.example", **pre})
+    assert "access-control-allow-origin" not in bad.headers
+
+
+def test_ws_bad_messages_get_errors_or_a_policy_close(client: TestClient) -> None:
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        for msg, status in [("[1, 2]", 400), ('{"type": 3}', 400), ('{"type": "fly"}', 400),
+                            ('{"type": "click", "u": 1e9, "v": 1, "frame_id": 1}', 422),
+                            ('{"type": "click", "u": NaN, "v": 1, "frame_id": 1}', 422),
+                            ('{"type": "click", "u": 1, "v": 1, "frame_id": 1, "x": 1}', 422)]:  # fmt: skip
+            ws.send_text(msg)
+            reply = _next(ws, "error")
+            assert reply["status"] == status, (msg, reply)
+        ws.send_bytes(b"\x00\x01")  # binary where text is expected: a policy close, 1003
+        for _ in range(1000):
+            m = ws.receive()
+            if m["type"] == "websocket.close":
+                break
+        assert m["type"] == "websocket.close" and m["code"] == 1003
+    assert _state(client)["active_task"] is None
+
+
+def _next(ws: Any, kind: str) -> dict[str, Any]:
+    for _ in range(1000):
+        m = ws.receive()
+        if m.get("text") is not None and json.loads(m["text"])["type"] == kind:
+            return dict(json.loads(m["text"]))
+    raise AssertionError(kind)
+
+
+@pytest.mark.slow
+def test_p12_a_task_killed_mid_flight_is_failed_with_its_path_after_restart(tmp_path: Path) -> None:
+    db = tmp_path / "tasks.db"
+    env = dict(os.environ, MUJOCO_GL="egl", RETINAV_VISER_PORT="0", RETINAV_DB=str(db), RETINAV_TOKEN="t")
+
+    def start(port: int) -> subprocess.Popen[bytes]:
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--perception", "oracle", "--port", str(port)]
+        return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def get(port: int, path: str) -> Any:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=5) as r:
+            return json.loads(r.read())
+
+    def wait_up(port: int) -> None:
+        _until(lambda: _alive(port), 60.0)
+
+    def _alive(port: int) -> bool:
+        try:
+            get(port, "/api/v1/health")
+            return True
+        except OSError:
+            return False
+
+    port = 18700 + os.getpid() % 500
+    proc = start(port)
+    try:
+        wait_up(port)
+        fid = get(port, "/api/v1/state")["frame_id"]
+        body = json.dumps({"type": "navigate", "u": 120.0, "v": 100.0, "frame_id": fid}).encode()
+        hdrs = {"Authorization": "Bearer t", "Content-Type": "application/json"}
+        req = urllib.request.Request(
+            f"http://127.0.0.1:{port}/api/v1/tasks", data=body, method="POST", headers=hdrs
+        )
+        with urllib.request.urlopen(req, timeout=5) as r:
+            task_id = json.loads(r.read())["id"]
+        _until(lambda: len(get(port, f"/api/v1/tasks/{task_id}")["record"]["path"] or []) >= 25, 20.0)
+        proc.send_signal(signal.SIGKILL)  # a crash: no shutdown handler runs
+        proc.wait(10)
+        proc = start(port)
+        wait_up(port)
+        t = get(port, f"/api/v1/tasks/{task_id}")
+        assert t["status"] == "failed" and "interrupted" in t["reason"]
+        assert len(t["record"]["path"]) >= 25  # the path flown so far survived
+    finally:
+        proc.terminate()
+        proc.wait(20)
