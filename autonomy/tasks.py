@@ -52,6 +52,7 @@ class TaskConfig:
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
     max_uncertain: int = 3  # in flight: this many uncertain predictions in a row pause the task
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
+    max_compute_s: float = 1.0  # a perception or planning call longer than this (wall) stalls the loop: fault
     max_torque: float = 20.0  # commanded torque clamp (force and speed are clamped to ``limits``)
     track_tolerance_mm: float = 0.15  # tip further than this from the plan …
     track_fault_s: float = 0.05  # … for longer than this is a tracking fault
@@ -193,7 +194,9 @@ class TaskRunner:
         x = self.robot.state()
         t0 = time.perf_counter()
         est = self.perception.predict(frame, goals_uv, x)
-        record.timings["predict_ms"].append(1e3 * (time.perf_counter() - t0))
+        dt = time.perf_counter() - t0
+        record.timings["predict_ms"].append(1e3 * dt)
+        self._check_stall("perception", dt)
         record.predictions.append(
             {
                 "frame_id": est.frame_id,
@@ -204,6 +207,12 @@ class TaskRunner:
             }
         )
         return est
+
+    def _check_stall(self, what: str, seconds: float) -> None:
+        if seconds > self.cfg.max_compute_s:
+            raise TaskFault(
+                "stall", f"{what} took {seconds:.2f} s (limit {self.cfg.max_compute_s} s): the loop stalled"
+            )
 
     def check_fresh(self, est: Estimate) -> None:
         """Property: no motion on a stale estimate (too old, or from before a reset)."""
@@ -235,6 +244,7 @@ class TaskRunner:
         t0 = time.perf_counter()
         res = solve(problem, x0, init, self.cfg.ddp)
         ms = 1e3 * (time.perf_counter() - t0)
+        self._check_stall("planning", ms / 1e3)
         record.timings["plan_ms"].append(ms)
         record.plans.append(
             {

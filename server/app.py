@@ -20,7 +20,7 @@ from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from server.engine import Conflict, Engine, Invalid, Published
 from server.settings import Settings
@@ -36,8 +36,17 @@ BEARER = HTTPBearer(auto_error=False)
 # Strict scalars: "1" is not a number and true is not 1; JSON's NaN/Infinity are refused.
 U = Annotated[float, Field(ge=0, lt=WIDTH, allow_inf_nan=False, strict=True)]  # pixel column
 V = Annotated[float, Field(ge=0, lt=HEIGHT, allow_inf_nan=False, strict=True)]  # pixel row
-FrameId = Annotated[int, Field(ge=1, strict=True)]
-Seed = Annotated[int, Field(ge=0, le=2**31 - 1, strict=True)]
+
+
+def _no_text_or_bool(v: Any) -> Any:
+    """JSON integers may be written 7 or 7.0; "7" and true are not integers."""
+    if isinstance(v, (str, bool)):
+        raise ValueError("must be a JSON integer")
+    return v
+
+
+FrameId = Annotated[int, Field(ge=1), BeforeValidator(_no_text_or_bool)]
+Seed = Annotated[int, Field(ge=0, le=2**31 - 1), BeforeValidator(_no_text_or_bool)]
 
 
 class Strict(BaseModel):
@@ -207,6 +216,16 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     def get_state() -> dict[str, Any]:
         return eng().state()
 
+    @app.get(f"{api}/metrics")
+    def metrics() -> dict[str, Any]:
+        """Control-loop timing (wall-clock period while tasks run) and counts, for monitoring and the soak."""
+        e = eng()
+        return {
+            "control_loop": e.loop_stats(),
+            "tasks": len(e.store.list(100000)),
+            "frame_id": e.state()["frame_id"],
+        }
+
     @app.get(
         f"{api}/frame.jpg",
         response_class=Response,
@@ -352,7 +371,10 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             if text is None:
                 await sock.close(code=1003, reason="text JSON messages only")
                 raise WebSocketDisconnect(1003)
-            reply = _handle_message(text, engine, is_controller, owns_task, client_id)
+            # a reset waits for the simulator thread: off the event loop, so other sockets keep streaming
+            reply = await asyncio.to_thread(
+                _handle_message, text, engine, is_controller, owns_task, client_id
+            )
             if reply is not None:
                 await sock.send_text(json.dumps(reply))
 
@@ -387,6 +409,26 @@ def _handle_message(
     if kind == "stop":
         engine.stop()
         return {"type": "stopped"}
+    if kind == "reset":
+        if not is_controller:
+            return {
+                "type": "error",
+                "status": 401,
+                "detail": "control needs the token (connect with ?token=...)",
+            }
+        try:
+            rr = ResetRequest.model_validate({k: v for k, v in msg.items() if k != "type"})
+            engine.claim(client_id)
+            engine.reset(rr.eye_seed, rr.episode_seed, rr.distractor)
+        except ValidationError as e:
+            return {
+                "type": "error",
+                "status": 422,
+                "detail": [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()],
+            }
+        except Conflict as e:
+            return {"type": "error", "status": 409, "detail": str(e)}
+        return {"type": "reset", "episode": engine.state()["episode"]}
     if kind not in _WS_KINDS:
         return {"type": "error", "status": 400, "detail": f"unknown message type {kind!r}"}
     if not is_controller:

@@ -16,6 +16,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("models.evaluate", "evaluate a GoalNet checkpoint on a split: per-axis error in mm"),
     "bench": ("autonomy.bench", "the paper's Table 1 in simulation: navigate, distractor, localize, vessel"),
     "bench-stream": ("benchmarks.stream", "WebSocket viewers on loopback: fps per viewer and frame latency"),
+    "bench-soak": (
+        "benchmarks.soak",
+        "a bounded soak: random tasks, viewers and polls at once; memory, jitter, records",
+    ),
     "bench-render": ("benchmarks.render", "measure the simulator's rendering frame rate"),
     "bench-predict": ("benchmarks.predict", "time GoalNet predictions with the shipped checkpoint"),
     "bench-planner": ("benchmarks.planner", "time the DDP planner on the crocoddyl reference problem"),

@@ -65,6 +65,8 @@ class Engine:
         self._last_pub = -1.0
         self._last_persist = 0
         self._last_scene = 0.0
+        self._step_wall: collections.deque[float] = collections.deque(maxlen=2000)  # control-loop periods [s]
+        self._prev_step: float | None = None
         self._closing = threading.Event()
         self._jobs: queue.Queue[Callable[[], None]] = queue.Queue()
         self._ready = threading.Event()
@@ -199,6 +201,10 @@ class Engine:
         """After every control step of a task (simulator thread)."""
         s = self.settings
         t = self.sim.time
+        now = time.perf_counter()
+        if self._prev_step is not None:
+            self._step_wall.append(now - self._prev_step)
+        self._prev_step = now
         if self._pace is not None and s.realtime > 0:
             wall0, t0 = self._pace
             ahead = (t - t0) / s.realtime - (time.time() - wall0)
@@ -234,6 +240,11 @@ class Engine:
         c = self._controller
         if c is not None and c[0] == client:
             self._controller = (client, time.monotonic())
+
+    def release_all(self) -> None:
+        """Drop any claim (an operator's override, and between tests)."""
+        with self._submit_lock:
+            self._controller = None
 
     def release(self, client: str) -> None:
         with self._submit_lock:
@@ -274,6 +285,7 @@ class Engine:
                 rec.status, rec.reason = "failed", f"unknown task kind {rec.kind!r}"
         finally:
             self._pace = None
+            self._prev_step = None
             self.store.update(task_id, rec.status, rec.to_dict())
             if self.scene is not None:
                 self._scene_task(rec)
@@ -358,6 +370,18 @@ class Engine:
 
     def state(self) -> dict[str, Any]:
         return dict(self._snapshot, stopped=self.stopped)
+
+    def loop_stats(self) -> dict[str, float | int]:
+        """Wall-clock period of the control loop while tasks ran (ms): how steady the 100 Hz loop is."""
+        d = np.array(self._step_wall) * 1e3
+        if d.size == 0:
+            return {"n": 0}
+        return {
+            "n": int(d.size),
+            "p50_ms": float(np.percentile(d, 50)),
+            "p95_ms": float(np.percentile(d, 95)),
+            "max_ms": float(d.max()),
+        }
 
     # ------------------------------------------------------------------ 3-D view
     def _new_episode_scene(self) -> None:

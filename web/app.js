@@ -21,19 +21,6 @@ const history = [];      // [t, distance]
 function mode() { return document.querySelector("input[name=mode]:checked").value; }
 function message(text) { $("message").textContent = text; }
 
-function headers() {
-  const h = { "Content-Type": "application/json" };
-  if (token) h["Authorization"] = "Bearer " + token;
-  return h;
-}
-
-async function post(path, body) {
-  const r = await fetch("/api/v1" + path, { method: "POST", headers: headers(), body: JSON.stringify(body ?? {}) });
-  const data = await r.json().catch(() => ({}));
-  if (!r.ok) message(`${r.status}: ${typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)}`);
-  return { ok: r.ok, data };
-}
-
 function connect() {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   const q = token ? "?token=" + encodeURIComponent(token) : "";
@@ -63,6 +50,7 @@ function onText(msg) {
   else if (msg.type === "task") { message(`task ${msg.id} started`); }
   else if (msg.type === "error") { message(`${msg.status}: ${typeof msg.detail === "string" ? msg.detail : JSON.stringify(msg.detail)}`); }
   else if (msg.type === "stopped") { message("stopped"); }
+  else if (msg.type === "reset") { message(`ready (episode ${msg.episode})`); }
 }
 
 function fmt(x, d = 3) { return x === null || x === undefined ? "—" : Number(x).toFixed(d); }
@@ -184,13 +172,14 @@ function stopNow() {
 }
 $("stop").onclick = stopNow;
 window.addEventListener("keydown", (ev) => { if (ev.key === "Escape") stopNow(); });
-$("new-eye").onclick = async () => {
+// Resets go over the socket: this page holds control through it (one controller at a time).
+$("new-eye").onclick = () => {
   const eye = 3000 + Math.floor(Math.random() * 50);
   goal = null; waypoints = []; draw();
-  const r = await post("/reset", { eye_seed: eye, episode_seed: Math.floor(Math.random() * 1e6) });
-  if (r.ok) message(`new eye ${eye}`);
+  send({ type: "reset", eye_seed: eye, episode_seed: Math.floor(Math.random() * 1e6) });
+  message(`new eye ${eye}…`);
 };
-$("reset").onclick = async () => { const r = await post("/reset", {}); if (r.ok) message("reset: ready"); };
+$("reset").onclick = () => { send({ type: "reset" }); message("reset…"); };
 
 setInterval(() => { if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "heartbeat" })); }, 250);
 connect();

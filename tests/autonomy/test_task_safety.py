@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import numpy as np
@@ -143,3 +144,20 @@ def test_p9_a_predicted_goal_off_the_fitted_retina_pauses(sim: EyeSim) -> None:
     rec = run.navigate(*UV)
     assert rec.status == "refused" and "off the localized retina" in rec.reason
     assert np.array_equal(sim.state.p, p0)
+
+
+def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
+    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), max_compute_s=0.2))
+    _start(run, sim, 28)
+    calls = {"n": 0}
+
+    def slow(e: Estimate) -> Estimate:
+        calls["n"] += 1
+        if calls["n"] == 3:
+            time.sleep(0.3)  # a blocking call inside the loop
+        return e
+
+    run.perception = Tampered(run.perception, slow)
+    rec = run.navigate(*UV)
+    assert rec.status == "failed" and rec.fault == "stall", rec.reason
+    assert np.linalg.norm(sim.state.v) == 0.0

@@ -30,4 +30,5 @@ def client(engine: Engine) -> Iterator[TestClient]:
         yield c
     engine.stop()
     engine.wait_idle(30)
-    engine.reset(None, None, None)  # each test starts unlatched, idle
+    engine.reset(None, None, None)  # each test starts unlatched, idle, with no one in control
+    engine.release_all()

@@ -165,3 +165,29 @@ def test_p12_a_task_killed_mid_flight_is_failed_with_its_path_after_restart(tmp_
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+def test_conflicting_goals_one_runs_the_other_is_refused(client: TestClient, realtime: None) -> None:
+    fid = _state(client)["frame_id"]
+    a = client.post(
+        "/api/v1/tasks", json={"type": "navigate", "u": 150, "v": 120, "frame_id": fid}, headers=AUTH
+    )
+    b = client.post(
+        "/api/v1/tasks", json={"type": "navigate", "u": 500, "v": 380, "frame_id": fid}, headers=AUTH
+    )
+    assert a.status_code == 201 and b.status_code == 409 and "running" in b.json()["detail"]
+    client.post("/api/v1/stop")
+
+
+def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        ws.send_text(json.dumps({"type": "stop"}))
+        assert _next(ws, "stopped")
+        ep = _state(client)["episode"]
+        ws.send_text(json.dumps({"type": "reset", "eye_seed": 3007}))
+        assert _next(ws, "reset")["episode"] == ep + 1
+        s = _state(client)
+        assert s["eye_seed"] == 3007 and s["stopped"] is False
+    with client.websocket_connect("/api/v1/ws") as viewer:
+        viewer.send_text(json.dumps({"type": "reset"}))
+        assert _next(viewer, "error")["status"] == 401
