@@ -8,20 +8,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import random
-import socket
-import subprocess
-import sys
 import time
-import urllib.request
 from typing import Any
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from server.launch import free_port, get_json, start_server
 
 
 def _rss_mb(pid: int) -> float:
@@ -32,8 +23,7 @@ def _rss_mb(pid: int) -> float:
 
 
 def _get(base: str, path: str) -> Any:
-    with urllib.request.urlopen(base + path, timeout=10) as r:
-        return json.loads(r.read())
+    return get_json(base + path)
 
 
 async def _controller(
@@ -127,29 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=180.0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    port, token = _free_port(), "soak"
-    env = dict(os.environ, MUJOCO_GL="egl", RETINAV_DB=f"/tmp/retinav-soak-{port}.db", RETINAV_VISER_PORT="0")
-    cmd = [
-        sys.executable,
-        "-m",
-        "server.cli",
-        "serve",
-        "--port",
-        str(port),
-        "--token",
-        token,
-        "--perception",
-        "oracle",
-    ]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base, ws_url = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}/api/v1/ws"
+    port, token = free_port(), "soak"
+    env = {"RETINAV_DB": f"/tmp/retinav-soak-{port}.db", "RETINAV_VISER_PORT": "0"}
+    proc, base = start_server(port, ["--token", token, "--perception", "oracle"], env)
+    ws_url = f"ws://127.0.0.1:{port}/api/v1/ws"
     try:
-        for _ in range(120):
-            try:
-                _get(base, "/api/v1/health")
-                break
-            except OSError:
-                time.sleep(0.5)
         rss0 = _rss_mb(proc.pid)
         res = asyncio.run(_soak(base, ws_url, token, a.seconds, a.seed))
         while _get(base, "/api/v1/state")["active_task"] is not None:

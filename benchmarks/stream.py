@@ -8,35 +8,16 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
-import socket
 import struct
-import subprocess
-import sys
 import time
-import urllib.request
 from typing import Any
 
 import numpy as np
 
+from server.launch import free_port, get_json, post_json, start_server
+
 VESSEL = [[200.0, 150.0], [300.0, 200.0], [400.0, 260.0], [460.0, 340.0], [380.0, 400.0]]  # a long task
 HEADER = struct.Struct("<Qdd")  # frame id, sim time, publish wall time (same clock on loopback)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _req(url: str, body: dict[str, Any] | None = None, token: str | None = None) -> Any:
-    data = None if body is None else json.dumps(body).encode()
-    headers = {"Content-Type": "application/json"}
-    if token:
-        headers["Authorization"] = f"Bearer {token}"
-    r = urllib.request.Request(url, data=data, headers=headers, method="POST" if body is not None else "GET")
-    with urllib.request.urlopen(r, timeout=10) as resp:
-        return json.loads(resp.read())
 
 
 async def _viewer(url: str, seconds: float) -> dict[str, Any]:
@@ -58,16 +39,16 @@ async def _viewer(url: str, seconds: float) -> dict[str, Any]:
 
 
 async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: float) -> dict[str, Any]:
-    state = _req(base + "/api/v1/state")
+    state = get_json(base + "/api/v1/state")
     far = {"type": "vessel", "waypoints": VESSEL, "hover_mm": 0.2, "frame_id": state["frame_id"]}
-    task = _req(base + "/api/v1/tasks", far, token)
+    task = post_json(base + "/api/v1/tasks", far, token)
     await asyncio.sleep(0.2)
     res = await asyncio.gather(*[_viewer(ws_url, seconds) for _ in range(viewers)])
-    t = _req(base + f"/api/v1/tasks/{task['id']}")
-    _req(base + "/api/v1/stop", {})
-    while _req(base + "/api/v1/state")["active_task"] is not None:
+    t = get_json(base + f"/api/v1/tasks/{task['id']}")
+    post_json(base + "/api/v1/stop", {})
+    while get_json(base + "/api/v1/state")["active_task"] is not None:
         await asyncio.sleep(0.1)
-    _req(base + "/api/v1/reset", {}, token)
+    post_json(base + "/api/v1/reset", {}, token)
     fps = [r["fps"] for r in res]
     lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
     return {
@@ -84,22 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--perception", default="oracle", choices=["oracle", "net"])
     a = ap.parse_args(argv)
-    port = _free_port()
+    port = free_port()
     token = "bench"
-    env = dict(
-        os.environ, MUJOCO_GL="egl", RETINAV_DB=f"/tmp/retinav-bench-{port}.db", RETINAV_VISER_PORT="0"
-    )
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--token", token,
-           "--perception", a.perception]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base = f"http://127.0.0.1:{port}"
+    env = {"RETINAV_DB": f"/tmp/retinav-bench-{port}.db", "RETINAV_VISER_PORT": "0"}
+    proc, base = start_server(port, ["--token", token, "--perception", a.perception], env)
     try:
-        for _ in range(120):
-            try:
-                _req(base + "/api/v1/health")
-                break
-            except OSError:
-                time.sleep(0.5)
         ws_url = f"ws://127.0.0.1:{port}/api/v1/ws"
         for n in [int(x) for x in a.viewers.split(",")]:
             out = asyncio.run(_round(base, ws_url, token, n, a.seconds))

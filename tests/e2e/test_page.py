@@ -3,19 +3,16 @@ frames arrive, a click lands the needle on the retina, a three-waypoint vessel f
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
-import socket
-import subprocess
-import sys
 import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from server.launch import free_port, get_json, start_server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 SHOTS = Path(os.environ.get("RETINAV_E2E_SHOTS", "out/e2e"))
@@ -27,35 +24,13 @@ pytestmark = [
 ]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _get(url: str) -> Any:
-    with urllib.request.urlopen(url, timeout=5) as r:
-        return json.loads(r.read())
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    port, vport = _free_port(), _free_port()
     db = tmp_path_factory.mktemp("e2e") / "tasks.db"
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--perception", "oracle", "--port", str(port),
-           "--viser-port", str(vport), "--db", str(db), "--token", "e2e-token",
-           "--eye-seed", "3005"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
+    args = ["--perception", "oracle", "--viser-port", str(free_port()), "--db", str(db),
+            "--token", "e2e-token", "--eye-seed", "3005"]  # fmt: skip
+    proc, base = start_server(free_port(), args)
     try:
-        for _ in range(120):
-            try:
-                _get(base + "/api/v1/health")
-                break
-            except OSError:
-                time.sleep(0.5)
-        else:
-            raise RuntimeError("server did not start")
         yield base
     finally:
         proc.terminate()
@@ -86,7 +61,7 @@ def _frame_id(page: Any) -> int:
 def _wait_task(server: str, kind: str, timeout: float = 60.0) -> dict[str, Any]:
     t0 = time.time()
     while time.time() - t0 < timeout:
-        tasks = [t for t in _get(server + "/api/v1/tasks") if t["kind"] == kind]
+        tasks = [t for t in get_json(server + "/api/v1/tasks") if t["kind"] == kind]
         if tasks and tasks[0]["status"] not in ("pending", "running"):
             return dict(tasks[0])
         time.sleep(0.2)
@@ -103,7 +78,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     page.click("#frame", position={"x": 380, "y": 280})
     task = _wait_task(server, "navigate")
     assert task["status"] == "done", task["reason"]
-    state = _get(server + "/api/v1/state")
+    state = get_json(server + "/api/v1/state")
     assert abs(state["tip_to_retina_mm"]) < 0.02  # the tip is at the retina
     page.wait_for_function(
         "() => document.querySelector('#task-status').textContent.includes('done')", timeout=10000
@@ -130,15 +105,15 @@ def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
     page.check("input[value=navigate]")
     page.click("#frame", position={"x": 150, "y": 120})  # far from the tip: a flight of a few seconds
     t0 = time.time()
-    while time.time() - t0 < 20 and _get(server + "/api/v1/state")["active_task"] is None:
+    while time.time() - t0 < 20 and get_json(server + "/api/v1/state")["active_task"] is None:
         time.sleep(0.05)
     time.sleep(0.3)
     page.keyboard.press("Escape")
     task = _wait_task(server, "navigate")
     assert task["status"] == "stopped"
-    s1 = _get(server + "/api/v1/state")
+    s1 = get_json(server + "/api/v1/state")
     time.sleep(1.0)
-    s2 = _get(server + "/api/v1/state")
+    s2 = get_json(server + "/api/v1/state")
     assert s1["tool"]["tip"] == s2["tool"]["tip"] and s2["tool"]["speed_mm_s"] == 0.0
     assert s2["stopped"] is True
     page.screenshot(path=str(SHOTS / "5-stopped.png"))

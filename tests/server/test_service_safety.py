@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,6 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.engine import Engine
+from server.launch import free_port, get_json, post_json, start_server
 from tests.server.conftest import AUTH, TOKEN
 
 
@@ -122,44 +119,18 @@ def _next(ws: Any, kind: str) -> dict[str, Any]:
 @pytest.mark.slow
 def test_p12_a_task_killed_mid_flight_is_failed_with_its_path_after_restart(tmp_path: Path) -> None:
     db = tmp_path / "tasks.db"
-    env = dict(os.environ, MUJOCO_GL="egl", RETINAV_VISER_PORT="0", RETINAV_DB=str(db), RETINAV_TOKEN="t")
-
-    def start(port: int) -> subprocess.Popen[bytes]:
-        cmd = [sys.executable, "-m", "server.cli", "serve", "--perception", "oracle", "--port", str(port)]
-        return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-    def get(port: int, path: str) -> Any:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=5) as r:
-            return json.loads(r.read())
-
-    def wait_up(port: int) -> None:
-        _until(lambda: _alive(port), 60.0)
-
-    def _alive(port: int) -> bool:
-        try:
-            get(port, "/api/v1/health")
-            return True
-        except OSError:
-            return False
-
-    port = 18700 + os.getpid() % 500
-    proc = start(port)
+    env = {"RETINAV_VISER_PORT": "0", "RETINAV_DB": str(db), "RETINAV_TOKEN": "t"}
+    port = free_port()
+    proc, base = start_server(port, ["--perception", "oracle"], env)
     try:
-        wait_up(port)
-        fid = get(port, "/api/v1/state")["frame_id"]
-        body = json.dumps({"type": "navigate", "u": 120.0, "v": 100.0, "frame_id": fid}).encode()
-        hdrs = {"Authorization": "Bearer t", "Content-Type": "application/json"}
-        req = urllib.request.Request(
-            f"http://127.0.0.1:{port}/api/v1/tasks", data=body, method="POST", headers=hdrs
-        )
-        with urllib.request.urlopen(req, timeout=5) as r:
-            task_id = json.loads(r.read())["id"]
-        _until(lambda: len(get(port, f"/api/v1/tasks/{task_id}")["record"]["path"] or []) >= 25, 20.0)
+        fid = get_json(base + "/api/v1/state")["frame_id"]
+        body = {"type": "navigate", "u": 120.0, "v": 100.0, "frame_id": fid}
+        task_id = post_json(base + "/api/v1/tasks", body, "t")["id"]
+        _until(lambda: len(get_json(base + f"/api/v1/tasks/{task_id}")["record"]["path"] or []) >= 25, 20.0)
         proc.send_signal(signal.SIGKILL)  # a crash: no shutdown handler runs
         proc.wait(10)
-        proc = start(port)
-        wait_up(port)
-        t = get(port, f"/api/v1/tasks/{task_id}")
+        proc, base = start_server(port, ["--perception", "oracle"], env)
+        t = get_json(base + f"/api/v1/tasks/{task_id}")
         assert t["status"] == "failed" and "interrupted" in t["reason"]
         assert len(t["record"]["path"]) >= 25  # the path flown so far survived
     finally:
