@@ -324,7 +324,7 @@ def _jsonable(x: Any) -> Any:
 
 
 def bench_markdown(b: dict[str, Any]) -> str:
-    def f(x: Any, nd: int = 3) -> str:
+    def f(x: Any, nd: int = 4) -> str:
         return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
 
     lines = [

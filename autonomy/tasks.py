@@ -64,6 +64,8 @@ class TaskConfig:
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
+    # long vessel horizons converge slowly at the last digits; 1e-5 of J keeps the hover error < 2 µm
+    vessel_ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300, tol_rel=1e-5))
     ransac: RansacConfig = field(default_factory=RansacConfig)
     limits: PlanLimits = field(
         default_factory=lambda: PlanLimits(max_sclera_mm=0.05, landing_radius_mm=2.0, start_radius_mm=1.0)
@@ -239,10 +241,16 @@ class TaskRunner:
         return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
 
     def plan(
-        self, record: TaskRecord, problem: costs.Problem, x0: Array, init: WarmStart | None, label: str
+        self,
+        record: TaskRecord,
+        problem: costs.Problem,
+        x0: Array,
+        init: WarmStart | None,
+        label: str,
+        ddp: DDPConfig | None = None,
     ) -> DDPResult:
         t0 = time.perf_counter()
-        res = solve(problem, x0, init, self.cfg.ddp)
+        res = solve(problem, x0, init, ddp or self.cfg.ddp)
         ms = 1e3 * (time.perf_counter() - t0)
         self._check_stall("planning", ms / 1e3)
         record.timings["plan_ms"].append(ms)
@@ -488,7 +496,7 @@ class TaskRunner:
             nodes = assign_waypoint_nodes(x1[0:3], W[1:], N)
             hover = costs.RetinaHover(c, rho, hover_mm, band=cfg.hover_band_mm)
             problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
-            flight = self.plan(rec, problem, x1, None, "vessel")
+            flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
             self.validate(rec, flight, limits, eye)
         self.execute(rec, approach, 0, N0)
         start = len(rec.path)
