@@ -54,36 +54,42 @@ def _landings(
 
 
 def _sphere(rows: list[dict[str, Any]], path: Path) -> None:
+    """Each predicted retina point's distance from the true centre against its angle from the pole, with the
+    true radius and the fitted sphere along the same directions: a residual plot that a 2-D projection of
+    the cap would hide."""
     done = [r for r in rows if r["status"] == "done"]
     if not done:
         return
-    r = done[0]
-    res = r["result"]
-    P = np.array(res["points"])
-    inl = np.array(res["inlier_mask"], bool)
-    c_true, r_true = np.array(r["true_centre"]), r["true_radius"]
-    c_fit, r_fit = np.array(res["centre"]), res["radius"]
-    fig, axs = plt.subplots(1, 2, figsize=(10, 4.6))
-    th = np.linspace(0, 2 * np.pi, 400)
-    for ax, (i, j, name) in zip(axs, [(0, 2, "x–z"), (1, 2, "y–z")], strict=True):
-        ax.plot(
-            c_true[i] + r_true * np.cos(th), c_true[j] + r_true * np.sin(th), "g-", lw=2, label="true retina"
+    fig, axs = plt.subplots(1, len(done), figsize=(4.2 * len(done), 3.8), squeeze=False)
+    for ax, r in zip(axs[0], done, strict=True):
+        res = r["result"]
+        P = np.array(res["points"])
+        inl = np.array(res["inlier_mask"], bool)
+        c_true, r_true = np.array(r["true_centre"]), float(r["true_radius"])
+        c_fit, r_fit = np.array(res["centre"]), float(res["radius"])
+        d = P - c_true
+        dist = np.linalg.norm(d, axis=1)
+        u = d / dist[:, None]
+        polar = np.degrees(np.arccos(np.clip(-u[:, 2], -1, 1)))
+        delta = c_true - c_fit  # the fitted surface along u: |c_true + t u − c_fit| = r_fit
+        b = -(u @ delta)
+        t_fit = b + np.sqrt(np.maximum(b**2 - (delta @ delta - r_fit**2), 0.0))
+        o = np.argsort(polar)
+        ax.plot(polar[o], t_fit[o], "m--", lw=1.2, label="fitted sphere")
+        ax.axhline(r_true, color="g", lw=2, alpha=0.6, label="true retina")
+        ax.scatter(polar[inl], dist[inl], s=10, c="b", label="predicted points (inliers)")
+        ax.scatter(polar[~inl], dist[~inl], s=14, c="r", marker="x", label="outliers")
+        err = np.array(r["centre_err"])
+        ax.set_title(
+            f"eye {r['eye_seed']}: centre err {np.abs(err).max():.3f}, radius err {r['radius_err']:+.3f} mm",
+            fontsize=8,
         )
-        ax.plot(
-            c_fit[i] + r_fit * np.cos(th), c_fit[j] + r_fit * np.sin(th), "m--", lw=1.2, label="fitted sphere"
-        )
-        ax.scatter(P[inl, i], P[inl, j], s=10, c="b", label="predicted points (inliers)")
-        ax.scatter(P[~inl, i], P[~inl, j], s=14, c="r", marker="x", label="outliers")
-        lo = P[:, j].min() - 2
-        ax.set_ylim(lo, lo + 8)
-        ax.set_xlim(P[:, i].min() - 2, P[:, i].max() + 2)
-        ax.set_aspect("equal")
-        ax.set_title(f"eye {r['eye_seed']}, {name} section [mm]", fontsize=9)
-    axs[0].legend(fontsize=7, loc="upper left")
-    err = np.array(r["centre_err"])
-    fig.suptitle(
-        f"centre error {np.round(err, 4).tolist()} mm, radius error {r['radius_err']:+.4f} mm", fontsize=10
-    )
+        span = max(0.25, 1.2 * float(np.abs(dist - r_true).max()))
+        ax.set_ylim(r_true - span, r_true + span)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.set_xlabel("angle from the pole [deg]")
+        ax.set_ylabel("distance from the true centre [mm]")
+    axs[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
