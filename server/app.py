@@ -353,7 +353,7 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             await asyncio.sleep(0.05)
             active = engine.state().get("active_task")
             mine = active is not None and active["id"] == owns_task["id"]
-            if mine and time.monotonic() - last_heard > settings.heartbeat_timeout_s:
+            if mine and time.monotonic() - last_heard > settings.heartbeat_timeout_s and not engine.stopped:
                 engine.stop()  # the controlling client went quiet mid-task: stop the tool
                 await sock.send_text(
                     json.dumps({"type": "error", "status": 408, "detail": "heartbeat lost: stopped"})
@@ -371,6 +371,9 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             if text is None:
                 await sock.close(code=1003, reason="text JSON messages only")
                 raise WebSocketDisconnect(1003)
+            if len(text) > MAX_BODY:
+                await sock.close(code=1009, reason=f"message over {MAX_BODY} bytes")
+                raise WebSocketDisconnect(1009)
             # a reset waits for the simulator thread: off the event loop, so other sockets keep streaming
             reply = await asyncio.to_thread(
                 _handle_message, text, engine, is_controller, owns_task, client_id

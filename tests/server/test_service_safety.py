@@ -99,6 +99,13 @@ def test_ws_bad_messages_get_errors_or_a_policy_close(client: TestClient) -> Non
             ws.send_text(msg)
             reply = _next(ws, "error")
             assert reply["status"] == status, (msg, reply)
+        ws.send_text('{"type": "heartbeat", "pad": "' + "x" * 70000 + '"}')  # over 64 KiB: close 1009
+        for _ in range(1000):
+            m = ws.receive()
+            if m["type"] == "websocket.close":
+                break
+        assert m["type"] == "websocket.close" and m["code"] == 1009
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
         ws.send_bytes(b"\x00\x01")  # binary where text is expected: a policy close, 1003
         for _ in range(1000):
             m = ws.receive()
