@@ -4,6 +4,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends make libegl1 li
         libgl1-mesa-dri && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY . /app
-ENV MUJOCO_GL=egl
+ENV MUJOCO_GL=egl RETINAV_HOST=0.0.0.0
 RUN make venv
+EXPOSE 8000 8080
 CMD ["make", "run"]

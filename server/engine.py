@@ -79,7 +79,7 @@ class Engine:
         if settings.viser_port:
             from server.scene3d import Scene3D
 
-            self.scene = Scene3D(settings.viser_port)
+            self.scene = Scene3D(settings.viser_port, settings.host)
         # One thread owns the simulator: its GL context is bound to the thread that created it.
         self._thread = threading.Thread(
             target=self._sim_thread, args=(perception,), name="retinav-sim", daemon=True

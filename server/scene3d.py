@@ -12,10 +12,10 @@ from planning.lie import Array
 
 
 class Scene3D:
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, host: str = "127.0.0.1") -> None:
         import viser  # only the service needs it
 
-        self.server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = int(self.server.get_port())
         self.scene = self.server.scene
         # look down into the eye from above and to the side, as the microscope does (units: mm)
