@@ -153,6 +153,24 @@ class TaskRunner:
         self.dynamics = RigidBodyDynamics(mass=rc.mass, inertia=rc.inertia, dt=rc.dt)
         self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
         self.eye_episode = -1
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Solve a tiny reach and vessel problem once: numba compiles the planner's kernels on first use
+        (seconds on a fresh install), which must not happen inside a task's compute budget."""
+        x0 = np.zeros(18)
+        x0[3:12] = np.eye(3).ravel()
+        port = np.array([-12.0, 0.0, 0.0])
+        solve(
+            reach_problem(self.dynamics, 3, np.array([0.5, 0.0, 0.0]), port),
+            x0,
+            None,
+            DDPConfig(max_iterations=2),
+        )
+        hover = costs.RetinaHover(np.array([0.0, 0.0, 12.0]), 12.5, 0.2, band=1.0)
+        W = np.array([[0.2, 0.0, 0.0], [0.4, 0.0, 0.0]])
+        vessel = vessel_problem(self.dynamics, 3, W, np.array([1, 3]), port, hover)
+        solve(vessel, x0, None, DDPConfig(max_iterations=2))
 
     # ------------------------------------------------------------------ running a task
     def run(self, record: TaskRecord, body: Callable[[TaskRecord], dict[str, Any]]) -> TaskRecord:
