@@ -15,7 +15,7 @@ venv: $(BIN)/retinav
 
 # The service: simulator, API, page and 3-D view on loopback; it prints the page's URL with the control token.
 # RETINAV_* environment variables (see README) configure it, e.g. RETINAV_PERCEPTION=oracle make run.
-# No trained GoalNet ships yet (issue 4): until models/goalnet.pt exists, it serves ground-truth perception.
+# Serves the shipped GoalNet; without models/goalnet.pt it serves ground-truth (oracle) perception and says so.
 run: venv
 	@test -f models/goalnet.pt || echo "NOTE: no trained GoalNet ships yet: serving with ground-truth (oracle) perception"
 	$(BIN)/retinav serve $$(test -f models/goalnet.pt || echo --perception oracle)

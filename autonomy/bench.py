@@ -79,7 +79,7 @@ class Bench:
         self.perception: Perception = (
             OraclePerception(self.sim) if args.perception == "oracle" else NetPerception(args.checkpoint)
         )
-        self.cfg = TaskConfig()
+        self.cfg = dataclasses.replace(TaskConfig(), max_spread_mm=args.max_spread_mm)
         self.runner = TaskRunner(
             self.robot,
             self.perception,
@@ -300,6 +300,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "points": args.points,
         "moving_eye": dataclasses.asdict(EyeMotion()) if args.moving_eye else None,
         "hover_mm": args.hover_mm,
+        "max_spread_mm": args.max_spread_mm,
         "tasks": list(args.tasks),
         "task_config": _jsonable(dataclasses.asdict(b.cfg)),
     }
@@ -404,6 +405,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--points", type=int, default=50)
     ap.add_argument("--hover-mm", type=float, default=0.2)
     ap.add_argument("--moving-eye", action="store_true")
+    ap.add_argument(
+        "--max-spread-mm",
+        type=float,
+        default=TaskConfig().max_spread_mm,
+        help="uncertainty bound above which tasks refuse (a safety setting: raise it only to study a net)",
+    )
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     a.tasks = [t for t in a.tasks.split(",") if t]

@@ -60,6 +60,7 @@ class TaskConfig:
     hover_band_mm: float = 1.0
     max_goal_off_retina_mm: float = 0.5  # a predicted waypoint this far from the fitted retina is refused
     grid: tuple[int, int] = (8, 6)  # localize: pixels across the image (columns, rows)
+    radius_range_mm: tuple[float, float] = (8.0, 16.0)  # a fitted eye outside this is refused (adult eyes)
     grid_margin: float = 0.12  # fraction of the image kept clear of the grid at each border
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
@@ -428,7 +429,8 @@ class TaskRunner:
         uv = self.grid_pixels()
         est = self.perceive(rec, uv)
         self.check_fresh(est)
-        ok = np.all(np.isfinite(est.world), axis=1)
+        # points the network is unsure of are left out of the fit (the oracle's spread is 0)
+        ok = np.all(np.isfinite(est.world), axis=1) & (np.max(est.spread, axis=1) <= self.cfg.max_spread_mm)
         pts = est.world[ok]
         t0 = time.perf_counter()
         try:
@@ -440,6 +442,9 @@ class TaskRunner:
         except ValueError:
             ell = None
         rec.timings["fit_ms"] = [1e3 * (time.perf_counter() - t0)]
+        lo, hi = self.cfg.radius_range_mm
+        if not lo <= sphere.radius <= hi:
+            raise TaskRefused(f"fitted eye radius {sphere.radius:.2f} mm is outside {lo}–{hi} mm: not used")
         self.eye, self.eye_episode = sphere, self.robot.episode
         out: dict[str, Any] = {
             "centre": sphere.centre.tolist(),

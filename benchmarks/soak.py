@@ -99,17 +99,25 @@ async def _pollers(base: str, until: float, counts: dict[str, int]) -> None:
         await asyncio.sleep(0.1)
 
 
-async def _soak(base: str, ws_url: str, token: str, seconds: float, seed: int) -> dict[str, Any]:
+async def _memory(pid: int, until: float, samples: list[float]) -> None:
+    while time.time() < until:
+        samples.append(round(_rss_mb(pid), 1))
+        await asyncio.sleep(15.0)
+
+
+async def _soak(base: str, ws_url: str, token: str, seconds: float, seed: int, pid: int) -> dict[str, Any]:
     rng = random.Random(seed)
     until = time.time() + seconds
     ids: list[str] = []
     counts = {"frames": 0, "sessions": 0, "polls": 0}
+    rss: list[float] = []
     await asyncio.gather(
         _controller(ws_url, base, token, until, ids, rng),
         _viewers(ws_url, until, rng, counts),
         _pollers(base, until, counts),
+        _memory(pid, until, rss),
     )
-    return {"ids": ids, **counts}
+    return {"ids": ids, "rss_every_15s": rss, **counts}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     ws_url = f"ws://127.0.0.1:{port}/api/v1/ws"
     try:
         rss0 = _rss_mb(proc.pid)
-        res = asyncio.run(_soak(base, ws_url, token, a.seconds, a.seed))
+        res = asyncio.run(_soak(base, ws_url, token, a.seconds, a.seed, proc.pid))
         while _get(base, "/api/v1/state")["active_task"] is not None:
             time.sleep(0.2)
         rss1 = _rss_mb(proc.pid)
@@ -142,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             "statuses": statuses,
             "faults": faults,
             "records_missing": len(missing),
-            "rss_mb": {"start": rss0, "end": rss1},
+            "rss_mb": {"start": rss0, "end": rss1, "every_15s": res["rss_every_15s"]},
             "control_loop": _get(base, "/api/v1/metrics")["control_loop"],
             "viewer_sessions": res["sessions"],
             "viewer_frames": res["frames"],

@@ -1,4 +1,4 @@
-"""``retinav bench-stream``: 1, 4 and 16 WebSocket viewers on loopback while a task runs; frames per
+"""``retinav bench-stream``: 1, 4 and 16 WebSocket viewers on loopback while tasks run; frames per
 second per viewer and frame latency (publish → receipt, p50/p95). Starts its own ``retinav serve``.
 The bar (issue #6): one viewer ≥ 15 fps and p95 ≤ 150 ms while a task runs. Latency is the receipt time
 minus the publish wall time the frame header carries (one clock on loopback). Prints JSON."""
@@ -16,7 +16,7 @@ import numpy as np
 
 from server.launch import free_port, get_json, post_json, start_server
 
-VESSEL = [[200.0, 150.0], [300.0, 200.0], [400.0, 260.0], [460.0, 340.0], [380.0, 400.0]]  # a long task
+TARGETS = [(150.0, 130.0), (490.0, 350.0)]  # far apart: each flight lasts a second or two
 HEADER = struct.Struct("<Qdd")  # frame id, sim time, publish wall time (same clock on loopback)
 
 
@@ -38,13 +38,32 @@ async def _viewer(url: str, seconds: float) -> dict[str, Any]:
     return {"frames": n, "fps": n / seconds, "latency_ms": [1e3 * x for x in lat]}
 
 
+async def _keep_busy(base: str, token: str, until: float, log: list[dict[str, Any]]) -> None:
+    """Keep a task running for the whole window: navigate back and forth between two far pixels."""
+    k = 0
+    while time.time() < until:
+        if get_json(base + "/api/v1/state")["active_task"] is None:
+            fid = get_json(base + "/api/v1/state")["frame_id"]
+            u, v = TARGETS[k % len(TARGETS)]
+            k += 1
+            task = await asyncio.to_thread(
+                post_json,
+                base + "/api/v1/tasks",
+                {"type": "navigate", "u": u, "v": v, "frame_id": fid},
+                token,
+            )
+            log.append(task)
+        await asyncio.sleep(0.05)
+
+
 async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: float) -> dict[str, Any]:
-    state = get_json(base + "/api/v1/state")
-    far = {"type": "vessel", "waypoints": VESSEL, "hover_mm": 0.2, "frame_id": state["frame_id"]}
-    task = post_json(base + "/api/v1/tasks", far, token)
-    await asyncio.sleep(0.2)
+    log: list[dict[str, Any]] = []
+    until = time.time() + seconds + 0.5
+    busy = asyncio.create_task(_keep_busy(base, token, until, log))
+    await asyncio.sleep(0.3)
     res = await asyncio.gather(*[_viewer(ws_url, seconds) for _ in range(viewers)])
-    t = get_json(base + f"/api/v1/tasks/{task['id']}")
+    await busy
+    statuses = [get_json(base + f"/api/v1/tasks/{t['id']}")["status"] for t in log]
     post_json(base + "/api/v1/stop", {})
     while get_json(base + "/api/v1/state")["active_task"] is not None:
         await asyncio.sleep(0.1)
@@ -55,7 +74,7 @@ async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: floa
         "viewers": viewers,
         "fps_per_viewer": {"median": float(np.median(fps)), "min": float(np.min(fps))},
         "latency_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95))},
-        "task_status_during": t["status"],
+        "tasks_during": statuses,
     }
 
 

@@ -124,8 +124,8 @@ def test_p8_planner_failure_is_a_refused_task(sim: EyeSim, monkeypatch: pytest.M
         X[5, 0] = np.nan
         return dataclasses.replace(res, X=X)
 
-    monkeypatch.setattr(tasks_mod, "solve", nan_solve)
     run = make_runner(sim)
+    monkeypatch.setattr(tasks_mod, "solve", nan_solve)
     rec = run.navigate(*UV)
     assert rec.status == "refused" and "non-finite" in rec.reason and rec.path == []
 
@@ -161,3 +161,18 @@ def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
     rec = run.navigate(*UV)
     assert rec.status == "failed" and rec.fault == "stall", rec.reason
     assert np.linalg.norm(sim.state.v) == 0.0
+
+
+def test_an_implausible_eye_fit_is_refused_and_not_used(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    _start(run, sim, 29)
+
+    def flat(e: Estimate) -> Estimate:  # the points on a plane: the "sphere" through them is huge
+        w = e.world.copy()
+        w[:, 2] = w[:, 2].mean() + 1e-3 * np.arange(len(w)) % 0.01
+        return dataclasses.replace(e, world=w)
+
+    run.perception = Tampered(run.perception, flat)
+    rec = run.localize()
+    assert rec.status == "refused" and ("radius" in rec.reason or "no sphere" in rec.reason), rec.reason
+    assert run.current_eye() is None
