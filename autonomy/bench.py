@@ -17,6 +17,7 @@ import dataclasses
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,16 +39,22 @@ PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiment
 }
 
 
-def _stats(a: Array) -> dict[str, float]:
-    a = np.asarray(a, float)
-    if a.size == 0:
-        return {"mean": float("nan"), "median": float("nan"), "p95": float("nan"), "max": float("nan")}
-    return {
-        "mean": float(np.mean(a)),
-        "median": float(np.median(a)),
-        "p95": float(np.percentile(a, 95)),
-        "max": float(np.max(a)),
+def _stats(a: Array, keys: tuple[str, ...] = ("mean", "median", "p95", "max")) -> dict[str, float]:
+    """Summary statistics of a 1-D array; NaN for each when it is empty (no task got that far)."""
+    a = np.asarray(a, float).ravel()
+    fns: dict[str, Callable[[Array], Any]] = {
+        "mean": np.mean,
+        "median": np.median,
+        "p95": lambda v: np.percentile(v, 95),
+        "max": np.max,
     }
+    return {k: float(fns[k](a)) if a.size else float("nan") for k in keys}
+
+
+def _axis_means(A: Array) -> dict[str, float]:
+    """Per-axis means of rows A (n, 3) as {x, y, z}; NaN when there are none."""
+    A = np.asarray(A, float).reshape(-1, 3)
+    return {k: _stats(A[:, i], ("mean",))["mean"] for i, k in enumerate("xyz")}
 
 
 def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:
@@ -157,11 +164,8 @@ class Bench:
             "y_error_mm": _stats(np.abs(E[:, 1])),
             "z_error_mm": _stats(np.abs(E[:, 2])),
             "xy_error_mm": _stats(np.linalg.norm(E[:, 0:2], axis=1)),
-            "xy_px": {
-                "x": float(np.mean(P[:, 0])) if len(P) else float("nan"),
-                "y": float(np.mean(P[:, 1])) if len(P) else float("nan"),
-            },
-            "err3d_mm": {k: v for k, v in _stats(e3).items() if k in ("mean", "p95", "max")},
+            "xy_px": {k: _stats(P[:, i], ("mean",))["mean"] for i, k in enumerate("xy")},
+            "err3d_mm": _stats(e3, ("mean", "p95", "max")),
             "sclera_error_mm": {
                 "mean": float(np.mean([r["sclera_mean"] for r in rows])),
                 "max": float(np.max([r["sclera_max"] for r in rows])),
@@ -191,13 +195,11 @@ class Bench:
                 )
             rows.append(row)
         done = [r for r in rows if r["status"] == "done"]
-        C = np.abs(np.array([r["centre_err"] for r in done]).reshape(-1, 3))
-        nan = float("nan")
         summary = {
             "n": len(rows),
             "done": len(done),
-            "center_error_mm": {k: float(C[:, i].mean()) if len(C) else nan for i, k in enumerate("xyz")},
-            "radius_error_mm": float(np.mean([abs(r["radius_err"]) for r in done])) if done else nan,
+            "center_error_mm": _axis_means(np.abs([r["centre_err"] for r in done])),
+            "radius_error_mm": _stats(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
         }
         return summary, rows
 
@@ -238,23 +240,17 @@ class Bench:
                 )
             rows.append(row)
         done = [r for r in rows if r["status"] == "done"]
-        nan = float("nan")
-        T = np.vstack([r["tracking"] for r in done]) if done else np.zeros((0, 3))
-        H = np.concatenate([r["hover_err"] for r in done]) if done else np.zeros(0)
-        S = np.concatenate([r["sclera"] for r in done]) if done else np.zeros(0)
+
+        def cat(key: str) -> Array:
+            return np.concatenate([np.ravel(r[key]) for r in done]) if done else np.zeros(0)
+
         summary = {
             "n": len(rows),
             "done": len(done),
-            "tracking_error_mm": {k: float(T[:, i].mean()) if len(T) else nan for i, k in enumerate("xyz")},
-            "hover_error_mm": {
-                "mean": float(H.mean()) if H.size else nan,
-                "max": float(H.max()) if H.size else nan,
-            },
-            "sclera_error_mm": {
-                "mean": float(S.mean()) if S.size else nan,
-                "max": float(S.max()) if S.size else nan,
-            },
-            "penetration_mm": {"max": float(max((r["penetration"] for r in done), default=nan))},
+            "tracking_error_mm": _axis_means(cat("tracking")),
+            "hover_error_mm": _stats(cat("hover_err"), ("mean", "max")),
+            "sclera_error_mm": _stats(cat("sclera"), ("mean", "max")),
+            "penetration_mm": _stats(cat("penetration"), ("max",)),
         }
         return summary, rows
 
@@ -281,8 +277,8 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             out[task], rows[task] = b.vessel()
     pred = [t for r in b.records for t in r.timings["predict_ms"]]
     plan = [t for r in b.records for t in r.timings["plan_ms"]]
-    p_ms = float(np.median(pred)) if pred else float("nan")
-    q_ms = float(np.median(plan)) if plan else float("nan")
+    p_ms = _stats(np.array(pred), ("median",))["median"]
+    q_ms = _stats(np.array(plan), ("median",))["median"]
     out["timing"] = {
         "predict_ms": p_ms,
         "plan_ms": q_ms,

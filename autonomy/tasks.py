@@ -277,6 +277,7 @@ class TaskRunner:
             {
                 "label": label,
                 "t": self.robot.time,
+                "path_index": len(record.path),  # control steps flown before this plan
                 "N": problem.N,
                 "status": res.status.value,
                 "iterations": res.iterations,
@@ -356,16 +357,20 @@ class TaskRunner:
     def _good(self, est: Estimate) -> bool:
         return bool(np.all(np.isfinite(est.world)) and np.max(est.spread) <= self.cfg.max_spread_mm)
 
+    def _require_usable(self, est: Estimate, what: str) -> None:
+        """Before moving: every pixel sees the retina and the prediction is certain enough."""
+        if not np.all(np.isfinite(est.world)):
+            raise TaskRefused(f"{what} does not see the retina")
+        if not self._good(est):
+            raise TaskRefused(
+                f"{what}: prediction uncertainty {float(np.max(est.spread)):.3f} mm is above "
+                f"{self.cfg.max_spread_mm} mm: move the tool or click again"
+            )
+
     def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
         cfg, robot = self.cfg, self.robot
         est = self.perceive(rec, uv)
-        if not np.all(np.isfinite(est.world)):
-            raise TaskRefused("the clicked pixel does not see the retina")
-        if not self._good(est):
-            raise TaskRefused(
-                f"prediction uncertainty {float(np.max(est.spread)):.3f} mm is above {cfg.max_spread_mm} mm:"
-                " move the tool or click again"
-            )
+        self._require_usable(est, "the clicked pixel")
         self.check_fresh(est)
         self.check_on_retina(est.world)
         ests = [est]
@@ -482,23 +487,15 @@ class TaskRunner:
             assert eye is not None
         est = self.perceive(rec, uv)
         self.check_fresh(est)
-        if not np.all(np.isfinite(est.world)):
-            raise TaskRefused("a waypoint pixel does not see the retina")
-        if not self._good(est):
-            raise TaskRefused(
-                f"waypoint uncertainty {float(np.max(est.spread)):.3f} mm above {cfg.max_spread_mm} mm"
-            )
+        self._require_usable(est, "a waypoint pixel")
         self.check_on_retina(est.world)
         c, rho = eye.centre, eye.radius
         radial = np.linalg.norm(est.world - c, axis=1)
         W = c + (rho - hover_mm) * (est.world - c) / radial[:, None]  # each waypoint at hover height
         clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
-        limits = PlanLimits(
-            max_sclera_mm=cfg.limits.max_sclera_mm,
-            min_clearance_mm=clearance,
-            max_speed_mm_s=cfg.limits.max_speed_mm_s,
-            max_angular_speed=cfg.limits.max_angular_speed,
-            max_accel_mm_s2=cfg.limits.max_accel_mm_s2,
+        # the flight never lands: hover clearance all along, no landing or leaving ramps
+        limits = dataclasses.replace(
+            cfg.limits, min_clearance_mm=clearance, landing_radius_mm=0.0, start_radius_mm=0.0
         )
         # Approach: come to rest at hover height over the first waypoint (the hover term's gate is then
         # on from the first node of the flight, which keeps DDP's Gauss–Newton steps well conditioned).

@@ -20,7 +20,7 @@ from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
 
 from server.engine import Conflict, Engine, Invalid, Published
 from server.settings import Settings
@@ -355,9 +355,7 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             mine = active is not None and active["id"] == owns_task["id"]
             if mine and time.monotonic() - last_heard > settings.heartbeat_timeout_s and not engine.stopped:
                 engine.stop()  # the controlling client went quiet mid-task: stop the tool
-                await sock.send_text(
-                    json.dumps({"type": "error", "status": 408, "detail": "heartbeat lost: stopped"})
-                )
+                await sock.send_text(json.dumps(_error(408, "heartbeat lost: stopped")))
 
     async def receive() -> None:
         nonlocal last_heard
@@ -397,65 +395,47 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
 _WS_KINDS = {"click": "navigate", "navigate": "navigate", "vessel": "vessel", "localize": "localize"}
 
 
+def _error(status: int, detail: Any) -> dict[str, Any]:
+    return {"type": "error", "status": status, "detail": detail}
+
+
 def _handle_message(
     text: str, engine: Engine, is_controller: bool, owns: dict[str, Any], client_id: str
 ) -> dict[str, Any] | None:
+    """One client message → the reply to send (None for none); the same rules and codes as the REST routes."""
     try:
         msg = json.loads(text)
     except json.JSONDecodeError:
-        return {"type": "error", "status": 400, "detail": "malformed JSON"}
+        return _error(400, "malformed JSON")
     if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
-        return {"type": "error", "status": 400, "detail": "a message is a JSON object with a 'type'"}
+        return _error(400, "a message is a JSON object with a 'type'")
     kind = msg["type"]
     if kind == "heartbeat":
         return None
     if kind == "stop":
         engine.stop()
         return {"type": "stopped"}
-    if kind == "reset":
-        if not is_controller:
-            return {
-                "type": "error",
-                "status": 401,
-                "detail": "control needs the token (connect with ?token=...)",
-            }
-        try:
+    if kind != "reset" and kind not in _WS_KINDS:
+        return _error(400, f"unknown message type {kind!r}")
+    if not is_controller:
+        return _error(401, "control needs the token (connect with ?token=...)")
+    try:
+        if kind == "reset":
             rr = ResetRequest.model_validate({k: v for k, v in msg.items() if k != "type"})
             engine.claim(client_id)
             engine.reset(rr.eye_seed, rr.episode_seed, rr.distractor)
-        except ValidationError as e:
-            return {
-                "type": "error",
-                "status": 422,
-                "detail": [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()],
-            }
-        except Conflict as e:
-            return {"type": "error", "status": 409, "detail": str(e)}
-        return {"type": "reset", "episode": engine.state()["episode"]}
-    if kind not in _WS_KINDS:
-        return {"type": "error", "status": 400, "detail": f"unknown message type {kind!r}"}
-    if not is_controller:
-        return {"type": "error", "status": 401, "detail": "control needs the token (connect with ?token=...)"}
-    body = dict(msg, type=_WS_KINDS[kind])
-    try:
-        req = _TASK_ADAPTER.validate_python(body)
-    except ValidationError as e:
-        return {
-            "type": "error",
-            "status": 422,
-            "detail": [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()],
-        }
-    try:
+            return {"type": "reset", "episode": engine.state()["episode"]}
+        req = _TASK_ADAPTER.validate_python(dict(msg, type=_WS_KINDS[kind]))
         engine.claim(client_id)
         task_id = engine.submit(req.type, req.model_dump(exclude={"type"}))
+    except ValidationError as e:
+        return _error(422, [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()])
     except Conflict as e:
-        return {"type": "error", "status": 409, "detail": str(e)}
+        return _error(409, str(e))
     except Invalid as e:
-        return {"type": "error", "status": 404, "detail": str(e)}
+        return _error(404, str(e))
     owns["id"] = task_id
     return {"type": "task", "id": task_id, "url": f"/api/v1/tasks/{task_id}"}
 
-
-from pydantic import TypeAdapter  # noqa: E402
 
 _TASK_ADAPTER: TypeAdapter[NavigateTask | LocalizeTask | VesselTask] = TypeAdapter(TaskRequest)

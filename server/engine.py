@@ -337,8 +337,7 @@ class Engine:
             if rec.plans:
                 last = rec.plans[-1]
                 n = len(rec.path)
-                before = n - _steps_since(rec, last)  # steps flown before the latest plan was made
-                progress = min(1.0, n / max(1, before + last["N"]))
+                progress = min(1.0, n / max(1, last["path_index"] + last["N"]))
         latest = self.latest
         self._snapshot = {
             "time": self.sim.time,
@@ -406,11 +405,6 @@ class Engine:
         if self.scene is not None:
             self.scene.close()
         self.store.close()
-
-
-def _steps_since(rec: TaskRecord, plan: dict[str, Any]) -> int:
-    """Control steps executed since ``plan`` was made (path entries after its time)."""
-    return sum(1 for p in rec.path if p[0] > plan["t"] + 1e-9)
 
 
 def _last_spread(rec: TaskRecord) -> float | None:

@@ -1,5 +1,7 @@
+import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient  # an httpx client over the app's ASGI interface
@@ -32,3 +34,21 @@ def client(engine: Engine) -> Iterator[TestClient]:
     engine.wait_idle(30)
     engine.reset(None, None, None)  # each test starts unlatched, idle, with no one in control
     engine.release_all()
+
+
+def next_message(ws: Any, kind: str, limit: int = 1000) -> dict[str, Any]:
+    """The next JSON message of ``kind`` on a test socket (frames and other messages skipped)."""
+    for _ in range(limit):
+        m = ws.receive()
+        if m.get("text") is not None and json.loads(m["text"])["type"] == kind:
+            return dict(json.loads(m["text"]))
+    raise AssertionError(f"no {kind} message")
+
+
+def close_code(ws: Any, limit: int = 1000) -> int:
+    """Read on until the server closes the socket; its close code."""
+    for _ in range(limit):
+        m = ws.receive()
+        if m["type"] == "websocket.close":
+            return int(m["code"])
+    raise AssertionError("the socket stayed open")

@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.engine import Engine
-from tests.server.conftest import AUTH, make_settings
+from tests.server.conftest import AUTH, make_settings, next_message
 
 
 def _wait(client: TestClient, task_id: str, timeout: float = 60.0) -> dict[str, Any]:
@@ -196,20 +196,10 @@ def test_websocket_frames_carry_ids_and_state(client: TestClient) -> None:
                 states += json.loads(m["text"])["type"] == "state"
         assert ids == sorted(ids) and len(set(ids)) == len(ids)
         ws.send_text(json.dumps({"type": "click", "u": 100, "v": 100, "frame_id": ids[-1]}))
-        reply = _next_text(ws, "error")
+        reply = next_message(ws, "error")
         assert reply["status"] == 401  # a viewer (no token) is read-only
         ws.send_text("{not json")
-        assert _next_text(ws, "error")["status"] == 400
-
-
-def _next_text(ws: Any, kind: str) -> dict[str, Any]:
-    for _ in range(500):
-        m = ws.receive()
-        if m.get("text") is not None:
-            d = json.loads(m["text"])
-            if d["type"] == kind:
-                return dict(d)
-    raise AssertionError(f"no {kind} message")
+        assert next_message(ws, "error")["status"] == 400
 
 
 def test_websocket_rejects_bad_token_and_origin(client: TestClient) -> None:

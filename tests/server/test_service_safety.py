@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 from server.engine import Engine
 from server.launch import free_port, get_json, post_json, start_server
-from tests.server.conftest import AUTH, TOKEN
+from tests.server.conftest import AUTH, TOKEN, close_code, next_message
 
 
 @pytest.fixture
@@ -97,30 +97,14 @@ def test_ws_bad_messages_get_errors_or_a_policy_close(client: TestClient) -> Non
                             ('{"type": "click", "u": NaN, "v": 1, "frame_id": 1}', 422),
                             ('{"type": "click", "u": 1, "v": 1, "frame_id": 1, "x": 1}', 422)]:  # fmt: skip
             ws.send_text(msg)
-            reply = _next(ws, "error")
+            reply = next_message(ws, "error")
             assert reply["status"] == status, (msg, reply)
         ws.send_text('{"type": "heartbeat", "pad": "' + "x" * 70000 + '"}')  # over 64 KiB: close 1009
-        for _ in range(1000):
-            m = ws.receive()
-            if m["type"] == "websocket.close":
-                break
-        assert m["type"] == "websocket.close" and m["code"] == 1009
+        assert close_code(ws) == 1009
     with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
         ws.send_bytes(b"\x00\x01")  # binary where text is expected: a policy close, 1003
-        for _ in range(1000):
-            m = ws.receive()
-            if m["type"] == "websocket.close":
-                break
-        assert m["type"] == "websocket.close" and m["code"] == 1003
+        assert close_code(ws) == 1003
     assert _state(client)["active_task"] is None
-
-
-def _next(ws: Any, kind: str) -> dict[str, Any]:
-    for _ in range(1000):
-        m = ws.receive()
-        if m.get("text") is not None and json.loads(m["text"])["type"] == kind:
-            return dict(json.loads(m["text"]))
-    raise AssertionError(kind)
 
 
 @pytest.mark.slow
@@ -160,12 +144,12 @@ def test_conflicting_goals_one_runs_the_other_is_refused(client: TestClient, rea
 def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
     with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
         ws.send_text(json.dumps({"type": "stop"}))
-        assert _next(ws, "stopped")
+        assert next_message(ws, "stopped")
         ep = _state(client)["episode"]
         ws.send_text(json.dumps({"type": "reset", "eye_seed": 3007}))
-        assert _next(ws, "reset")["episode"] == ep + 1
+        assert next_message(ws, "reset")["episode"] == ep + 1
         s = _state(client)
         assert s["eye_seed"] == 3007 and s["stopped"] is False
     with client.websocket_connect("/api/v1/ws") as viewer:
         viewer.send_text(json.dumps({"type": "reset"}))
-        assert _next(viewer, "error")["status"] == 401
+        assert next_message(viewer, "error")["status"] == 401
