@@ -51,7 +51,8 @@ class NetPerception:
         self.predictor = GoalPredictor(checkpoint, threads)
 
     def predict(self, frame: Frame, goals_uv: Array, x: Array) -> Estimate:
-        pred = self.predictor.predict(frame.image, np.atleast_2d(np.asarray(goals_uv, float)))
+        _, R, _, _ = unpack_state(x)
+        pred = self.predictor.predict(frame.image, np.atleast_2d(np.asarray(goals_uv, float)), R)
         return _estimate(pred.d, pred.spread, frame, x)
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from autonomy.perception import Estimate, Perception
 from autonomy.robot import Robot
+from autonomy.tracking import PixelTracker, TrackerConfig
 from planning import costs
 from planning.ddp import DDPConfig, DDPResult, WarmStart, solve
 from planning.dynamics import RigidBodyDynamics
@@ -71,6 +72,10 @@ class TaskConfig:
     limits: PlanLimits = field(
         default_factory=lambda: PlanLimits(max_sclera_mm=0.05, landing_radius_mm=2.0, start_radius_mm=1.0)
     )
+    # navigate follows the clicked retina point through the frames as the eye moves; None: aim at the
+    # clicked pixel as it is (what it shows now)
+    tracker: TrackerConfig | None = field(default_factory=TrackerConfig)
+    fuse_max_shift_px: float = 0.5  # estimates made before the tracked point moved further are not fused
 
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
@@ -222,6 +227,7 @@ class TaskRunner:
             {
                 "frame_id": est.frame_id,
                 "t": est.time,
+                "uv": np.asarray(goals_uv, float).tolist(),
                 "d": est.d.tolist(),
                 "spread": est.spread.tolist(),
                 "world": est.world.tolist(),
@@ -369,11 +375,12 @@ class TaskRunner:
 
     def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
         cfg, robot = self.cfg, self.robot
+        tracker = PixelTracker(robot.camera().image, uv, cfg.tracker) if cfg.tracker is not None else None
         est = self.perceive(rec, uv)
         self._require_usable(est, "the clicked pixel")
         self.check_fresh(est)
         self.check_on_retina(est.world)
-        ests = [est]
+        ests, seen = [est], [uv[0].copy()]  # estimates and where the point was in their frames
         goal, sigma = self._fuse(ests)
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(goal - x[0:3])), cfg.speed_mm_s)
@@ -383,7 +390,7 @@ class TaskRunner:
             rec, reach_problem(self.dynamics, N, goal, robot.sclera_point(), cfg.reach), x, None, "reach"
         )
         self.validate(rec, plan, limits, eye)
-        k, frozen, uncertain = 0, False, 0
+        k, frozen, uncertain, n_est = 0, False, 0, 1
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
             self.execute(rec, plan, k, k + steps)
@@ -391,6 +398,8 @@ class TaskRunner:
             remaining = plan.U.shape[0] - k
             if remaining == 0 or frozen:
                 continue
+            if tracker is not None:  # the clicked point where the moving eye has taken it
+                uv, _ = tracker.update(robot.camera().image)
             est = self.perceive(rec, uv)
             if not self._good(est):
                 uncertain += 1
@@ -399,7 +408,11 @@ class TaskRunner:
                 continue
             uncertain = 0
             self.check_fresh(est)
-            ests.append(est)
+            # fusing assumes one target: estimates from before the eye moved it are of a stale position
+            keep = [i for i, q in enumerate(seen) if np.linalg.norm(q - uv[0]) <= cfg.fuse_max_shift_px]
+            ests = [ests[i] for i in keep] + [est]
+            seen = [seen[i] for i in keep] + [uv[0].copy()]
+            n_est += 1
             goal, sigma = self._fuse(ests)
             x = robot.state()
             if abs(goal[2] - x[2]) < cfg.freeze_depth_mm:
@@ -414,7 +427,13 @@ class TaskRunner:
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
         p = robot.state()[0:3]
-        return {"goal": goal.tolist(), "goal_sigma_mm": sigma, "tip": p.tolist(), "frames": len(ests)}
+        return {
+            "goal": goal.tolist(),
+            "goal_sigma_mm": sigma,
+            "tip": p.tolist(),
+            "frames": n_est,
+            "goal_uv": uv[0].tolist(),  # where the clicked point was last seen
+        }
 
     def localize(self, record: TaskRecord | None = None) -> TaskRecord:
         rec = record or TaskRecord("localize", {})

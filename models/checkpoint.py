@@ -15,7 +15,12 @@ SHIPPED = Path(__file__).resolve().parent / "goalnet.pt"
 
 
 def build(meta: dict[str, Any]) -> GoalNet:
-    return GoalNet(InputConfig.from_dict(meta["inputs"]), BinSpec.from_dict(meta["bins"]))
+    """The network a checkpoint's metadata describes (checkpoints before label frames: tool frame)."""
+    return GoalNet(
+        InputConfig.from_dict(meta["inputs"]),
+        BinSpec.from_dict(meta["bins"]),
+        meta.get("label_frame", "tool"),
+    )
 
 
 def load_goalnet(path: Path | str | None = None, device: str = "cpu") -> tuple[GoalNet, dict[str, Any]]:

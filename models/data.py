@@ -12,10 +12,14 @@ from numpy.typing import NDArray
 from torch.utils.data import Dataset
 
 from models.inputs import InputConfig, augment, make_inputs
+from models.labels import from_tool
 
 
 class ShardDataset(Dataset[dict[str, Any]]):
-    """All frames of the shards in ``root`` (labels in memory; JPEG bytes decoded per sample)."""
+    """All frames of the shards in ``root`` (labels in memory; JPEG bytes decoded per sample).
+
+    ``d`` is the label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the
+    paper's tool-frame label and the rotation between them."""
 
     def __init__(
         self,
@@ -24,6 +28,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         train: bool = False,
         seed: int = 0,
         max_episodes: int | None = None,
+        label_frame: str = "tool",
     ) -> None:
         shards = sorted(Path(root).glob("ep-*.npz"))[:max_episodes]
         if not shards:
@@ -31,7 +36,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.inputs, self.train, self.seed = inputs, train, seed
         self.blobs: list[NDArray[np.uint8]] = []
         self.offsets: list[NDArray[np.int64]] = []
-        index, d, goal, seeds, clear = [], [], [], [], []
+        index, d, goal, seeds, clear, rot = [], [], [], [], [], []
         for si, p in enumerate(shards):
             with np.load(p) as z:
                 self.blobs.append(z["jpeg"])
@@ -39,11 +44,15 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 n = len(z["offsets"]) - 1
                 index += [(si, i) for i in range(n)]
                 d.append(z["d"])
+                rot.append(z["tip_R"])
                 goal.append(z["goal_uv"])
                 clear.append(z["clearance"])
                 seeds.append(np.repeat(z["seeds"][None], n, 0))
         self.index = index
-        self.d = np.concatenate(d).astype(np.float32)  # (N, 3)
+        self.label_frame = label_frame
+        self.d_tool = np.concatenate(d).astype(np.float64)  # (N, 3)
+        self.tip_R = np.concatenate(rot).astype(np.float64)  # (N, 3, 3)
+        self.d = from_tool(self.d_tool, self.tip_R, label_frame).astype(np.float32)  # (N, 3)
         self.goal_uv = np.concatenate(goal).astype(np.float32)  # (N, 2)
         self.clearance = np.concatenate(clear)
         self.seeds = np.concatenate(seeds)  # (N, 3): eye, episode, index

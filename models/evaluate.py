@@ -14,6 +14,7 @@ from torch.utils.data import DataLoader
 
 from models.data import ShardDataset
 from models.goalnet import GoalNet
+from models.labels import spread_to_tool, to_tool
 
 DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
 
@@ -22,7 +23,10 @@ DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
 def predict_dataset(
     net: GoalNet, ds: ShardDataset, batch_size: int = 64, workers: int = 0, device: torch.device | None = None
 ) -> dict[str, NDArray[np.float64]]:
-    """Run ``net`` over ``ds``: predictions, spreads, labels (N, 3) and the summed CE loss per sample."""
+    """Run ``net`` over ``ds``: predictions, spreads and labels (N, 3) in the paper's tool frame (and
+    ``*_label``: in the network's label frame), and the summed CE loss per sample."""
+    if ds.label_frame != net.label_frame:
+        raise ValueError(f"dataset labels in the {ds.label_frame} frame, network in {net.label_frame}")
     device = device or torch.device("cpu")
     net.eval()
     preds, spreads, true, losses = [], [], [], []
@@ -39,10 +43,14 @@ def predict_dataset(
         spreads.append(s.cpu().numpy())
         true.append(b["d"].numpy())
         losses.append(torch.as_tensor(ce).cpu().numpy())
+    pred, spread = np.concatenate(preds).astype(np.float64), np.concatenate(spreads).astype(np.float64)
+    lf = net.label_frame
     return {
-        "pred": np.concatenate(preds),
-        "spread": np.concatenate(spreads),
-        "true": np.concatenate(true),
+        "pred": to_tool(pred, ds.tip_R, lf),
+        "spread": spread_to_tool(spread, ds.tip_R, lf),
+        "true": ds.d_tool.copy(),
+        "pred_label": pred,
+        "true_label": np.concatenate(true).astype(np.float64),
         "loss": np.concatenate(losses),
     }
 
@@ -118,13 +126,16 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--batch-size", type=int, default=64)
     a = ap.parse_args(argv)
     net, meta = load_goalnet(a.checkpoint)
-    ds = ShardDataset(a.data or Path("data") / a.split, net.inputs, train=False)
+    ds = ShardDataset(a.data or Path("data") / a.split, net.inputs, train=False, label_frame=net.label_frame)
     res = predict_dataset(net, ds, a.batch_size)
     summary = {
         "split": a.split,
         "checkpoint": str(a.checkpoint or "shipped"),
-        **summarize(res["pred"], res["true"]),
+        "label_frame": net.label_frame,
+        **summarize(res["pred"], res["true"]),  # the paper's tool-frame d, whatever the label frame
     }
+    if net.label_frame != "tool":
+        summary["in_label_frame"] = summarize(res["pred_label"], res["true_label"])
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "eval.json").write_text(json.dumps(summary, indent=1))
     plot_summary(summary, a.out / "eval.png", f"GoalNet on {a.split} eyes ({summary['n']} frames)")

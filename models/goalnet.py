@@ -1,4 +1,5 @@
-"""GoalNet: (microscope frame, clicked pixel) → binned vector from the tip to the goal, tool frame."""
+"""GoalNet: (microscope frame, clicked pixel) → binned vector from the tip to the goal, in the label
+frame (``models/labels.py``: the paper's tool frame, or the camera frame)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from torch import nn
 
 from models.bins import BinSpec
 from models.inputs import InputConfig
+from models.labels import LABEL_FRAMES
 from models.resnet import ResNet18
 
 
@@ -17,9 +19,12 @@ class GoalNet(nn.Module):
     concatenated before the heads. Inputs: {"context": (B, 4, h, w)[, "fovea": (B, 4, f, f)]}.
     """
 
-    def __init__(self, inputs: InputConfig, bins: BinSpec) -> None:
+    def __init__(self, inputs: InputConfig, bins: BinSpec, label_frame: str = "tool") -> None:
         super().__init__()
+        if label_frame not in LABEL_FRAMES:
+            raise ValueError(f"unknown label frame {label_frame!r}")
         self.inputs = inputs
+        self.label_frame = label_frame
         self.bins = bins
         self.trunk = ResNet18(in_channels=4)
         streams = 2 if inputs.mode == "foveated" else 1
@@ -43,5 +48,5 @@ class GoalNet(nn.Module):
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """(d (B, 3) [mm], spread (B, 3) [mm])."""
+        """(label (B, 3) [mm], spread (B, 3) [mm]), in ``label_frame``."""
         return self.bins.decode(self(batch))

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from models.checkpoint import load_goalnet
 from models.inputs import make_inputs
+from models.labels import spread_to_tool, to_tool
 
 
 @dataclass(frozen=True)
@@ -29,9 +30,14 @@ class GoalPredictor:
 
     @torch.inference_mode()
     def predict(
-        self, frame: NDArray[np.uint8], goals_uv: NDArray[np.floating], batch_size: int = 32
+        self,
+        frame: NDArray[np.uint8],
+        goals_uv: NDArray[np.floating],
+        tip_R: NDArray[np.floating] | None = None,
+        batch_size: int = 32,
     ) -> Prediction:
-        """frame (H, W, 3) uint8 RGB; goals_uv (N, 2) pixels → Prediction with (N, 3) arrays."""
+        """frame (H, W, 3) uint8 RGB; goals_uv (N, 2) pixels; tip_R (3, 3) the tool's rotation when the
+        frame was taken (needed by a camera-frame network) → Prediction (tool frame) with (N, 3) arrays."""
         goals = np.atleast_2d(np.asarray(goals_uv, float))
         if goals.shape[1] != 2 or not np.all(np.isfinite(goals)):
             raise ValueError("goal pixels must be finite (N, 2)")
@@ -42,4 +48,6 @@ class GoalPredictor:
             d, s = self.net.predict(batch)
             ds.append(d.double().numpy())
             ss.append(s.double().numpy())
-        return Prediction(np.concatenate(ds), np.concatenate(ss))
+        lf = self.net.label_frame
+        R = None if tip_R is None else np.asarray(tip_R, np.float64)
+        return Prediction(to_tool(np.concatenate(ds), R, lf), spread_to_tool(np.concatenate(ss), R, lf))

@@ -26,6 +26,7 @@ from models.data import ShardDataset
 from models.evaluate import predict_dataset, summarize
 from models.goalnet import GoalNet
 from models.inputs import InputConfig
+from models.labels import LABEL_FRAMES
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class TrainConfig:
     bins: tuple[int, int, int] = (580, 1345, 320)
     label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
     init: str | None = None  # start from this checkpoint's weights (same input layout), fresh optimizer
+    label_frame: str = "camera"  # what the heads predict (models/labels.py); "tool" is the paper's label
     inputs: InputConfig = field(default_factory=InputConfig)
     workers: int = 1
     seed: int = 0
@@ -52,6 +54,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or not (0 < self.lr_final_frac <= 1):
             raise ValueError(f"bad training config: {self}")
+        if self.label_frame not in LABEL_FRAMES:
+            raise ValueError(f"unknown label frame {self.label_frame!r}")
 
 
 def _device(name: str, local_rank: int) -> torch.device:
@@ -102,26 +106,36 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     if main:
         out.mkdir(parents=True, exist_ok=True)
 
-    train_ds = ShardDataset(
-        cfg.train_dir, cfg.inputs, train=True, seed=cfg.seed, max_episodes=cfg.max_train_episodes
-    )
-    val_ds = ShardDataset(cfg.val_dir, cfg.inputs, train=False, max_episodes=cfg.max_val_episodes)
     last = out / "last.pt"
     ck: dict[str, Any] | None = (
         torch.load(last, map_location="cpu", weights_only=False) if last.exists() else None
     )
+    label_frame = ck.get("label_frame", "tool") if ck is not None else cfg.label_frame
+    train_ds = ShardDataset(
+        cfg.train_dir,
+        cfg.inputs,
+        train=True,
+        seed=cfg.seed,
+        max_episodes=cfg.max_train_episodes,
+        label_frame=label_frame,
+    )
+    val_ds = ShardDataset(
+        cfg.val_dir, cfg.inputs, train=False, max_episodes=cfg.max_val_episodes, label_frame=label_frame
+    )
+    src: dict[str, Any] | None = None
     if ck is not None:
-        meta = {"inputs": ck["inputs"], "bins": ck["bins"]}
+        meta = {"inputs": ck["inputs"], "bins": ck["bins"], "label_frame": label_frame}
     else:
         lo, hi = train_ds.label_ranges()
         bins = BinSpec.from_ranges(lo, hi, cfg.bins, cfg.label_sigma_mm)
-        if cfg.init is not None:  # keep the initial checkpoint's bin ranges so its heads stay meaningful
+        if cfg.init is not None:
             src = torch.load(cfg.init, map_location="cpu", weights_only=False)
-            bins = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
-        meta = {"inputs": cfg.inputs.to_dict(), "bins": bins.to_dict()}
+            if src.get("label_frame", "tool") == label_frame:  # keep its bins so its heads stay meaningful
+                bins = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
+        meta = {"inputs": cfg.inputs.to_dict(), "bins": bins.to_dict(), "label_frame": label_frame}
     net: GoalNet = build(meta).to(device)
-    if ck is None and cfg.init is not None:
-        net.load_state_dict(src["model"])
+    if src is not None:
+        _warm_start(net, src["model"], heads=src.get("label_frame", "tool") == label_frame)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     start_epoch, step, history, best = 0, 0, [], math.inf
     if ck is not None:
@@ -248,6 +262,17 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     return row
 
 
+def _warm_start(net: GoalNet, weights: dict[str, torch.Tensor], heads: bool) -> None:
+    """Load the trunk of ``weights`` (and the heads when ``heads``: same label frame, so same bins);
+    otherwise the heads keep their fresh initialization."""
+    own = net.state_dict()
+    keep = {k: v.float() for k, v in weights.items() if heads or k.startswith("trunk.")}
+    bad = [k for k, v in keep.items() if k not in own or own[k].shape != v.shape]
+    if bad:
+        raise ValueError(f"the initial checkpoint does not fit this network: {bad[:3]}")
+    net.load_state_dict({**own, **keep})
+
+
 def _cfg_dict(cfg: TrainConfig) -> dict[str, Any]:
     d = asdict(cfg)
     d["inputs"] = cfg.inputs.to_dict()
@@ -269,6 +294,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--bins", type=int, nargs=3, default=list(d.bins))
     ap.add_argument("--label-sigma-mm", type=float, default=d.label_sigma_mm)
     ap.add_argument("--init", default=None, help="start from this checkpoint's weights")
+    ap.add_argument("--label-frame", choices=LABEL_FRAMES, default=d.label_frame)
     ap.add_argument("--workers", type=int, default=d.workers)
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--max-steps", type=int, default=None)
@@ -288,6 +314,7 @@ def main(argv: list[str]) -> int:
         bins=(a.bins[0], a.bins[1], a.bins[2]),
         label_sigma_mm=a.label_sigma_mm,
         init=a.init,
+        label_frame=a.label_frame,
         inputs=InputConfig(mode=a.input, context=(a.context[0], a.context[1]), fovea_px=a.fovea),
         workers=a.workers,
         seed=a.seed,

@@ -18,6 +18,9 @@ from sim.config import CameraConfig, LensConfig
 
 Array = NDArray[np.float64]
 
+# World → camera axes (OpenCV: x right, y down, z forward = −z world); a rotation, its own inverse.
+CAMERA_FROM_WORLD: Array = np.diag([1.0, -1.0, -1.0])
+
 
 @dataclass(frozen=True)
 class Pinhole:
@@ -40,8 +43,8 @@ class Pinhole:
 
     def project(self, pts: Array) -> Array:
         """World points (N, 3) → pinhole pixels (N, 2)."""
-        d = np.asarray(pts, float) - np.asarray(self.position)
-        x, y, z = d[:, 0], -d[:, 1], -d[:, 2]
+        d = (np.asarray(pts, float) - np.asarray(self.position)) @ CAMERA_FROM_WORLD.T
+        x, y, z = d[:, 0], d[:, 1], d[:, 2]
         cx, cy = self.center
         return np.stack([cx + self.f * x / z, cy + self.f * y / z], -1)
 
@@ -50,7 +53,7 @@ class Pinhole:
         cx, cy = self.center
         x = (uv[:, 0] - cx) / self.f
         y = (uv[:, 1] - cy) / self.f
-        d = np.stack([x, -y, -np.ones_like(x)], -1)
+        d = np.stack([x, y, np.ones_like(x)], -1) @ CAMERA_FROM_WORLD  # camera → world
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 

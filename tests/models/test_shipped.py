@@ -22,7 +22,7 @@ def test_shipped_checkpoint_loads_and_predicts() -> None:
         for uv in [(260.0, 200.0), (380.0, 260.0), (320.0, 300.0)]:
             g = sim.place_tip_above(np.array(uv), 0.3)  # 0.3 mm above the clicked point
             d_true = sim.state.R.T @ (g - sim.state.p)
-            out = pred.predict(sim.render(), np.array([uv]))
+            out = pred.predict(sim.render(), np.array([uv]), sim.state.R)
             assert out.d.shape == (1, 3) and out.spread.shape == (1, 3)
             assert np.all(np.isfinite(out.d)) and np.all(out.spread > 0)
             errs.append(np.linalg.norm(out.d[0] - d_true))

@@ -72,3 +72,20 @@ def test_distributed_training_on_two_cpu_processes_with_gloo(tiny_data: Path, tm
     assert r.returncode == 0, r.stderr[-2000:]
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert int(rows[0]["step"]) == 2  # 8 frames, 2 processes × 2 frames per step: each process saw half
+
+
+def test_warm_start_takes_the_trunk_and_leaves_new_heads_fresh() -> None:
+    from models.train import _warm_start
+
+    cfg = InputConfig("foveated", (64, 48), 32)
+    torch.manual_seed(0)
+    src = GoalNet(cfg, BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (40, 40, 40)), "tool")
+    dst = GoalNet(cfg, BinSpec.from_ranges([-2, -2, 0], [2, 2, 3], (40, 40, 40)), "camera")
+    fresh = {k: v.clone() for k, v in dst.state_dict().items()}
+    _warm_start(dst, src.state_dict(), heads=False)  # another label frame: its heads mean other things
+    for k, v in dst.state_dict().items():
+        ref = src.state_dict()[k] if k.startswith("trunk.") else fresh[k]
+        assert torch.equal(v, ref), k
+    other = GoalNet(cfg, BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (30, 40, 40)), "tool")
+    with pytest.raises(ValueError):
+        _warm_start(other, src.state_dict(), heads=True)  # heads of another shape cannot be taken

@@ -1,0 +1,101 @@
+"""Tracking a clicked retina point as the eye moves: against known image shifts and the simulator's truth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from autonomy.robot import EyeMotion, SimRobot
+from autonomy.tasks import TaskConfig, TaskRunner
+from autonomy.tracking import PixelTracker, TrackerConfig, retina_features
+from sim.simulator import EyeSim
+from tests.autonomy.conftest import make_runner
+
+
+def _shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    M = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]])
+    return cv2.warpAffine(img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_CUBIC)
+
+
+def test_features_ignore_shadow_and_fill_the_needle(sim: EyeSim) -> None:
+    sim.reset(3000, 1, False)
+    sim.place_tip_above(np.array([320.0, 240.0]), 3.0)  # needle far above: little of its shadow here
+    img = sim.render()
+    cfg = TrackerConfig()
+    shaded = img.copy()
+    shaded[200:280, 280:360] = (shaded[200:280, 280:360] * 0.5).astype(np.uint8)  # a shadow: r, g, b halved
+    a, b = retina_features(img, cfg), retina_features(shaded, cfg)
+    inner = (slice(210, 270), slice(290, 350))
+    assert np.median(np.abs(a[inner] - b[inner])) < 0.01 * np.median(a[inner])
+    grey = img.copy()
+    grey[100:110, 100:400] = 180  # a grey bar (like the needle's shaft) is masked and filled in smoothly
+    g = retina_features(grey, cfg)
+    bar, around = g[100:110, 120:380], a[90:120, 120:380]
+    assert np.median(np.abs(bar - a[100:110, 120:380])) < 0.01  # close to the hidden fundus …
+    assert around.min() <= bar.min() and bar.max() <= around.max()  # … and no trace of the grey (0.33)
+
+
+@pytest.mark.parametrize("d", [(0.0, 0.0), (3.3, -2.6), (-7.75, 5.25)])
+def test_tracker_recovers_a_known_subpixel_shift(sim: EyeSim, d: tuple[float, float]) -> None:
+    sim.reset(3001, 2, False)
+    sim.place_tip_above(np.array([200.0, 150.0]), 2.0)
+    img = sim.render()
+    uv = np.array([[330.0, 250.0], [420.0, 300.0]])
+    tr = PixelTracker(img, uv)
+    got, found = tr.update(_shift(img, *d))
+    assert found.all()
+    assert np.max(np.abs(got - (uv + d))) < 0.1
+
+
+def test_tracker_follows_the_moving_eye_past_the_moving_needle(sim: EyeSim) -> None:
+    rng = np.random.default_rng(4)
+    errs = []
+    for trial in range(6):
+        sim.reset(3000 + trial, trial, False)
+        stage0 = sim.eye_center.copy()
+        uv = np.array([rng.uniform(180, 460), rng.uniform(140, 340)])
+        g = sim.pixel_to_retina(uv[None])[0]
+        sim.place_tip_above(uv + rng.normal(0, 40, 2), 2.0)
+        tr = PixelTracker(sim.render(), uv)
+        off = np.r_[rng.uniform(-0.3, 0.3, 2), 0.0]
+        sim.set_stage(stage0 + off)
+        sim.place_tip_above(uv + rng.normal(0, 8, 2), float(rng.uniform(0.05, 0.6)))  # now near the point
+        got, found = tr.update(sim.render())
+        assert found.all()
+        errs.append(np.linalg.norm(got[0] - sim.project((g + off)[None])[0]))
+    assert max(errs) < 0.3, errs  # pixels (~0.01 mm); the eye moved up to 8 px
+
+
+def test_tracker_keeps_the_last_pixel_when_it_cannot_find_the_point(sim: EyeSim) -> None:
+    sim.reset(3002, 3, False)
+    img = sim.render()
+    tr = PixelTracker(img, np.array([[320.0, 240.0]]))
+    got, found = tr.update(np.zeros_like(img))  # the view is lost (black)
+    assert not found.any()
+    assert np.allclose(got, [[320.0, 240.0]])
+
+
+def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> None:
+    """The eye drifts 0.3 mm at 0.2 Hz; the tip must land where the clicked point is now, not on what the
+    clicked pixel shows now."""
+    errors = {}
+    for tracker in (TrackerConfig(), None):
+        robot = SimRobot(sim, EyeMotion())
+        run = TaskRunner(
+            robot,
+            make_runner(sim).perception,
+            TaskConfig(tracker=tracker),
+            truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
+        )
+        robot.reset(3003, 11, False)
+        uv = np.array([300.0, 220.0])
+        sim.place_tip_above(uv + np.array([45.0, 35.0]), 2.5)
+        g_eye = sim.pixel_to_retina(uv[None])[0] - sim.eye_center  # the clicked point, in the eye
+        rec = run.navigate(*uv)
+        assert rec.status == "done", rec.reason
+        errors[tracker is not None] = float(np.linalg.norm(sim.state.p - (g_eye + sim.eye_center)))
+        if tracker is not None:
+            assert np.array(rec.truth)[:, 1].min() >= -0.05
+    assert errors[True] <= 0.05, errors
+    assert errors[True] < 0.5 * errors[False], errors  # tracking is what makes the difference
