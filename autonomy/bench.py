@@ -214,6 +214,10 @@ class Bench:
                 self.images[eye] = self.sim.render_without_tool()
             uv = vessel_pixels(w, h, 5, phase=0.7 * j)
             self.sim.place_tip_above(uv[0] + np.array([-30.0, 20.0]), 2.0)
+            # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
+            rel = self.sim.pixel_to_retina(uv) - self.sim.eye_center
+            q = rel / self.sim.semi_axes**2
+            hover_rel = rel - a.hover_mm * q / np.linalg.norm(q, axis=1, keepdims=True)  # inward normal
             rec = self.runner.follow_vessel(uv, a.hover_mm)
             self.records.append(rec)
             row: dict[str, Any] = {
@@ -227,8 +231,10 @@ class Bench:
                 tr = np.array(rec.truth)
                 flight = tr[res["path_start"] :]
                 at = np.array(res["tip_at_waypoints"])
-                Wp = np.array(res["waypoints"])
                 path = np.array(rec.path)[:, 1:4]
+                passes = np.r_[res["path_start"] - 1, res["path_start"] + np.array(res["nodes"], int) - 1]
+                t_pass = np.array(rec.path)[passes, 0]
+                Wp = hover_rel + np.array([self.robot.eye_centre_at(t) for t in t_pass])  # true hover points
                 row.update(
                     tracking=np.abs(at - Wp).tolist(),
                     hover_err=np.abs(flight[:, 1] - a.hover_mm).tolist(),

@@ -127,6 +127,10 @@ class SimRobot:
     def sclera_point(self) -> Array:
         return self.sim.port
 
+    def eye_centre_at(self, t: float) -> Array:
+        """The true eye centre at time t, moving or not (ground truth, for the benchmark)."""
+        return self._stage0 + (0.0 if self.motion is None else self.motion.offset(t))
+
     def apply(self, u: Array, push_world: Array | None = None) -> Array:
         if self.motion is not None:
             # the eye moves first, then the tool: the port (and the tool's pivot) move with the eye

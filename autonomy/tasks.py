@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from autonomy.perception import Estimate, Perception
 from autonomy.robot import Robot
@@ -70,12 +71,15 @@ class TaskConfig:
     vessel_ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300, tol_rel=1e-5))
     ransac: RansacConfig = field(default_factory=RansacConfig)
     limits: PlanLimits = field(
-        default_factory=lambda: PlanLimits(max_sclera_mm=0.05, landing_radius_mm=2.0, start_radius_mm=1.0)
+        default_factory=lambda: PlanLimits(
+            max_sclera_mm=0.05, landing_radius_mm=2.0, start_radius_mm=1.0, sclera_recovery_nodes=20
+        )
     )
     # navigate follows the clicked retina point through the frames as the eye moves; None: aim at the
     # clicked pixel as it is (what it shows now)
     tracker: TrackerConfig | None = field(default_factory=TrackerConfig)
     fuse_max_shift_px: float = 0.5  # estimates made before the tracked point moved further are not fused
+    port_replan_mm: float = 0.01  # a vessel flight is replanned when the port has moved this far
 
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
@@ -488,6 +492,52 @@ class TaskRunner:
             }
         return out
 
+    def _fly_vessel(
+        self,
+        rec: TaskRecord,
+        flight: DDPResult,
+        f: _Follow,
+        tracker: PixelTracker | None,
+        rho: float,
+        hover_mm: float,
+        limits: PlanLimits,
+        eye: SphereFit,
+    ) -> None:
+        """Fly the vessel plan; where the eye has moved (the waypoints' pixels or the port), re-perceive the
+        waypoints ahead, move the fitted sphere with them and replan the rest of the flight (validated before
+        it is flown). A still eye flies the first plan unchanged."""
+        cfg, robot = self.cfg, self.robot
+        k, done = 0, 0  # steps into the current plan; steps flown since the flight began
+        while k < flight.U.shape[0]:
+            ahead = f.nodes > done  # waypoints still to pass
+            remaining = flight.U.shape[0] - k
+            if tracker is not None and remaining >= cfg.min_replan_nodes:
+                uvs, _ = tracker.update(robot.camera().image, np.r_[False, ahead])
+                uvs = uvs[1:]
+                moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
+                port = robot.sclera_point()
+                if moved > cfg.fuse_max_shift_px or np.linalg.norm(port - f.port) > cfg.port_replan_mm:
+                    est = self.perceive(rec, uvs[ahead])
+                    self.check_fresh(est)
+                    self._require_usable(est, "a waypoint pixel")
+                    # the eye translates: the sphere moves as the waypoints ahead did (median: robust)
+                    f.centre = f.centre + np.median(est.world - f.world[ahead], axis=0)
+                    f.uv[ahead], f.world[ahead], f.port = uvs[ahead], est.world, port.copy()
+                    W = _hover_points(est.world, f.centre, rho, hover_mm)
+                    hover = costs.RetinaHover(f.centre, rho, hover_mm, band=cfg.hover_band_mm)
+                    nodes = f.nodes[ahead] - done
+                    problem = vessel_problem(self.dynamics, remaining, W, nodes, port, hover, cfg.vessel)
+                    warm = WarmStart(flight.X[k:], flight.U[k:], flight.K[k:])
+                    new = self.plan(rec, problem, robot.state(), warm, "vessel-replan", cfg.vessel_ddp)
+                    moved_eye = dataclasses.replace(eye, centre=f.centre)
+                    self.validate(rec, new, limits, moved_eye)
+                    flight, k = new, 0
+                    remaining = flight.U.shape[0]
+            steps = min(cfg.replan_every, remaining)
+            self.execute(rec, flight, k, k + steps)
+            k += steps
+            done += steps
+
     def follow_vessel(
         self, waypoints_uv: Array, hover_mm: float = 0.2, record: TaskRecord | None = None
     ) -> TaskRecord:
@@ -504,13 +554,13 @@ class TaskRunner:
             self._localize(rec)  # the hover height needs the retina: localize from the current frame
             eye = self.current_eye()
             assert eye is not None
+        tracker = PixelTracker(robot.camera().image, uv, cfg.tracker) if cfg.tracker is not None else None
         est = self.perceive(rec, uv)
         self.check_fresh(est)
         self._require_usable(est, "a waypoint pixel")
         self.check_on_retina(est.world)
         c, rho = eye.centre, eye.radius
-        radial = np.linalg.norm(est.world - c, axis=1)
-        W = c + (rho - hover_mm) * (est.world - c) / radial[:, None]  # each waypoint at hover height
+        W = _hover_points(est.world, c, rho, hover_mm)  # each waypoint at hover height
         clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
         # the flight never lands: hover clearance all along, no landing or leaving ramps
         limits = dataclasses.replace(
@@ -540,7 +590,8 @@ class TaskRunner:
         self.execute(rec, approach, 0, N0)
         start = len(rec.path)
         if flight is not None:
-            self.execute(rec, flight, 0, flight.U.shape[0])
+            follow = _Follow(uv[1:].copy(), est.world[1:].copy(), c, robot.sclera_point().copy(), nodes)
+            self._fly_vessel(rec, flight, follow, tracker, rho, hover_mm, limits, eye)
         robot.hold()
         path = np.array(rec.path)[:, 1:4]
         at = np.vstack([path[start - 1 : start], path[start + nodes - 1]])  # path[i]: the state after step i
@@ -551,3 +602,21 @@ class TaskRunner:
             "path_start": start,
             "hover_mm": hover_mm,
         }
+
+
+@dataclass
+class _Follow:
+    """What a vessel flight was last planned on: the waypoints' pixels and world points, the sphere's
+    centre, the port, and each waypoint's node counted from the start of the flight."""
+
+    uv: Array
+    world: Array
+    centre: Array
+    port: Array
+    nodes: NDArray[np.intp]
+
+
+def _hover_points(world: Array, centre: Array, rho: float, hover_mm: float) -> Array:
+    """Retina points (K, 3) lifted radially to ``hover_mm`` inside the sphere (centre, rho)."""
+    radial = np.linalg.norm(world - centre, axis=1)
+    return centre + (rho - hover_mm) * (world - centre) / radial[:, None]

@@ -97,22 +97,43 @@ def match(
     return found, float(score)
 
 
+def features_around(
+    frame: NDArray[np.uint8], points: Array, side: int, cfg: TrackerConfig
+) -> tuple[NDArray[np.float32], Array]:
+    """``retina_features`` of the part of ``frame`` that patches of ``side`` around ``points`` can reach
+    (a quarter of the frame for one point: the features cost more than the matching) and its origin."""
+    pad = side // 2 + int(3 * cfg.fill_sigma_px) + 2
+    h, w = frame.shape[:2]
+    x0, y0 = (np.floor(points.min(0)).astype(int) - pad).clip(0)
+    x1, y1 = np.ceil(points.max(0)).astype(int) + pad + 1
+    x1, y1 = min(x1, w), min(y1, h)
+    return retina_features(frame[y0:y1, x0:x1], cfg), np.array([x0, y0], float)
+
+
 class PixelTracker:
     """Tracks pixels (K, 2) of a reference frame through later frames of the same eye."""
 
     def __init__(self, frame: NDArray[np.uint8], uv: Array, cfg: TrackerConfig | None = None) -> None:
         self.cfg = cfg or TrackerConfig()
         self.uv = np.atleast_2d(np.asarray(uv, float)).copy()
-        feats = retina_features(frame, self.cfg)
-        self.templates = [_patch(feats, p, self.cfg.template_px) for p in self.uv]
+        feats, o = features_around(frame, self.uv, self.cfg.template_px, self.cfg)
+        self.templates = [_patch(feats, p - o, self.cfg.template_px) for p in self.uv]
         self.scores = np.ones(len(self.uv))
 
-    def update(self, frame: NDArray[np.uint8]) -> tuple[Array, NDArray[np.bool_]]:
-        """The points' pixels in ``frame`` and which were found (the others keep their last pixel)."""
-        feats = retina_features(frame, self.cfg)
+    def update(
+        self, frame: NDArray[np.uint8], which: NDArray[np.bool_] | None = None
+    ) -> tuple[Array, NDArray[np.bool_]]:
+        """The points' pixels in ``frame`` and which were found (the others keep their last pixel);
+        ``which`` (K,) limits the search to some points (the rest are left as they were)."""
+        todo = np.ones(len(self.uv), bool) if which is None else np.asarray(which, bool)
         found = np.zeros(len(self.uv), bool)
-        for i, tpl in enumerate(self.templates):
-            p, score = match(tpl, feats, self.uv[i], self.cfg)
+        if not todo.any():
+            return self.uv.copy(), found
+        side = self.cfg.template_px + 2 * self.cfg.search_margin_px
+        feats, o = features_around(frame, self.uv[todo], side, self.cfg)
+        for i in np.flatnonzero(todo):
+            p, score = match(self.templates[i], feats, self.uv[i] - o, self.cfg)
+            p = p + o
             self.scores[i] = score
             if score >= self.cfg.min_score:
                 self.uv[i], found[i] = p, True

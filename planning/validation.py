@@ -21,13 +21,16 @@ class PlanLimits:
     with the distance to that tip, from ``min_clearance_mm`` down to ``landing_clearance_mm`` (≤ 0 lets the
     tip reach the surface, −x allows x mm of contact depth). Likewise within ``start_radius_mm`` of the start
     the clearance needed rises from the start's own clearance to ``min_clearance_mm``: a plan may leave
-    from contact, but only by moving away from the wall."""
+    from contact, but only by moving away from the wall. A plan that starts with more sclera error than
+    ``max_sclera_mm`` (the moving eye took the port along) must bring it within the limit, falling linearly
+    over ``sclera_recovery_nodes`` nodes, and never exceed its start value; 0 refuses such a start."""
 
     max_sclera_mm: float = 0.05
     min_clearance_mm: float = 0.1
     landing_radius_mm: float = 0.0
     landing_clearance_mm: float = -0.02
     start_radius_mm: float = 0.0  # > 0: a plan may leave from closer than min_clearance (e.g. from contact)
+    sclera_recovery_nodes: int = 0
     max_speed_mm_s: float = 40.0
     max_angular_speed: float = 2.0  # rad/s
     max_accel_mm_s2: float = 400.0
@@ -37,7 +40,7 @@ class PlanLimits:
         pos = (self.max_sclera_mm, self.max_speed_mm_s, self.max_angular_speed, self.max_accel_mm_s2)
         if (
             min(pos) <= 0
-            or min(self.landing_radius_mm, self.start_radius_mm) < 0
+            or min(self.landing_radius_mm, self.start_radius_mm, self.sclera_recovery_nodes) < 0
             or self.landing_clearance_mm > self.min_clearance_mm
         ):
             raise ValueError(f"limits must be positive and landing_clearance ≤ min_clearance: {self}")
@@ -85,9 +88,13 @@ def validate_plan(
 
     sclera = np.linalg.norm(ScleraRCM(np.asarray(sclera_point, dtype=float)).residual(X, U), axis=1)
     metrics["max_sclera_mm"] = float(sclera.max())
-    if sclera.max() > limits.max_sclera_mm:
-        k = int(np.argmax(sclera))
-        reasons.append(f"sclera error {sclera.max():.4f} mm at node {k} exceeds {limits.max_sclera_mm} mm")
+    allowed = np.full(len(X), limits.max_sclera_mm)
+    if limits.sclera_recovery_nodes > 0 and sclera[0] > limits.max_sclera_mm:
+        f = np.clip(1.0 - np.arange(len(X)) / limits.sclera_recovery_nodes, 0.0, 1.0)
+        allowed = limits.max_sclera_mm + (sclera[0] + 1e-6 - limits.max_sclera_mm) * f
+    if np.any(sclera > allowed):
+        k = int(np.argmax(sclera - allowed))
+        reasons.append(f"sclera error {sclera[k]:.4f} mm at node {k} exceeds {allowed[k]:.4f} mm")
     depth = np.einsum("ki,ki->k", tool_axes(X), X[:, 0:3] - sclera_point)
     metrics["min_insertion_mm"] = float(depth.min())
     if depth.min() <= 0:

@@ -99,3 +99,29 @@ def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> Non
             assert np.array(rec.truth)[:, 1].min() >= -0.05
     assert errors[True] <= 0.05, errors
     assert errors[True] < 0.5 * errors[False], errors  # tracking is what makes the difference
+
+
+def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
+    """Replanned when the eye has moved, the flight keeps its hover height and its pivot at the port."""
+    out = {}
+    for tracker in (TrackerConfig(), None):
+        robot = SimRobot(sim, EyeMotion())
+        run = TaskRunner(
+            robot,
+            make_runner(sim).perception,
+            TaskConfig(tracker=tracker),
+            truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
+        )
+        robot.reset(3002, 9, False)
+        W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
+        sim.place_tip_above(W[0] + np.array([-30.0, 20.0]), 2.0)
+        rec = run.follow_vessel(W, 0.2)
+        assert rec.status == "done", rec.reason
+        flight = np.array(rec.truth)[rec.result["path_start"] :]
+        out[tracker is not None] = (np.abs(flight[:, 1] - 0.2).max(), flight[:, 2].mean())
+        if tracker is not None:
+            assert any(p["label"] == "vessel-replan" for p in rec.plans)
+            assert np.array(rec.truth)[:, 1].min() > 0.1  # never near the retina
+    hover, sclera = out[True]
+    assert hover <= 0.05 and sclera <= 0.05, out
+    assert sclera < 0.5 * out[False][1], out

@@ -152,3 +152,21 @@ def test_a_plan_may_leave_from_contact_only_by_moving_away(ref100) -> None:  # t
     graze = _sphere(P0 - 12.0 * n, 12.0)  # the same start on a retina the plan would cut through
     rep = validate_plan(plan, DT, PlanLimits(start_radius_mm=1.0), P_S, graze)
     assert not rep.ok and "retina clearance" in rep.reasons[0]
+
+
+def test_a_plan_may_start_off_a_moved_port_only_if_it_recovers(ref100) -> None:  # type: ignore[no-untyped-def]
+    """The eye moved the port 0.1 mm under the tool: a replan starts with that sclera error. It may, if the
+    error falls back within the limit over the recovery nodes; the old plan, which ignores the move, not."""
+    from planning.problems import reach_problem
+
+    problem, x0, old = ref100
+    port = P_S + np.array([0.0, 0.1, 0.0])
+    fixed = solve(reach_problem(problem.dynamics, 100, GOAL, port), x0, config=DDPConfig(max_iterations=300))
+    strict, lenient = PlanLimits(), PlanLimits(sclera_recovery_nodes=20)
+    rep = validate_plan(fixed, DT, strict, port, EYE)
+    assert not rep.ok and "sclera error" in rep.reasons[0] and "node 0" in rep.reasons[0]
+    assert validate_plan(fixed, DT, lenient, port, EYE).ok
+    rep = validate_plan(old, DT, lenient, port, EYE)
+    assert not rep.ok and "sclera error" in rep.reasons[0]
+    with pytest.raises(ValueError):
+        PlanLimits(sclera_recovery_nodes=-1)
