@@ -495,48 +495,64 @@ class TaskRunner:
     def _fly_vessel(
         self,
         rec: TaskRecord,
-        flight: DDPResult,
+        plan: DDPResult,
+        approach: bool,
         f: _Follow,
         tracker: PixelTracker | None,
-        rho: float,
-        hover_mm: float,
         limits: PlanLimits,
-        eye: SphereFit,
     ) -> None:
-        """Fly the vessel plan; where the eye has moved (the waypoints' pixels or the port), re-perceive the
-        waypoints ahead, move the fitted sphere with them and replan the rest of the flight (validated before
-        it is flown). A still eye flies the first plan unchanged."""
+        """Fly the approach (to rest over waypoint 0) or the flight (through the others). Where the eye has
+        moved (the waypoints' pixels or the port), re-perceive the waypoints ahead, move the fitted sphere
+        with them and replan the rest (validated before it is flown). A still eye flies the plan unchanged."""
         cfg, robot = self.cfg, self.robot
-        k, done = 0, 0  # steps into the current plan; steps flown since the flight began
-        while k < flight.U.shape[0]:
-            ahead = f.nodes > done  # waypoints still to pass
-            remaining = flight.U.shape[0] - k
+        k, done = 0, 0  # steps into the current plan; steps flown since this phase began
+        while k < plan.U.shape[0]:
+            remaining = plan.U.shape[0] - k
+            ahead = np.zeros(len(f.uv), bool)  # the waypoints still to reach
+            if approach:
+                ahead[0] = True
+            else:
+                ahead[1:] = f.nodes > done
             if tracker is not None and remaining >= cfg.min_replan_nodes:
-                uvs, _ = tracker.update(robot.camera().image, np.r_[False, ahead])
-                uvs = uvs[1:]
-                moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
-                port = robot.sclera_point()
-                if moved > cfg.fuse_max_shift_px or np.linalg.norm(port - f.port) > cfg.port_replan_mm:
-                    est = self.perceive(rec, uvs[ahead])
-                    self.check_fresh(est)
-                    self._require_usable(est, "a waypoint pixel")
-                    # the eye translates: the sphere moves as the waypoints ahead did (median: robust)
-                    f.centre = f.centre + np.median(est.world - f.world[ahead], axis=0)
-                    f.uv[ahead], f.world[ahead], f.port = uvs[ahead], est.world, port.copy()
-                    W = _hover_points(est.world, f.centre, rho, hover_mm)
-                    hover = costs.RetinaHover(f.centre, rho, hover_mm, band=cfg.hover_band_mm)
-                    nodes = f.nodes[ahead] - done
-                    problem = vessel_problem(self.dynamics, remaining, W, nodes, port, hover, cfg.vessel)
-                    warm = WarmStart(flight.X[k:], flight.U[k:], flight.K[k:])
-                    new = self.plan(rec, problem, robot.state(), warm, "vessel-replan", cfg.vessel_ddp)
-                    moved_eye = dataclasses.replace(eye, centre=f.centre)
-                    self.validate(rec, new, limits, moved_eye)
-                    flight, k = new, 0
-                    remaining = flight.U.shape[0]
+                W = self._follow_eye(rec, f, tracker, ahead)
+                if W is not None:
+                    port = robot.sclera_point()
+                    if approach:
+                        problem = reach_problem(self.dynamics, remaining, W[0], port, cfg.reach)
+                    else:
+                        hover = costs.RetinaHover(f.centre, f.radius, f.hover_mm, band=cfg.hover_band_mm)
+                        nodes = f.nodes[ahead[1:]] - done
+                        problem = vessel_problem(self.dynamics, remaining, W, nodes, port, hover, cfg.vessel)
+                    warm = WarmStart(plan.X[k:], plan.U[k:], plan.K[k:])
+                    label = "approach-replan" if approach else "vessel-replan"
+                    new = self.plan(
+                        rec, problem, robot.state(), warm, label, cfg.ddp if approach else cfg.vessel_ddp
+                    )
+                    self.validate(rec, new, limits, dataclasses.replace(f.eye, centre=f.centre))
+                    plan, k, remaining = new, 0, new.U.shape[0]
             steps = min(cfg.replan_every, remaining)
-            self.execute(rec, flight, k, k + steps)
+            self.execute(rec, plan, k, k + steps)
             k += steps
             done += steps
+
+    def _follow_eye(
+        self, rec: TaskRecord, f: _Follow, tracker: PixelTracker, ahead: NDArray[np.bool_]
+    ) -> Array | None:
+        """Hover points of the waypoints ``ahead`` where the eye has taken them, or None if it has not moved
+        (their pixels within ``fuse_max_shift_px``, the port within ``port_replan_mm``)."""
+        cfg, robot = self.cfg, self.robot
+        uvs, _ = tracker.update(robot.camera().image, ahead)
+        moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
+        port = robot.sclera_point()
+        if moved <= cfg.fuse_max_shift_px and np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
+            return None
+        est = self.perceive(rec, uvs[ahead])
+        self.check_fresh(est)
+        self._require_usable(est, "a waypoint pixel")
+        # the eye translates: the sphere moves as the waypoints ahead did since they were first seen
+        f.centre = f.eye.centre + np.median(est.world - f.world[ahead], axis=0)  # the median: robust to one
+        f.uv[ahead], f.port = uvs[ahead], port.copy()
+        return _hover_points(est.world, f.centre, f.radius, f.hover_mm)
 
     def follow_vessel(
         self, waypoints_uv: Array, hover_mm: float = 0.2, record: TaskRecord | None = None
@@ -587,11 +603,11 @@ class TaskRunner:
             problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
             flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
             self.validate(rec, flight, limits, eye)
-        self.execute(rec, approach, 0, N0)
+        f = _Follow(uv.copy(), est.world.copy(), c, robot.sclera_point().copy(), nodes, eye, rho, hover_mm)
+        self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
         if flight is not None:
-            follow = _Follow(uv[1:].copy(), est.world[1:].copy(), c, robot.sclera_point().copy(), nodes)
-            self._fly_vessel(rec, flight, follow, tracker, rho, hover_mm, limits, eye)
+            self._fly_vessel(rec, flight, False, f, tracker, limits)
         robot.hold()
         path = np.array(rec.path)[:, 1:4]
         at = np.vstack([path[start - 1 : start], path[start + nodes - 1]])  # path[i]: the state after step i
@@ -606,14 +622,18 @@ class TaskRunner:
 
 @dataclass
 class _Follow:
-    """What a vessel flight was last planned on: the waypoints' pixels and world points, the sphere's
-    centre, the port, and each waypoint's node counted from the start of the flight."""
+    """What a vessel flight was last planned on: every waypoint's pixel, its world point when first seen,
+    the sphere's centre (moved with the eye since), the port, and the nodes of waypoints 1… counted from
+    the flight's start; the localized sphere and the hover height."""
 
     uv: Array
     world: Array
     centre: Array
     port: Array
     nodes: NDArray[np.intp]
+    eye: SphereFit
+    radius: float
+    hover_mm: float
 
 
 def _hover_points(world: Array, centre: Array, rho: float, hover_mm: float) -> Array:
