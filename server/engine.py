@@ -357,7 +357,13 @@ class Engine:
             "sclera_port": self.sim.port.tolist(),
             "active_task": None
             if active is None
-            else {"id": active[0], "kind": active[1].kind, "progress": progress},
+            else {
+                "id": active[0],
+                "kind": active[1].kind,
+                "progress": progress,
+                # where the task last looked for its points (tracked as the eye moves)
+                "targets_uv": active[1].predictions[-1]["uv"] if active[1].predictions else None,
+            },
             "eye_estimate": None if eye is None else {"centre": eye.centre.tolist(), "radius": eye.radius},
             "frame_id": None if latest is None else latest.frame_id,
             "stopped": self.stopped,

@@ -69,6 +69,10 @@ async function showState() {
     lastTaskId = s.active_task.id;
     $("task-status").textContent = `${s.active_task.kind} ${s.active_task.id}: running`;
     $("progress").textContent = s.active_task.progress == null ? "—" : Math.round(100 * s.active_task.progress) + "%";
+    // the goal marker follows the clicked point as the eye moves (the task tracks it in the image)
+    if (s.active_task.kind === "navigate" && s.active_task.targets_uv && goal) {
+      goal = s.active_task.targets_uv[0]; draw();
+    }
   } else if (lastTaskId) {
     const r = await fetch(`/api/v1/tasks/${lastTaskId}`);
     if (r.ok) {

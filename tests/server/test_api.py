@@ -166,6 +166,11 @@ def test_stop_latches_until_reset(client: TestClient, engine: Engine) -> None:
     assert r.status_code == 201
     while client.get("/api/v1/state").json()["active_task"] is None and _wait_started(client, r.json()["id"]):
         pass
+    t0 = time.time()  # where the task looks for the clicked point (the page's goal marker)
+    while (a := client.get("/api/v1/state").json()["active_task"]) and a["targets_uv"] is None:
+        assert time.time() - t0 < 10
+    if a is not None:
+        assert a["kind"] == "navigate" and np.allclose(a["targets_uv"], [[120, 100]], atol=1.0)
     assert client.post("/api/v1/stop").json() == {"stopped": True}
     t = _wait(client, r.json()["id"])
     assert t["status"] == "stopped", t["reason"]
