@@ -3,7 +3,7 @@ from collections.abc import Iterator
 import pytest
 
 from autonomy.perception import OraclePerception
-from autonomy.robot import SimRobot
+from autonomy.robot import EyeMotion, SimRobot
 from autonomy.tasks import TaskRunner
 from sim.simulator import EyeSim
 
@@ -15,8 +15,8 @@ def sim() -> Iterator[EyeSim]:
     s.close()
 
 
-def make_runner(sim: EyeSim, **kw: object) -> TaskRunner:
-    robot = SimRobot(sim)
+def make_runner(sim: EyeSim, motion: EyeMotion | None = None, **kw: object) -> TaskRunner:
+    robot = SimRobot(sim, motion)
     return TaskRunner(
         robot,
         OraclePerception(sim),

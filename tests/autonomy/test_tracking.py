@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskConfig, TaskRunner
+from autonomy.robot import EyeMotion
+from autonomy.tasks import TaskConfig
 from autonomy.tracking import PixelTracker, TrackerConfig, retina_features
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import make_runner
@@ -81,13 +81,8 @@ def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> Non
     clicked pixel shows now."""
     errors = {}
     for tracker in (TrackerConfig(), None):
-        robot = SimRobot(sim, EyeMotion())
-        run = TaskRunner(
-            robot,
-            make_runner(sim).perception,
-            TaskConfig(tracker=tracker),
-            truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
-        )
+        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(tracker=tracker))
+        robot = run.robot
         robot.reset(3003, 11, False)
         uv = np.array([300.0, 220.0])
         sim.place_tip_above(uv + np.array([45.0, 35.0]), 2.5)
@@ -105,13 +100,8 @@ def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
     """Replanned when the eye has moved, the flight keeps its hover height and its pivot at the port."""
     out = {}
     for tracker in (TrackerConfig(), None):
-        robot = SimRobot(sim, EyeMotion())
-        run = TaskRunner(
-            robot,
-            make_runner(sim).perception,
-            TaskConfig(tracker=tracker),
-            truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
-        )
+        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(tracker=tracker))
+        robot = run.robot
         robot.reset(3002, 9, False)
         W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
         sim.place_tip_above(W[0] + np.array([-30.0, 20.0]), 2.0)
