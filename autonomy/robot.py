@@ -7,7 +7,9 @@ step. Ground truth (the true retina, penetration) stays on ``SimRobot`` for the 
 
 from __future__ import annotations
 
+import collections
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -91,6 +93,7 @@ class SimRobot:
         self._episode = 0
         self._frame: Frame | None = None
         self._stage0 = sim.eye_center
+        self.render_s: collections.deque[float] = collections.deque(maxlen=500)  # wall time of recent renders
 
     def reset(
         self, eye_seed: int | None = None, episode_seed: int | None = None, distractor: bool | None = None
@@ -115,7 +118,10 @@ class SimRobot:
     def camera(self) -> Frame:
         if self._frame is None or self._frame.time != self.sim.time:
             self._frame_id += 1
-            self._frame = Frame(self.sim.render(), self._frame_id, self.sim.time, self._episode)
+            t0 = time.perf_counter()
+            image = self.sim.render()
+            self.render_s.append(time.perf_counter() - t0)
+            self._frame = Frame(image, self._frame_id, self.sim.time, self._episode)
             if self.on_frame is not None:
                 self.on_frame(self._frame)
         return self._frame

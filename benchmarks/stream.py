@@ -10,6 +10,7 @@ import asyncio
 import json
 import struct
 import time
+import urllib.error
 from typing import Any
 
 import numpy as np
@@ -46,13 +47,18 @@ async def _keep_busy(base: str, token: str, until: float, log: list[dict[str, An
             fid = get_json(base + "/api/v1/state")["frame_id"]
             u, v = TARGETS[k % len(TARGETS)]
             k += 1
-            task = await asyncio.to_thread(
-                post_json,
-                base + "/api/v1/tasks",
-                {"type": "navigate", "u": u, "v": v, "frame_id": fid},
-                token,
-            )
-            log.append(task)
+            try:
+                task = await asyncio.to_thread(
+                    post_json,
+                    base + "/api/v1/tasks",
+                    {"type": "navigate", "u": u, "v": v, "frame_id": fid},
+                    token,
+                )
+            except urllib.error.HTTPError as e:
+                if e.code != 409:  # 409: the last task was still finishing; try again next tick
+                    raise
+            else:
+                log.append(task)
         await asyncio.sleep(0.05)
 
 
@@ -68,6 +74,7 @@ async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: floa
     while get_json(base + "/api/v1/state")["active_task"] is not None:
         await asyncio.sleep(0.1)
     post_json(base + "/api/v1/reset", {}, token)
+    render = get_json(base + "/api/v1/metrics")["control_loop"].get("render_p50_ms")
     fps = [r["fps"] for r in res]
     lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
     return {
@@ -75,6 +82,9 @@ async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: floa
         "fps_per_viewer": {"median": float(np.median(fps)), "min": float(np.min(fps))},
         "latency_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95))},
         "tasks_during": statuses,
+        # the same run's render time: the frame rate cannot exceed 1000 / render_ms on one sim thread
+        "render_p50_ms": render,
+        "render_bound_fps": None if not render else 1e3 / render,
     }
 
 

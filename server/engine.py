@@ -376,16 +376,19 @@ class Engine:
     def state(self) -> dict[str, Any]:
         return dict(self._snapshot, stopped=self.stopped)
 
-    def loop_stats(self) -> dict[str, float | int]:
+    def loop_stats(self) -> dict[str, float | int | None]:
         """Wall-clock period of the control loop while tasks ran (ms): how steady the 100 Hz loop is."""
         d = np.array(self._step_wall) * 1e3
         if d.size == 0:
             return {"n": 0}
+        r = np.array(self.robot.render_s) * 1e3
         return {
             "n": int(d.size),
             "p50_ms": float(np.percentile(d, 50)),
             "p95_ms": float(np.percentile(d, 95)),
             "max_ms": float(d.max()),
+            # the stream publishes every frame rendered: its rate is bounded by 1000 / render_ms
+            "render_p50_ms": float(np.median(r)) if r.size else None,
         }
 
     # ------------------------------------------------------------------ 3-D view
