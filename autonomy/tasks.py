@@ -75,8 +75,8 @@ class TaskConfig:
             max_sclera_mm=0.05, landing_radius_mm=2.0, start_radius_mm=1.0, sclera_recovery_nodes=20
         )
     )
-    # navigate follows the clicked retina point through the frames as the eye moves; None: aim at the
-    # clicked pixel as it is (what it shows now)
+    # navigate and vessel flights follow the clicked retina points through the frames as the eye moves;
+    # None: aim at the clicked pixels as they are (what they show now) and fly vessel plans unchanged
     tracker: TrackerConfig | None = field(default_factory=TrackerConfig)
     fuse_max_shift_px: float = 0.5  # estimates made before the tracked point moved further are not fused
     port_replan_mm: float = 0.01  # a vessel flight is replanned when the port has moved this far
