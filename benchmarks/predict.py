@@ -30,20 +30,21 @@ def main(argv: list[str]) -> int:
     try:
         sim.place_tip_above(np.array([320.0, 240.0]), 1.0)
         frame = sim.render()
+        R = sim.state.R  # the tool's rotation: a camera-frame network needs it for the tool-frame answer
     finally:
         sim.close()
     goal = np.array([[320.0, 240.0]])
-    pred.predict(frame, goal)  # warm-up
+    pred.predict(frame, goal, R)  # warm-up
     one = []
     for _ in range(a.reps):
         t = time.perf_counter()
-        pred.predict(frame, goal)
+        pred.predict(frame, goal, R)
         one.append(time.perf_counter() - t)
     grid = np.stack(np.meshgrid(np.linspace(100, 540, 8), np.linspace(80, 400, a.goals // 8)), -1).reshape(
         -1, 2
     )
     t = time.perf_counter()
-    pred.predict(frame, grid)
+    pred.predict(frame, grid, R)
     batch_ms = 1e3 * (time.perf_counter() - t)
     print(
         json.dumps(

@@ -35,8 +35,9 @@ class GoalNet(nn.Module):
         feats = [self.trunk(batch["context"])]
         if self.inputs.mode == "foveated":
             feats.append(self.trunk(batch["fovea"]))
-        z = torch.cat(feats, 1)
-        return [h(z) for h in self.heads]
+        z = torch.cat(feats, 1).float()
+        with torch.autocast(z.device.type, enabled=False):  # the heads in fp32 under a caller's autocast:
+            return [h(z) for h in self.heads]  # bf16 logits are too coarse for sub-bin decoding
 
     def loss(self, logits: list[torch.Tensor], d: torch.Tensor) -> torch.Tensor:
         """The paper's cross-entropy summed over the three axes, against the bins' targets for d (B, 3)."""
