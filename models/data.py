@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,7 @@ import torch
 from numpy.typing import NDArray
 from torch.utils.data import Dataset
 
-from models.inputs import InputConfig, augment, make_inputs
+from models.inputs import InputConfig, augment, crop_views, finish_inputs, make_inputs
 from models.labels import from_tool
 
 
@@ -19,7 +20,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
     """All frames of the shards in ``root`` (labels in memory; JPEG bytes decoded per sample).
 
     ``d`` is the label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the
-    paper's tool-frame label and the rotation between them."""
+    paper's tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
+    only the network's small uint8 views (~65 kB a frame), so training no longer decodes a 640×480 JPEG
+    per sample (a fifth of a training step on this CPU)."""
 
     def __init__(
         self,
@@ -29,6 +32,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         seed: int = 0,
         max_episodes: int | None = None,
         label_frame: str = "tool",
+        cache: bool = False,
     ) -> None:
         shards = sorted(Path(root).glob("ep-*.npz"))[:max_episodes]
         if not shards:
@@ -57,6 +61,23 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.clearance = np.concatenate(clear)
         self.seeds = np.concatenate(seeds)  # (N, 3): eye, episode, index
         self.epoch = 0
+        h, w = self.frame(0).shape[:2]
+        self.frame_size = (w, h)
+        self.views: dict[str, NDArray[np.uint8]] | None = self._decode_all() if cache else None
+
+    def _decode_all(self) -> dict[str, NDArray[np.uint8]]:
+        from concurrent.futures import ThreadPoolExecutor
+
+        def one(i: int) -> dict[str, NDArray[np.uint8]]:
+            return crop_views(self.frame(i), self.goal_uv[i], self.inputs)
+
+        first = one(0)
+        out = {k: np.empty((len(self), *v.shape), np.uint8) for k, v in first.items()}
+        with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as ex:  # cv2 frees the GIL
+            for i, v in enumerate(ex.map(one, range(len(self)), chunksize=64)):
+                for k, a in v.items():
+                    out[k][i] = a
+        return out
 
     def __len__(self) -> int:
         return len(self.index)
@@ -70,7 +91,11 @@ class ShardDataset(Dataset[dict[str, Any]]):
         return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        x = make_inputs(self.frame(i), self.goal_uv[i], self.inputs)
+        if self.views is not None:
+            views = {k: v[i] for k, v in self.views.items()}
+            x = finish_inputs(views, self.goal_uv[i], self.frame_size, self.inputs)
+        else:
+            x = make_inputs(self.frame(i), self.goal_uv[i], self.inputs)
         if self.train:  # fresh augmentation each epoch, reproducible from (seed, epoch, i)
             x = augment(x, np.random.default_rng([self.seed, self.epoch, i]))
         out: dict[str, Any] = {k: torch.from_numpy(v) for k, v in x.items()}

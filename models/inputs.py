@@ -57,23 +57,14 @@ def _normalize(rgb: NDArray[Any]) -> NDArray[np.float32]:
     return (rgb.astype(np.float32) / 255.0 - 0.5).transpose(2, 0, 1)  # (3, H, W)
 
 
-def make_inputs(
+def crop_views(
     frame: NDArray[np.uint8], goal_uv: NDArray[np.floating[Any]] | tuple[float, float], cfg: InputConfig
-) -> dict[str, NDArray[np.float32]]:
-    """frame (H, W, 3) uint8 RGB and the goal pixel → {"context": (4, h, w)[, "fovea": (4, f, f)]}."""
+) -> dict[str, NDArray[np.uint8]]:
+    """The image part of the inputs, still uint8 RGB: {"context": (h, w, 3)[, "fovea": (f, f, 3)]}
+    (small enough to keep in memory for a whole training set; ``finish_inputs`` completes them)."""
     H, W = frame.shape[:2]
     u, v = float(goal_uv[0]), float(goal_uv[1])
-    cw, ch = cfg.context
-    small = cv2.resize(frame, (cw, ch), interpolation=cv2.INTER_AREA)
-    sx, sy = cw / W, ch / H
-    ctx = np.concatenate(
-        [
-            _normalize(small),
-            _blob(ch, cw, (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5, cfg.goal_sigma_px)[None],
-        ],
-        0,
-    )
-    out = {"context": ctx}
+    out = {"context": np.asarray(cv2.resize(frame, cfg.context, interpolation=cv2.INTER_AREA), np.uint8)}
     if cfg.mode == "foveated":
         f = cfg.fovea_px
         x0, y0 = int(round(u)) - f // 2, int(round(v)) - f // 2
@@ -81,10 +72,37 @@ def make_inputs(
         xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + f, W), min(y0 + f, H)
         if xb > xa and yb > ya:
             crop[ya - y0 : yb - y0, xa - x0 : xb - x0] = frame[ya:yb, xa:xb]
-        out["fovea"] = np.concatenate(
-            [_normalize(crop), _blob(f, f, u - x0, v - y0, cfg.goal_sigma_px)[None]], 0
-        )
+        out["fovea"] = crop
     return out
+
+
+def finish_inputs(
+    views: dict[str, NDArray[np.uint8]],
+    goal_uv: NDArray[np.floating[Any]] | tuple[float, float],
+    frame_size: tuple[int, int],
+    cfg: InputConfig,
+) -> dict[str, NDArray[np.float32]]:
+    """``crop_views`` of a (W, H) = ``frame_size`` frame → network inputs with the goal channel."""
+    W, H = frame_size
+    u, v = float(goal_uv[0]), float(goal_uv[1])
+    cw, ch = cfg.context
+    sx, sy = cw / W, ch / H
+    blob = _blob(ch, cw, (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5, cfg.goal_sigma_px)
+    out = {"context": np.concatenate([_normalize(views["context"]), blob[None]], 0)}
+    if cfg.mode == "foveated":
+        f = cfg.fovea_px
+        x0, y0 = int(round(u)) - f // 2, int(round(v)) - f // 2
+        blob = _blob(f, f, u - x0, v - y0, cfg.goal_sigma_px)
+        out["fovea"] = np.concatenate([_normalize(views["fovea"]), blob[None]], 0)
+    return out
+
+
+def make_inputs(
+    frame: NDArray[np.uint8], goal_uv: NDArray[np.floating[Any]] | tuple[float, float], cfg: InputConfig
+) -> dict[str, NDArray[np.float32]]:
+    """frame (H, W, 3) uint8 RGB and the goal pixel → {"context": (4, h, w)[, "fovea": (4, f, f)]}."""
+    H, W = frame.shape[:2]
+    return finish_inputs(crop_views(frame, goal_uv, cfg), goal_uv, (W, H), cfg)
 
 
 def augment(x: dict[str, NDArray[np.float32]], rng: np.random.Generator) -> dict[str, NDArray[np.float32]]:

@@ -53,6 +53,7 @@ class TrainConfig:
     # bf16 autocast for the trunk (heads stay fp32) and channels-last tensors: 1.9× faster on this CPU
     # (AMX); "auto": on where the CPU or GPU supports bf16
     bf16: str = "auto"
+    cache_inputs: bool = True  # decode the frames once into memory (~65 kB each) instead of every epoch
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or not (0 < self.lr_final_frac <= 1):
@@ -132,9 +133,15 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         seed=cfg.seed,
         max_episodes=cfg.max_train_episodes,
         label_frame=label_frame,
+        cache=cfg.cache_inputs,
     )
     val_ds = ShardDataset(
-        cfg.val_dir, cfg.inputs, train=False, max_episodes=cfg.max_val_episodes, label_frame=label_frame
+        cfg.val_dir,
+        cfg.inputs,
+        train=False,
+        max_episodes=cfg.max_val_episodes,
+        label_frame=label_frame,
+        cache=cfg.cache_inputs,
     )
     src: dict[str, Any] | None = None
     if ck is not None:

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from models.data import ShardDataset
 from models.inputs import InputConfig
@@ -57,3 +58,14 @@ def test_collection_is_deterministic_and_resumes(tmp_path: Path, tiny_data: Path
         sim.close()
     with np.load(shard) as z:
         assert np.array_equal(again["d"], z["d"]) and np.array_equal(again["seeds"], z["seeds"])
+
+
+def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
+    """Decoding once into memory changes nothing a training step sees (augmentation included)."""
+    cfg = InputConfig()
+    a = ShardDataset(tiny_data / "train", cfg, train=True, seed=3)
+    b = ShardDataset(tiny_data / "train", cfg, train=True, seed=3, cache=True)
+    assert b.views is not None and len(b.views["context"]) == len(a)
+    for i in range(len(a)):
+        x, y = a[i], b[i]
+        assert x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x)
