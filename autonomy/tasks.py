@@ -54,7 +54,7 @@ class TaskConfig:
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
     max_uncertain: int = 3  # in flight: this many uncertain predictions in a row pause the task
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
-    max_compute_s: float = 1.0  # a perception or planning call longer than this (wall) stalls the loop: fault
+    max_compute_s: float = 1.0  # a perception or planning call longer than this (wall) in flight: fault
     max_torque: float = 20.0  # commanded torque clamp (force and speed are clamped to ``limits``)
     track_tolerance_mm: float = 0.15  # tip further than this from the plan …
     track_fault_s: float = 0.05  # … for longer than this is a tracking fault
@@ -226,7 +226,7 @@ class TaskRunner:
         est = self.perception.predict(frame, goals_uv, x)
         dt = time.perf_counter() - t0
         record.timings["predict_ms"].append(1e3 * dt)
-        self._check_stall("perception", dt)
+        self._check_stall("perception", dt, x)
         record.predictions.append(
             {
                 "frame_id": est.frame_id,
@@ -239,8 +239,10 @@ class TaskRunner:
         )
         return est
 
-    def _check_stall(self, what: str, seconds: float) -> None:
-        if seconds > self.cfg.max_compute_s:
+    def _check_stall(self, what: str, seconds: float, x: Array) -> None:
+        """A slow call while the tool moves stalls the control loop; at rest (a localization's batch of
+        predictions, a first plan) it only keeps the surgeon waiting."""
+        if seconds > self.cfg.max_compute_s and np.any(x[12:18] != 0.0):
             raise TaskFault(
                 "stall", f"{what} took {seconds:.2f} s (limit {self.cfg.max_compute_s} s): the loop stalled"
             )
@@ -281,7 +283,7 @@ class TaskRunner:
         t0 = time.perf_counter()
         res = solve(problem, x0, init, ddp or self.cfg.ddp)
         ms = 1e3 * (time.perf_counter() - t0)
-        self._check_stall("planning", ms / 1e3)
+        self._check_stall("planning", ms / 1e3, x0)
         record.timings["plan_ms"].append(ms)
         record.plans.append(
             {

@@ -176,3 +176,17 @@ def test_an_implausible_eye_fit_is_refused_and_not_used(sim: EyeSim) -> None:
     rec = run.localize()
     assert rec.status == "refused" and ("radius" in rec.reason or "no sphere" in rec.reason), rec.reason
     assert run.current_eye() is None
+
+
+def test_a_slow_call_with_the_tool_at_rest_is_not_a_stall(sim: EyeSim) -> None:
+    """A localization predicts many pixels at once with the tool still: slow is not dangerous there."""
+    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), max_compute_s=0.2))
+    _start(run, sim, 30)
+
+    def slow(e: Estimate) -> Estimate:
+        time.sleep(0.3)
+        return e
+
+    run.perception = Tampered(run.perception, slow)
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
