@@ -215,9 +215,9 @@ class Bench:
             uv = vessel_pixels(w, h, 5, phase=0.7 * j)
             self.sim.place_tip_above(uv[0] + np.array([-30.0, 20.0]), 2.0)
             # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
-            rel = self.sim.pixel_to_retina(uv) - self.sim.eye_center
-            q = rel / self.sim.semi_axes**2
-            hover_rel = rel - a.hover_mm * q / np.linalg.norm(q, axis=1, keepdims=True)  # inward normal
+            g = self.sim.pixel_to_retina(uv)
+            n = np.array([self.sim.inward_normal(p) for p in g])
+            hover_rel = g + a.hover_mm * n - self.sim.eye_center  # true hover points, in the eye's frame
             rec = self.runner.follow_vessel(uv, a.hover_mm)
             self.records.append(rec)
             row: dict[str, Any] = {

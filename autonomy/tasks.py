@@ -359,6 +359,11 @@ class TaskRunner:
         rec = record or TaskRecord("navigate", {"u": u, "v": v})
         return self.run(rec, lambda r: self._navigate(r, np.array([[u, v]], float)))
 
+    def _tracker(self, uv: Array) -> PixelTracker | None:
+        """A tracker of the pixels uv (K, 2) from the current frame, or None when tracking is off."""
+        cfg = self.cfg.tracker
+        return None if cfg is None else PixelTracker(self.robot.camera().image, uv, cfg)
+
     def _fuse(self, ests: list[Estimate]) -> tuple[Array, float]:
         recent = ests[-self.cfg.fuse_window :]
         G = np.array([e.world[0] for e in recent])
@@ -381,13 +386,13 @@ class TaskRunner:
 
     def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
         cfg, robot = self.cfg, self.robot
-        tracker = PixelTracker(robot.camera().image, uv, cfg.tracker) if cfg.tracker is not None else None
+        tracker = self._tracker(uv)
         est = self.perceive(rec, uv)
         self._require_usable(est, "the clicked pixel")
         self.check_fresh(est)
         self.check_on_retina(est.world)
-        ests, seen = [est], [uv[0].copy()]  # estimates and where the point was in their frames
-        goal, sigma = self._fuse(ests)
+        fused = [(est, uv[0].copy())]  # the estimates fused, each with where the point was in its frame
+        goal, sigma = self._fuse([est])
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(goal - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
@@ -415,11 +420,10 @@ class TaskRunner:
             uncertain = 0
             self.check_fresh(est)
             # fusing assumes one target: estimates from before the eye moved it are of a stale position
-            keep = [i for i, q in enumerate(seen) if np.linalg.norm(q - uv[0]) <= cfg.fuse_max_shift_px]
-            ests = [ests[i] for i in keep] + [est]
-            seen = [seen[i] for i in keep] + [uv[0].copy()]
+            fused = [f for f in fused if np.linalg.norm(f[1] - uv[0]) <= cfg.fuse_max_shift_px]
+            fused.append((est, uv[0].copy()))
             n_est += 1
-            goal, sigma = self._fuse(ests)
+            goal, sigma = self._fuse([e for e, _ in fused])
             x = robot.state()
             if abs(goal[2] - x[2]) < cfg.freeze_depth_mm:
                 frozen = True
@@ -572,7 +576,7 @@ class TaskRunner:
             self._localize(rec)  # the hover height needs the retina: localize from the current frame
             eye = self.current_eye()
             assert eye is not None
-        tracker = PixelTracker(robot.camera().image, uv, cfg.tracker) if cfg.tracker is not None else None
+        tracker = self._tracker(uv)
         est = self.perceive(rec, uv)
         self.check_fresh(est)
         self._require_usable(est, "a waypoint pixel")

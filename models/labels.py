@@ -33,7 +33,8 @@ def from_tool(d: Array, tip_R: Array, frame: str) -> Array:
     _check(frame)
     if frame == "tool":
         return np.asarray(d, float)
-    return np.einsum("nij,nj->ni", _tool_from_label(tip_R).transpose(0, 2, 1), d)
+    M = _tool_from_label(_rotations(tip_R, len(d)))
+    return np.einsum("nji,nj->ni", M, d)  # Mᵀ d
 
 
 def to_tool(c: Array, tip_R: Array | None, frame: str) -> Array:
