@@ -22,10 +22,10 @@ from autonomy.perception import Estimate, Perception
 from autonomy.robot import Robot
 from autonomy.tracking import PixelTracker, TrackerConfig
 from planning import costs
-from planning.ddp import DDPConfig, DDPResult, WarmStart, solve
+from planning.ddp import DDPConfig, DDPResult, WarmStart, shift_warm_start, solve
 from planning.dynamics import RigidBodyDynamics
 from planning.fitting import EllipsoidFit, RansacConfig, SphereFit, fit_ellipsoid, fit_sphere_ransac
-from planning.lie import Array
+from planning.lie import Array, unpack_state
 from planning.problems import (
     ReachWeights,
     VesselWeights,
@@ -49,6 +49,12 @@ class TaskConfig:
     replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
     min_replan_nodes: int = 10  # the last steps of a landing fly the plan as it is
     freeze_depth_mm: float = 0.1  # within this depth of the goal the goal estimate is no longer updated
+    # navigate replans from the tool to the newest goal at the nominal speed each time (the paper's
+    # Algorithm 2), so it slows as it closes in and lands on estimates made near the goal, where the
+    # network is most accurate; False: the first plan's duration is kept and only its goal updated
+    receding: bool = True
+    max_navigate_s: float = 20.0  # a receding approach not frozen by then is a fault (robot time)
+    min_landing_nodes: int = 5  # the shortest replan of a receding approach closing in fast
     fuse_window: int = 3  # successive goal estimates fused (inverse-variance) into one
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
@@ -384,6 +390,21 @@ class TaskRunner:
                 f"{self.cfg.max_spread_mm} mm: move the tool or click again"
             )
 
+    def _receding_horizon(self, goal: Array, x: Array) -> int:
+        """Nodes of a replan from state x to ``goal``: the nominal speed's duration, but short enough that
+        the least-effort flight does not overshoot. Arriving at rest after T from distance d at speed v
+        towards the goal passes the goal when v·T > 3d (the cubic of a double integrator); the retina lies
+        just beyond the goal, so T ≤ 2 d / v, which makes the least-effort flight an even deceleration
+        (far below the acceleration limit there)."""
+        p, R, v, _ = unpack_state(x)
+        to_goal = goal - p
+        d = float(np.linalg.norm(to_goal))
+        n = self.horizon(d, self.cfg.speed_mm_s)
+        v_to = float((R @ v) @ to_goal) / max(d, 1e-12)
+        if v_to > 0:
+            n = min(n, max(self.cfg.min_landing_nodes, int(2.0 * d / v_to / self.robot.config.dt)))
+        return n
+
     def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
         cfg, robot = self.cfg, self.robot
         tracker = self._tracker(uv)
@@ -401,11 +422,15 @@ class TaskRunner:
             rec, reach_problem(self.dynamics, N, goal, robot.sclera_point(), cfg.reach), x, None, "reach"
         )
         self.validate(rec, plan, limits, eye)
-        k, frozen, uncertain, n_est = 0, False, 0, 1
+        k, frozen, uncertain, n_est, flown = 0, False, 0, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
             self.execute(rec, plan, k, k + steps)
-            k += steps
+            k, flown = k + steps, flown + steps
+            if not frozen and flown * robot.config.dt > cfg.max_navigate_s:
+                raise TaskFault(
+                    "timeout", f"not within {cfg.freeze_depth_mm} mm of the goal after {cfg.max_navigate_s} s"
+                )
             remaining = plan.U.shape[0] - k
             if remaining == 0 or frozen:
                 continue
@@ -429,8 +454,9 @@ class TaskRunner:
                 frozen = True
             if remaining < cfg.min_replan_nodes:
                 continue
-            warm = WarmStart(plan.X[k:], plan.U[k:], plan.K[k:])
-            problem = reach_problem(self.dynamics, remaining, goal, robot.sclera_point(), cfg.reach)
+            n = self._receding_horizon(goal, x) if cfg.receding else remaining
+            warm = shift_warm_start(plan, k, n)
+            problem = reach_problem(self.dynamics, n, goal, robot.sclera_point(), cfg.reach)
             new = self.plan(rec, problem, x, warm, "replan")
             self.validate(rec, new, limits, eye)
             plan, k = new, 0
@@ -529,7 +555,7 @@ class TaskRunner:
                         hover = costs.RetinaHover(f.centre, f.radius, f.hover_mm, band=cfg.hover_band_mm)
                         nodes = f.nodes[ahead[1:]] - done
                         problem = vessel_problem(self.dynamics, remaining, W, nodes, port, hover, cfg.vessel)
-                    warm = WarmStart(plan.X[k:], plan.U[k:], plan.K[k:])
+                    warm = shift_warm_start(plan, k, remaining)
                     label = "approach-replan" if approach else "vessel-replan"
                     new = self.plan(
                         rec, problem, robot.state(), warm, label, cfg.ddp if approach else cfg.vessel_ddp

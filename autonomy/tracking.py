@@ -11,7 +11,9 @@ the optic disc are grey (low saturation); they are masked and filled in smoothly
 surroundings, so the moving needle does not drag the match. Normalized cross-correlation finds the
 shift to a pixel; ECC (Evangelidis & Psarakis 2008) refines it, translation only, to a few hundredths
 of a pixel. The reference stays the click frame, so errors do not accumulate. A match that scores
-poorly keeps the last position and says so.
+poorly keeps the last position and says so. Until a point has once moved farther than a dead band from
+its click pixel it is reported at the click pixel: the needle passing through the patch moves the match
+by a few tenths of a pixel, which on a still eye would only add error.
 """
 
 from __future__ import annotations
@@ -34,9 +36,14 @@ class TrackerConfig:
     grey_saturation: int = 90  # HSV saturation (0–255) below which a pixel is the needle or the disc
     dark_value: int = 12  # below this brightness: outside the fundus (the microscope's black border)
     fill_sigma_px: float = 6.0  # smoothness of the fill over masked pixels
+    # a point is reported at its click pixel until it has once moved farther: above the jitter the
+    # needle causes on a still eye (≤ 0.1 px in 72 test frames), well below the ~8 px of a 0.3 mm drift
+    still_px: float = 0.5
 
     def __post_init__(self) -> None:
         if self.template_px < 16 or self.search_margin_px < 1 or not (0 < self.min_score < 1):
+            raise ValueError(f"bad tracker config: {self}")
+        if self.still_px < 0:
             raise ValueError(f"bad tracker config: {self}")
 
 
@@ -116,6 +123,8 @@ class PixelTracker:
     def __init__(self, frame: NDArray[np.uint8], uv: Array, cfg: TrackerConfig | None = None) -> None:
         self.cfg = cfg or TrackerConfig()
         self.uv = np.atleast_2d(np.asarray(uv, float)).copy()
+        self.clicked = self.uv.copy()
+        self.moved = np.zeros(len(self.uv), bool)  # has left the dead band (hysteresis: for good)
         feats, o = features_around(frame, self.uv, self.cfg.template_px, self.cfg)
         self.templates = [_patch(feats, p - o, self.cfg.template_px) for p in self.uv]
         self.scores = np.ones(len(self.uv))
@@ -136,5 +145,6 @@ class PixelTracker:
             p = p + o
             self.scores[i] = score
             if score >= self.cfg.min_score:
-                self.uv[i], found[i] = p, True
+                self.moved[i] |= bool(np.linalg.norm(p - self.clicked[i]) > self.cfg.still_px)
+                self.uv[i], found[i] = (p if self.moved[i] else self.clicked[i]), True
         return self.uv.copy(), found

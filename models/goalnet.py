@@ -15,8 +15,9 @@ from models.resnet import ResNet18
 class GoalNet(nn.Module):
     """ResNet-18 trunk with a 4-channel stem and three classification heads (x, y, z bins).
 
-    In ``foveated`` mode the same trunk encodes the context frame and the crop; their features are
-    concatenated before the heads. Inputs: {"context": (B, 4, h, w)[, "fovea": (B, 4, f, f)]}.
+    In ``foveated`` mode the same trunk encodes the context frame and the crop (and the mid-scale crop);
+    their features are concatenated before the heads, in ``InputConfig.streams`` order. Inputs:
+    {"context": (B, 4, h, w)[, "fovea": (B, 4, f, f)[, "mid": (B, 4, f, f)]]}.
     """
 
     def __init__(self, inputs: InputConfig, bins: BinSpec, label_frame: str = "tool") -> None:
@@ -27,15 +28,11 @@ class GoalNet(nn.Module):
         self.label_frame = label_frame
         self.bins = bins
         self.trunk = ResNet18(in_channels=4)
-        streams = 2 if inputs.mode == "foveated" else 1
-        feat = ResNet18.feature_dim * streams
+        feat = ResNet18.feature_dim * len(inputs.streams)
         self.heads = nn.ModuleList([nn.Linear(feat, a.n) for a in bins.axes])
 
     def forward(self, batch: dict[str, torch.Tensor]) -> list[torch.Tensor]:
-        feats = [self.trunk(batch["context"])]
-        if self.inputs.mode == "foveated":
-            feats.append(self.trunk(batch["fovea"]))
-        z = torch.cat(feats, 1).float()
+        z = torch.cat([self.trunk(batch[k]) for k in self.inputs.streams], 1).float()
         with torch.autocast(z.device.type, enabled=False):  # the heads in fp32 under a caller's autocast:
             return [h(z) for h in self.heads]  # bf16 logits are too coarse for sub-bin decoding
 

@@ -7,6 +7,11 @@ Two layouts, chosen by measurement (see the model card):
   the one-pixel depth cue that a shrunken frame loses, at a fraction of the cost of a full frame.
   Centring on the goal (which the surgeon gave) needs no tip detection.
 
+A third, ``mid``-scale stream (``mid_factor`` m > 0) is a crop m times wider around the goal, shrunk by m
+to the fovea's size: far above the retina the needle's shadow falls outside the fovea (at 0.04 mm a pixel
+it spans ±1.9 mm) and is coarse in the context (0.2 mm a pixel); the mid crop keeps it at 0.08 mm a pixel
+for m = 2.
+
 The goal channel is a Gaussian blob centred on the goal's sub-pixel position, so the position is
 encoded finer than a pixel of the (downsampled) input.
 """
@@ -27,12 +32,21 @@ class InputConfig:
     context: tuple[int, int] = (128, 96)  # (width, height) of the resized whole frame
     fovea_px: int = 96  # side of the full-resolution crop around the goal
     goal_sigma_px: float = 1.0  # width of the goal blob in each input's own pixels
+    mid_factor: int = 0  # > 0: a crop mid_factor × fovea_px wide around the goal, shrunk to fovea_px
 
     def __post_init__(self) -> None:
         if self.mode not in ("full", "foveated"):
             raise ValueError(f"unknown input mode {self.mode!r}")
         if min(self.context) < 32 or self.fovea_px < 32 or self.goal_sigma_px <= 0:
             raise ValueError(f"input too small: {self}")
+        if self.mid_factor < 0 or (self.mid_factor > 0 and self.mode != "foveated"):
+            raise ValueError(f"a mid-scale crop needs the foveated layout and a factor ≥ 1: {self}")
+
+    @property
+    def streams(self) -> tuple[str, ...]:
+        """The network inputs, in the order their features are concatenated."""
+        fovea = ("fovea",) if self.mode == "foveated" else ()
+        return ("context", *fovea) + (("mid",) if self.mid_factor else ())
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -44,6 +58,7 @@ class InputConfig:
             context=(int(d["context"][0]), int(d["context"][1])),
             fovea_px=int(d["fovea_px"]),
             goal_sigma_px=float(d["goal_sigma_px"]),
+            mid_factor=int(d.get("mid_factor", 0)),  # checkpoints from before the mid stream have none
         )
 
 
@@ -57,22 +72,34 @@ def _normalize(rgb: NDArray[Any]) -> NDArray[np.float32]:
     return (rgb.astype(np.float32) / 255.0 - 0.5).transpose(2, 0, 1)  # (3, H, W)
 
 
+def _crop_origin(u: float, v: float, side: int) -> tuple[int, int]:
+    """Top-left pixel of the ``side``-wide crop centred on the goal pixel (u, v)."""
+    return int(round(u)) - side // 2, int(round(v)) - side // 2
+
+
+def _crop(frame: NDArray[np.uint8], u: float, v: float, side: int) -> NDArray[np.uint8]:
+    H, W = frame.shape[:2]
+    x0, y0 = _crop_origin(u, v, side)
+    crop = np.zeros((side, side, 3), np.uint8)  # outside the frame: black, like the microscope's border
+    xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + side, W), min(y0 + side, H)
+    if xb > xa and yb > ya:
+        crop[ya - y0 : yb - y0, xa - x0 : xb - x0] = frame[ya:yb, xa:xb]
+    return crop
+
+
 def crop_views(
     frame: NDArray[np.uint8], goal_uv: NDArray[np.floating[Any]] | tuple[float, float], cfg: InputConfig
 ) -> dict[str, NDArray[np.uint8]]:
-    """The image part of the inputs, still uint8 RGB: {"context": (h, w, 3)[, "fovea": (f, f, 3)]}
-    (small enough to keep in memory for a whole training set; ``finish_inputs`` completes them)."""
-    H, W = frame.shape[:2]
+    """The image part of the inputs, still uint8 RGB: {"context": (h, w, 3)[, "fovea": (f, f, 3)[, "mid":
+    (f, f, 3)]]} (small enough to keep in memory for a training set; ``finish_inputs`` completes them)."""
     u, v = float(goal_uv[0]), float(goal_uv[1])
     out = {"context": np.asarray(cv2.resize(frame, cfg.context, interpolation=cv2.INTER_AREA), np.uint8)}
+    f = cfg.fovea_px
     if cfg.mode == "foveated":
-        f = cfg.fovea_px
-        x0, y0 = int(round(u)) - f // 2, int(round(v)) - f // 2
-        crop = np.zeros((f, f, 3), np.uint8)  # outside the frame: black, like the microscope's border
-        xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + f, W), min(y0 + f, H)
-        if xb > xa and yb > ya:
-            crop[ya - y0 : yb - y0, xa - x0 : xb - x0] = frame[ya:yb, xa:xb]
-        out["fovea"] = crop
+        out["fovea"] = _crop(frame, u, v, f)
+    if cfg.mid_factor:
+        wide = _crop(frame, u, v, f * cfg.mid_factor)
+        out["mid"] = np.asarray(cv2.resize(wide, (f, f), interpolation=cv2.INTER_AREA), np.uint8)
     return out
 
 
@@ -89,11 +116,16 @@ def finish_inputs(
     sx, sy = cw / W, ch / H
     blob = _blob(ch, cw, (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5, cfg.goal_sigma_px)
     out = {"context": np.concatenate([_normalize(views["context"]), blob[None]], 0)}
+    f = cfg.fovea_px
     if cfg.mode == "foveated":
-        f = cfg.fovea_px
-        x0, y0 = int(round(u)) - f // 2, int(round(v)) - f // 2
+        x0, y0 = _crop_origin(u, v, f)
         blob = _blob(f, f, u - x0, v - y0, cfg.goal_sigma_px)
         out["fovea"] = np.concatenate([_normalize(views["fovea"]), blob[None]], 0)
+    if cfg.mid_factor:
+        m = cfg.mid_factor
+        x0, y0 = _crop_origin(u, v, f * m)
+        blob = _blob(f, f, (u - x0 + 0.5) / m - 0.5, (v - y0 + 0.5) / m - 0.5, cfg.goal_sigma_px)
+        out["mid"] = np.concatenate([_normalize(views["mid"]), blob[None]], 0)
     return out
 
 

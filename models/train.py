@@ -40,7 +40,7 @@ class TrainConfig:
     lr_final_frac: float = 0.05  # cosine decay to this fraction of lr over the planned steps
     bins: tuple[int, int, int] = (580, 1345, 320)
     label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
-    init: str | None = None  # start from this checkpoint's weights (same input layout), fresh optimizer
+    init: str | None = None  # start from these weights (same layout or one more stream), fresh optimizer
     label_frame: str = "camera"  # what the heads predict (models/labels.py); "tool" is the paper's label
     inputs: InputConfig = field(default_factory=InputConfig)
     workers: int = 1
@@ -292,9 +292,16 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
 
 def _warm_start(net: GoalNet, weights: dict[str, torch.Tensor], heads: bool) -> None:
     """Load the trunk of ``weights`` (and the heads when ``heads``: same label frame, so same bins);
-    otherwise the heads keep their fresh initialization."""
+    otherwise the heads keep their fresh initialization. Heads over more input streams than the source's
+    (a mid-scale crop added) take the source's weights for its streams and zeros for the new ones, so the
+    network starts out computing exactly what the source did."""
     own = net.state_dict()
     keep = {k: v.float() for k, v in weights.items() if heads or k.startswith("trunk.")}
+    for k, v in keep.items():
+        w = own.get(k)
+        if heads and k.startswith("heads.") and w is not None and w.dim() == 2 and v.dim() == 2:
+            if w.shape[0] == v.shape[0] and w.shape[1] > v.shape[1]:
+                keep[k] = torch.cat([v, torch.zeros(v.shape[0], w.shape[1] - v.shape[1])], 1)
     bad = [k for k, v in keep.items() if k not in own or own[k].shape != v.shape]
     if bad:
         raise ValueError(f"the initial checkpoint does not fit this network: {bad[:3]}")
@@ -319,6 +326,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--input", choices=["full", "foveated"], default=d.inputs.mode)
     ap.add_argument("--context", type=int, nargs=2, default=list(d.inputs.context), metavar=("W", "H"))
     ap.add_argument("--fovea", type=int, default=d.inputs.fovea_px)
+    ap.add_argument("--mid-factor", type=int, default=d.inputs.mid_factor, help="0: no mid-scale crop")
     ap.add_argument("--bins", type=int, nargs=3, default=list(d.bins))
     ap.add_argument("--label-sigma-mm", type=float, default=d.label_sigma_mm)
     ap.add_argument("--init", default=None, help="start from this checkpoint's weights")
@@ -344,7 +352,9 @@ def main(argv: list[str]) -> int:
         label_sigma_mm=a.label_sigma_mm,
         init=a.init,
         label_frame=a.label_frame,
-        inputs=InputConfig(mode=a.input, context=(a.context[0], a.context[1]), fovea_px=a.fovea),
+        inputs=InputConfig(
+            mode=a.input, context=(a.context[0], a.context[1]), fovea_px=a.fovea, mid_factor=a.mid_factor
+        ),
         workers=a.workers,
         seed=a.seed,
         max_steps=a.max_steps,

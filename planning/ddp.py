@@ -209,14 +209,18 @@ def _backward(
     return True, d1, d2
 
 
-def shift_warm_start(result: DDPResult, steps: int = 1) -> WarmStart:
+def shift_warm_start(result: DDPResult, steps: int = 1, horizon: int | None = None) -> WarmStart:
     """The previous plan advanced by ``steps`` nodes, its tail held (last control and gain repeated, last
-    state duplicated), for the next receding-horizon solve."""
-    if not 0 < steps < result.U.shape[0]:
-        raise ValueError("steps must be between 1 and N − 1")
-    X = np.concatenate([result.X[steps:], np.repeat(result.X[-1:], steps, axis=0)])
-    U = np.concatenate([result.U[steps:], np.repeat(result.U[-1:], steps, axis=0)])
-    K = np.concatenate([result.K[steps:], np.repeat(result.K[-1:], steps, axis=0)])
+    state duplicated), for the next receding-horizon solve; ``horizon`` (default: the plan's) cuts or
+    extends it to that many nodes."""
+    N = result.U.shape[0]
+    n = N if horizon is None else horizon
+    if not 0 <= steps < N or n < 1:
+        raise ValueError("steps must be between 0 and N − 1 and the horizon positive")
+    pad = max(0, steps + n - N)
+    X = np.concatenate([result.X[steps:], np.repeat(result.X[-1:], pad, axis=0)])[: n + 1]
+    U = np.concatenate([result.U[steps:], np.repeat(result.U[-1:], pad, axis=0)])[:n]
+    K = np.concatenate([result.K[steps:], np.repeat(result.K[-1:], pad, axis=0)])[:n]
     return WarmStart(X, U, K)
 
 

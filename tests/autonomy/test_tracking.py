@@ -67,6 +67,33 @@ def test_tracker_follows_the_moving_eye_past_the_moving_needle(sim: EyeSim) -> N
     assert max(errs) < 0.3, errs  # pixels (~0.01 mm); the eye moved up to 8 px
 
 
+def test_a_still_eye_keeps_the_click_pixel_exactly_while_the_needle_passes(sim: EyeSim) -> None:
+    """The needle moving through the patch jitters the raw match by tenths of a pixel; the dead band
+    keeps a still eye's point exact, and once a point has moved it is tracked finely (hysteresis)."""
+    rng = np.random.default_rng(7)
+    raw_jitter = []
+    for trial in range(4):
+        sim.reset(3010 + trial, trial, False)
+        uv = np.array([rng.uniform(200, 440), rng.uniform(160, 320)])
+        sim.place_tip_above(uv + rng.normal(0, 40, 2), 2.0)
+        img = sim.render()
+        still, raw = PixelTracker(img, uv), PixelTracker(img, uv, TrackerConfig(still_px=0.0))
+        for h in (1.0, 0.4, 0.1):
+            sim.place_tip_above(uv + rng.normal(0, 6, 2), h)
+            frame = sim.render()
+            got, found = still.update(frame)
+            assert found.all() and np.array_equal(got[0], uv)
+            raw_jitter.append(float(np.linalg.norm(raw.update(frame)[0][0] - uv)))
+    assert 0.0 < max(raw_jitter) < TrackerConfig().still_px, raw_jitter  # the band covers the jitter
+    sim.reset(3010, 0, False)
+    img = sim.render()
+    uv = np.array([[320.0, 240.0]])
+    tr = PixelTracker(img, uv)
+    assert np.array_equal(tr.update(_shift(img, 0.3, 0.0))[0], uv)  # within the band: the click pixel
+    assert abs(tr.update(_shift(img, 0.9, 0.0))[0][0, 0] - 320.9) < 0.1  # left it …
+    assert abs(tr.update(_shift(img, 0.3, 0.0))[0][0, 0] - 320.3) < 0.1  # … and is tracked from then on
+
+
 def test_tracker_keeps_the_last_pixel_when_it_cannot_find_the_point(sim: EyeSim) -> None:
     sim.reset(3002, 3, False)
     img = sim.render()

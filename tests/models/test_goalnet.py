@@ -1,4 +1,6 @@
+import cv2
 import numpy as np
+import pytest
 import torch
 
 from models.bins import BinSpec
@@ -33,6 +35,33 @@ def test_goalnet_heads_and_inputs() -> None:
         assert [lg.shape for lg in logits] == [(2, 580), (2, 1345), (2, 320)]
         d, s = net.predict(batch)
         assert d.shape == (2, 3) and s.shape == (2, 3)
+
+
+def test_mid_scale_crop_is_the_wider_area_around_the_goal_shrunk() -> None:
+    rng = np.random.default_rng(1)
+    frame = cv2.resize(rng.integers(0, 255, (60, 80, 3), dtype=np.uint8), (640, 480))  # smooth-ish
+    cfg = InputConfig("foveated", (128, 96), 64, mid_factor=2)
+    assert cfg.streams == ("context", "fovea", "mid")
+    u, v = 300.4, 200.7
+    x = make_inputs(frame, (u, v), cfg)
+    m = x["mid"]
+    assert m.shape == (4, 64, 64)
+    wide = frame[201 - 64 : 201 + 64, 300 - 64 : 300 + 64]  # 128 px around the goal's pixel (300, 201)
+    ref = cv2.resize(wide, (64, 64), interpolation=cv2.INTER_AREA).astype(np.float32) / 255 - 0.5
+    assert np.allclose(m[:3].transpose(1, 2, 0), ref, atol=1e-6)
+    ys, xs = np.mgrid[0:64, 0:64]
+    b = m[3] / m[3].sum()
+    # the goal at (u, v) lies (u − 236 + 0.5) / 2 − 0.5 mid pixels from the crop's corner (236, 137)
+    assert abs((b * xs).sum() - ((u - 236 + 0.5) / 2 - 0.5)) < 0.01
+    assert abs((b * ys).sum() - ((v - 137 + 0.5) / 2 - 0.5)) < 0.01
+    net = GoalNet(cfg, BinSpec.from_ranges([-1.0] * 3, [1.0] * 3, (20, 20, 20))).eval()
+    assert net.heads[0].in_features == 3 * ResNet18.feature_dim
+    batch = {k: torch.from_numpy(v[None]) for k, v in x.items()}
+    assert net(batch)[0].shape == (1, 20)
+    with pytest.raises(ValueError):
+        InputConfig("full", (128, 96), mid_factor=2)  # a mid crop belongs to the foveated layout
+    old = {k: v for k, v in cfg.to_dict().items() if k != "mid_factor"}  # a checkpoint from before
+    assert InputConfig.from_dict(old).mid_factor == 0
 
 
 def test_goal_blob_encodes_sub_pixel_position() -> None:

@@ -1,6 +1,7 @@
 """Training works end to end: a tiny dataset is overfit, the CLI trains and resumes, DDP runs on gloo."""
 
 import csv
+import dataclasses
 import os
 import subprocess
 import sys
@@ -13,7 +14,7 @@ import torch
 from models.bins import BinSpec
 from models.data import ShardDataset
 from models.goalnet import GoalNet
-from models.inputs import InputConfig
+from models.inputs import InputConfig, make_inputs
 from server.cli import main
 
 SMALL = ["--input", "foveated", "--context", "64", "48", "--fovea", "32", "--bins", "40", "40", "40"]
@@ -89,3 +90,20 @@ def test_warm_start_takes_the_trunk_and_leaves_new_heads_fresh() -> None:
     other = GoalNet(cfg, BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (30, 40, 40)), "tool")
     with pytest.raises(ValueError):
         _warm_start(other, src.state_dict(), heads=True)  # heads of another shape cannot be taken
+
+
+def test_warm_start_onto_an_added_stream_computes_what_the_source_did() -> None:
+    from models.train import _warm_start
+
+    torch.manual_seed(0)
+    bins = BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (40, 40, 40))
+    two = InputConfig("foveated", (64, 48), 32)
+    src = GoalNet(two, bins, "camera").eval()
+    dst = GoalNet(dataclasses.replace(two, mid_factor=2), bins, "camera").eval()
+    _warm_start(dst, src.state_dict(), heads=True)
+    frame = np.random.default_rng(2).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    x = {k: torch.from_numpy(v[None]) for k, v in make_inputs(frame, (150.0, 100.0), dst.inputs).items()}
+    with torch.no_grad():
+        for a, b in zip(src(x), dst(x), strict=True):
+            assert torch.allclose(a, b, atol=1e-5)
+    assert dst.heads[0].weight[:, 2 * 512 :].abs().max() == 0  # the new stream starts with no say

@@ -114,6 +114,19 @@ def test_eight_mm_reach_keeps_the_shaft_through_the_sclera_port() -> None:
     assert np.linalg.norm(res.X[-1, 0:3] - P0) > 7.99
 
 
+def test_shifted_warm_start_cut_or_extended_to_another_horizon(ref100) -> None:  # type: ignore[no-untyped-def]
+    _, _, cold = ref100
+    short, long = shift_warm_start(cold, 10, 40), shift_warm_start(cold, 10, 120)
+    assert short.U.shape == (40, cold.U.shape[1]) and short.X.shape[0] == 41 and short.K.shape[0] == 40
+    assert np.array_equal(short.U, cold.U[10:50]) and np.array_equal(short.X, cold.X[10:51])
+    assert long.U.shape[0] == 120 and long.X.shape[0] == 121
+    assert np.array_equal(long.U[:90], cold.U[10:]) and np.array_equal(long.X[:91], cold.X[10:])
+    assert np.array_equal(long.U[90:], np.repeat(cold.U[-1:], 30, 0)) and np.array_equal(
+        long.X[-1], cold.X[-1]
+    )
+    assert np.array_equal(shift_warm_start(cold, 10, 90).X, shift_warm_start(cold, 10).X[:91])
+
+
 def test_warm_start_reaches_the_cold_optimum_in_fewer_iterations(ref100) -> None:  # type: ignore[no-untyped-def]
     pb, _, cold = ref100
     rng = np.random.default_rng(0)
