@@ -58,7 +58,6 @@ class TaskConfig:
     fuse_window: int = 3  # successive goal estimates fused (inverse-variance) into one
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
-    max_uncertain: int = 3  # in flight: this many uncertain predictions in a row pause the task
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
     max_compute_s: float = 1.0  # a perception or planning call longer than this (wall) in flight: fault
     max_torque: float = 20.0  # commanded torque clamp (force and speed are clamped to ``limits``)
@@ -422,7 +421,7 @@ class TaskRunner:
             rec, reach_problem(self.dynamics, N, goal, robot.sclera_point(), cfg.reach), x, None, "reach"
         )
         self.validate(rec, plan, limits, eye)
-        k, frozen, uncertain, n_est, flown = 0, False, 0, 1, 0
+        k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
             self.execute(rec, plan, k, k + steps)
@@ -437,12 +436,12 @@ class TaskRunner:
             if tracker is not None:  # the clicked point where the moving eye has taken it
                 uv, _ = tracker.update(robot.camera().image)
             est = self.perceive(rec, uv)
-            if not self._good(est):
-                uncertain += 1
-                if uncertain >= cfg.max_uncertain:
-                    raise TaskRefused(f"{uncertain} uncertain predictions in a row: paused, confirm the goal")
-                continue
-            uncertain = 0
+            if not self._good(est):  # flying on would aim at a goal the newest frame no longer vouches for
+                robot.hold()
+                raise TaskRefused(
+                    f"prediction uncertainty {float(np.max(est.spread)):.3f} mm above {cfg.max_spread_mm} mm "
+                    "in flight: stopped, confirm the goal"
+                )
             self.check_fresh(est)
             # fusing assumes one target: estimates from before the eye moved it are of a stale position
             fused = [f for f in fused if np.linalg.norm(f[1] - uv[0]) <= cfg.fuse_max_shift_px]

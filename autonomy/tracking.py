@@ -37,8 +37,9 @@ class TrackerConfig:
     dark_value: int = 12  # below this brightness: outside the fundus (the microscope's black border)
     fill_sigma_px: float = 6.0  # smoothness of the fill over masked pixels
     # a point is reported at its click pixel until it has once moved farther: above the jitter the
-    # needle causes on a still eye (≤ 0.1 px in 72 test frames), well below the ~8 px of a 0.3 mm drift
-    still_px: float = 0.5
+    # needle causes on a still eye (≤ 0.1 px in 72 test frames, 0.56 px once in the 100 landings of the
+    # still-eye benchmark, near the fundus border), well below the ~8 px of a 0.3 mm drift
+    still_px: float = 1.0
 
     def __post_init__(self) -> None:
         if self.template_px < 16 or self.search_margin_px < 1 or not (0 < self.min_score < 1):

@@ -42,7 +42,7 @@ class TrainConfig:
     label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
     init: str | None = None  # start from these weights (same layout or one more stream), fresh optimizer
     label_frame: str = "camera"  # what the heads predict (models/labels.py); "tool" is the paper's label
-    inputs: InputConfig = field(default_factory=InputConfig)
+    inputs: InputConfig = field(default_factory=lambda: InputConfig(mid_factor=2))  # the shipped layout
     workers: int = 1
     seed: int = 0
     max_steps: int | None = None  # stop early (tests, quick comparisons)
@@ -326,7 +326,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--input", choices=["full", "foveated"], default=d.inputs.mode)
     ap.add_argument("--context", type=int, nargs=2, default=list(d.inputs.context), metavar=("W", "H"))
     ap.add_argument("--fovea", type=int, default=d.inputs.fovea_px)
-    ap.add_argument("--mid-factor", type=int, default=d.inputs.mid_factor, help="0: no mid-scale crop")
+    ap.add_argument(
+        "--mid-factor", type=int, default=d.inputs.mid_factor, help="mid-scale crop (foveated only); 0: none"
+    )
     ap.add_argument("--bins", type=int, nargs=3, default=list(d.bins))
     ap.add_argument("--label-sigma-mm", type=float, default=d.label_sigma_mm)
     ap.add_argument("--init", default=None, help="start from this checkpoint's weights")
@@ -353,7 +355,10 @@ def main(argv: list[str]) -> int:
         init=a.init,
         label_frame=a.label_frame,
         inputs=InputConfig(
-            mode=a.input, context=(a.context[0], a.context[1]), fovea_px=a.fovea, mid_factor=a.mid_factor
+            mode=a.input,
+            context=(a.context[0], a.context[1]),
+            fovea_px=a.fovea,
+            mid_factor=a.mid_factor if a.input == "foveated" else 0,
         ),
         workers=a.workers,
         seed=a.seed,

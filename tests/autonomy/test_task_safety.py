@@ -163,6 +163,20 @@ def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
     assert np.linalg.norm(sim.state.v) == 0.0
 
 
+def test_an_approach_that_never_closes_in_is_a_timeout_fault(sim: EyeSim) -> None:
+    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), max_navigate_s=0.5))
+    _start(run, sim, 29)
+
+    def receding(e: Estimate) -> Estimate:  # a goal that keeps 0.3 mm above and 0.2 mm beside the tip
+        return dataclasses.replace(e, world=(sim.state.p + np.array([0.2, 0.0, 0.3]))[None])
+
+    run.perception = Tampered(run.perception, receding)
+    rec = run.navigate(*UV)
+    assert rec.status == "failed" and rec.fault == "timeout", rec.reason
+    assert rec.path[-1][0] - rec.path[0][0] <= 0.5 + 0.1 + 1e-9  # stopped within one replan of the limit
+    assert np.linalg.norm(sim.state.v) == 0.0
+
+
 def test_an_implausible_eye_fit_is_refused_and_not_used(sim: EyeSim) -> None:
     run = make_runner(sim)
     _start(run, sim, 29)

@@ -25,6 +25,9 @@ def test_navigate_lands_on_the_clicked_retina_point(sim: EyeSim, uv: tuple[float
     clear = np.array(rec.truth)[:, 1]
     assert clear.min() >= 0.0  # zero penetration along the whole flight
     assert np.linalg.norm(sim.state.v) == 0.0  # landed at rest
+    dist = np.linalg.norm(np.array(rec.path)[:, 1:4] - goal, axis=1)
+    near = dist[int(np.argmax(dist < 0.5)) :]
+    assert np.all(np.diff(near) <= 1e-6)  # closes in without ever passing the goal (receding replans)
     assert len(rec.plans) >= 2  # it replanned as new frames arrived
     assert all(p["validation"]["ok"] for p in rec.plans)
 
@@ -105,3 +108,25 @@ def test_uncertain_perception_is_not_acted_on(sim: EyeSim) -> None:
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "refused" and "uncertainty" in rec.reason
     assert np.array_equal(sim.state.p, p0)
+
+
+def test_an_uncertain_prediction_in_flight_stops_the_tool_at_once(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    run.robot.reset(3000, 14, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
+    inner, calls = run.perception, {"n": 0}
+
+    class GoesVague:
+        name = "goes-vague"
+
+        def predict(self, frame, goals_uv, x):  # type: ignore[no-untyped-def]
+            calls["n"] += 1
+            e = inner.predict(frame, goals_uv, x)
+            return e if calls["n"] < 3 else dataclasses.replace(e, spread=np.full_like(e.d, 2.0))
+
+    run.perception = GoesVague()
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "refused" and "in flight: stopped" in rec.reason, rec.reason
+    assert np.linalg.norm(sim.state.v) == 0.0  # braked where it was, not flown on along the old plan
+    t_vague = rec.predictions[2]["t"]
+    assert rec.path[-1][0] <= t_vague + 1e-9  # no step executed after the uncertain frame

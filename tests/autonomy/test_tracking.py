@@ -89,9 +89,10 @@ def test_a_still_eye_keeps_the_click_pixel_exactly_while_the_needle_passes(sim: 
     img = sim.render()
     uv = np.array([[320.0, 240.0]])
     tr = PixelTracker(img, uv)
-    assert np.array_equal(tr.update(_shift(img, 0.3, 0.0))[0], uv)  # within the band: the click pixel
-    assert abs(tr.update(_shift(img, 0.9, 0.0))[0][0, 0] - 320.9) < 0.1  # left it …
-    assert abs(tr.update(_shift(img, 0.3, 0.0))[0][0, 0] - 320.3) < 0.1  # … and is tracked from then on
+    band = TrackerConfig().still_px
+    assert np.array_equal(tr.update(_shift(img, 0.6 * band, 0.0))[0], uv)  # within the band: the click pixel
+    assert abs(tr.update(_shift(img, 1.5 * band, 0.0))[0][0, 0] - (320 + 1.5 * band)) < 0.1  # left it …
+    assert abs(tr.update(_shift(img, 0.6 * band, 0.0))[0][0, 0] - (320 + 0.6 * band)) < 0.1  # … tracked since
 
 
 def test_tracker_keeps_the_last_pixel_when_it_cannot_find_the_point(sim: EyeSim) -> None:
