@@ -218,10 +218,11 @@ def shift_warm_start(result: DDPResult, steps: int = 1, horizon: int | None = No
     if not 0 <= steps < N or n < 1:
         raise ValueError("steps must be between 0 and N − 1 and the horizon positive")
     pad = max(0, steps + n - N)
-    X = np.concatenate([result.X[steps:], np.repeat(result.X[-1:], pad, axis=0)])[: n + 1]
-    U = np.concatenate([result.U[steps:], np.repeat(result.U[-1:], pad, axis=0)])[:n]
-    K = np.concatenate([result.K[steps:], np.repeat(result.K[-1:], pad, axis=0)])[:n]
-    return WarmStart(X, U, K)
+
+    def held(A: Array, m: int) -> Array:  # from node ``steps`` on, the last row repeated, m rows
+        return np.concatenate([A[steps:], np.repeat(A[-1:], pad, axis=0)])[:m]
+
+    return WarmStart(held(result.X, n + 1), held(result.U, n), held(result.K, n))
 
 
 def _finite(*arrays: Array) -> bool:

@@ -1,8 +1,9 @@
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
-from autonomy.perception import OraclePerception
+from autonomy.perception import Estimate, OraclePerception
 from autonomy.robot import EyeMotion, SimRobot
 from autonomy.tasks import TaskRunner
 from sim.simulator import EyeSim
@@ -23,3 +24,15 @@ def make_runner(sim: EyeSim, motion: EyeMotion | None = None, **kw: object) -> T
         truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
         **kw,  # type: ignore[arg-type]
     )
+
+
+class Tampered:
+    """Perception ``inner`` with its output changed by ``edit`` (fault injection)."""
+
+    name = "tampered"
+
+    def __init__(self, inner: Any, edit: Any) -> None:
+        self.inner, self.edit = inner, edit
+
+    def predict(self, frame: Any, goals_uv: Any, x: Any) -> Estimate:
+        return self.edit(self.inner.predict(frame, goals_uv, x))  # type: ignore[no-any-return]

@@ -15,7 +15,7 @@ from autonomy.tasks import TaskConfig, TaskRunner
 from planning.ddp import DDPConfig
 from planning.validation import PlanLimits
 from sim.simulator import EyeSim, SimFault
-from tests.autonomy.conftest import make_runner
+from tests.autonomy.conftest import Tampered, make_runner
 
 UV = (330.0, 250.0)
 
@@ -23,18 +23,6 @@ UV = (330.0, 250.0)
 def _start(run: TaskRunner, sim: EyeSim, seed: int) -> None:
     run.robot.reset(3000, seed, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([290.0, 230.0]), 2.5)
-
-
-class Tampered:
-    """Oracle perception with its output changed by ``edit``."""
-
-    name = "tampered"
-
-    def __init__(self, inner: Any, edit: Any) -> None:
-        self.inner, self.edit = inner, edit
-
-    def predict(self, frame: Any, goals_uv: Any, x: Any) -> Estimate:
-        return self.edit(self.inner.predict(frame, goals_uv, x))  # type: ignore[no-any-return]
 
 
 def test_p1_a_stale_estimate_is_never_acted_on(sim: EyeSim) -> None:

@@ -7,10 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from autonomy.perception import Estimate
 from autonomy.tasks import TaskConfig, TaskRunner
 from planning.validation import PlanLimits
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import make_runner
+from tests.autonomy.conftest import Tampered, make_runner
 
 
 @pytest.mark.parametrize("uv", [(200.0, 150.0), (460.0, 330.0), (330.0, 260.0)])
@@ -94,16 +95,7 @@ def test_uncertain_perception_is_not_acted_on(sim: EyeSim) -> None:
     run = make_runner(sim)
     run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.0)
-    inner = run.perception
-
-    class Vague:
-        name = "vague"
-
-        def predict(self, frame, goals_uv, x):  # type: ignore[no-untyped-def]
-            e = inner.predict(frame, goals_uv, x)
-            return dataclasses.replace(e, spread=np.full_like(e.d, 2.0))
-
-    run.perception = Vague()
+    run.perception = Tampered(run.perception, lambda e: dataclasses.replace(e, spread=np.full_like(e.d, 2.0)))
     p0 = sim.state.p.copy()
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "refused" and "uncertainty" in rec.reason
@@ -114,17 +106,13 @@ def test_an_uncertain_prediction_in_flight_stops_the_tool_at_once(sim: EyeSim) -
     run = make_runner(sim)
     run.robot.reset(3000, 14, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
-    inner, calls = run.perception, {"n": 0}
+    calls = {"n": 0}
 
-    class GoesVague:
-        name = "goes-vague"
+    def goes_vague(e: Estimate) -> Estimate:  # certain for two frames, then not
+        calls["n"] += 1
+        return e if calls["n"] < 3 else dataclasses.replace(e, spread=np.full_like(e.d, 2.0))
 
-        def predict(self, frame, goals_uv, x):  # type: ignore[no-untyped-def]
-            calls["n"] += 1
-            e = inner.predict(frame, goals_uv, x)
-            return e if calls["n"] < 3 else dataclasses.replace(e, spread=np.full_like(e.d, 2.0))
-
-    run.perception = GoesVague()
+    run.perception = Tampered(run.perception, goes_vague)
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "refused" and "in flight: stopped" in rec.reason, rec.reason
     assert np.linalg.norm(sim.state.v) == 0.0  # braked where it was, not flown on along the old plan
