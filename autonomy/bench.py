@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -55,6 +56,34 @@ def _axis_means(A: Array) -> dict[str, float]:
     """Per-axis means of rows A (n, 3) as {x, y, z}; NaN when there are none."""
     A = np.asarray(A, float).reshape(-1, 3)
     return {k: _stats(A[:, i], ("mean",))["mean"] for i, k in enumerate("xyz")}
+
+
+ESTIMATE_BINS_MM = (0.0, 0.25, 0.5, 1.0, 2.0, math.inf)
+
+
+def estimate_error_bins(rows: list[list[float]]) -> list[dict[str, Any]]:
+    """Goal-estimate errors of the flights, binned by the tip's distance to the true goal: the mean abs
+    error per axis and the mean signed depth error (negative: the estimate lies deeper than the retina,
+    the direction that ends in a penetration)."""
+    A = np.array(rows, float).reshape(-1, 4)
+    out = []
+    for lo, hi in zip(ESTIMATE_BINS_MM[:-1], ESTIMATE_BINS_MM[1:], strict=True):
+        m = (A[:, 0] >= lo) & (A[:, 0] < hi)
+        E = A[m, 1:]
+        out.append(
+            {
+                "from_mm": lo,
+                "to_mm": None if math.isinf(hi) else hi,
+                "n": int(m.sum()),
+                **{f"{a}_abs_mm": _mean_or_none(np.abs(E[:, i])) for i, a in enumerate("xyz")},
+                "z_signed_mm": _mean_or_none(E[:, 2]),
+            }
+        )
+    return out
+
+
+def _mean_or_none(a: Array) -> float | None:
+    return float(a.mean()) if a.size else None
 
 
 def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:
@@ -125,6 +154,7 @@ class Bench:
             g_eye = (
                 self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
             )  # the target moves with the eye
+            p0 = self.sim.state.p.copy()
             rec = self.runner.navigate(float(uv[0]), float(uv[1]))
             self.records.append(rec)
             g = g_eye + self.sim.eye_center
@@ -146,6 +176,7 @@ class Bench:
                     "penetration": float(max(0.0, -tr[:, 1].min())) if len(tr) else 0.0,
                     "predict_ms": rec.timings["predict_ms"],
                     "plan_ms": rec.timings["plan_ms"],
+                    "estimates": self._estimate_errors(rec, g_eye, p0),
                 }
             )
         done = [r for r in rows if r["status"] == "done"]
@@ -173,8 +204,26 @@ class Bench:
             "penetration_mm": {"max": float(pen.max())},
             "success_rate": float(np.mean(ok)),
             "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
+            "estimates_by_distance": estimate_error_bins([e for r in rows for e in r["estimates"]]),
         }
         return summary, rows
+
+    def _estimate_errors(self, rec: TaskRecord, g_eye: Array, p0: Array) -> list[list[float]]:
+        """Per goal estimate of a navigation: [distance from the tip to the true goal, estimate − true goal
+        (x, y, z)], the true goal at the estimate's time (it moves with a moving eye), the tip where the
+        control steps put it then."""
+        if not rec.predictions:
+            return []
+        path = np.array([[float(rec.predictions[0]["t"]), *p0]] + rec.path)  # the first estimate is at rest
+        out = []
+        for e in rec.predictions:
+            t = float(e["t"])
+            tip = np.array([np.interp(t, path[:, 0], path[:, k]) for k in (1, 2, 3)])
+            g = g_eye + self.robot.eye_centre_at(t)
+            err = np.asarray(e["world"][0], float) - g
+            if np.all(np.isfinite(err)):
+                out.append([float(np.linalg.norm(g - tip)), *err.tolist()])
+        return out
 
     # ---------------------------------------------------------------- localization
     def localize(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -383,6 +432,13 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
         f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
         f"{f(dis.get('success_rate'), 2)}",
+        "- goal estimates in flight (navigate), depth error by the tip's distance to the goal, mean abs / "
+        "mean signed (negative: inside the retina): "
+        + "; ".join(
+            f"{x['from_mm']}–{x['to_mm'] or '∞'} mm: {f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} "
+            f"(n {x['n']})"
+            for x in nav.get("estimates_by_distance", [])
+        ),
         f"- vessel: hover error vs the true retina mean "
         f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "
         "max "

@@ -1,5 +1,6 @@
-"""The benchmark's PNG figures (matplotlib, headless): targets and landings on the retina, the fitted
-sphere against the true one, the vessel path against the retina."""
+"""The benchmark's PNG figures (matplotlib, headless): targets and landings on the retina, the depth
+error of the goal estimates in flight, the fitted sphere against the true one, the vessel path against
+the retina."""
 
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ def bench_figures(
     for task in ("navigate", "distractor"):
         if task in rows:
             _landings(rows[task], images, out / f"{task}.png", task)
+    if any(task in rows for task in ("navigate", "distractor")):
+        _estimates(rows, out / "estimates.png")
     if "localize" in rows:
         _sphere(rows["localize"], out / "localize.png")
     if "vessel" in rows:
@@ -48,6 +51,24 @@ def _landings(
         ax.axis("off")
     axs[0][0].legend(loc="lower left", fontsize=7)
     fig.suptitle(f"{title}: targets (white) and landings (blue)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _estimates(rows: dict[str, Any], path: Path) -> None:
+    """Depth error of every goal estimate the flights acted on against the tip's distance to the goal:
+    below zero the estimate lies inside the retina."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for task, colour in (("navigate", "tab:blue"), ("distractor", "tab:orange")):
+        E = np.array([e for r in rows.get(task, []) for e in r["estimates"]]).reshape(-1, 4)
+        ax.scatter(E[:, 0], E[:, 3], s=6, c=colour, alpha=0.6, label=f"{task} ({len(E)})")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xscale("symlog", linthresh=0.1)
+    ax.set_xlabel("tip to the true goal [mm]")
+    ax.set_ylabel("estimate − truth, depth [mm]")
+    ax.set_title("goal estimates in flight (negative: inside the retina)", fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autonomy.bench import main
+from autonomy.bench import estimate_error_bins, main
 
 KEYS = {
     "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
@@ -32,7 +32,11 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     assert b["vessel"]["hover_error_mm"]["max"] <= 0.01
     assert b["config"]["eye_seeds"] == [3003] and b["config"]["perception"] == "oracle"
     assert np.isfinite(b["timing"]["loop_hz"])
-    for name in ("BENCH.md", "navigate.png", "distractor.png", "localize.png", "vessel.png"):
+    for task in ("navigate", "distractor"):  # the oracle's estimates are the truth at every distance
+        bins = b[task]["estimates_by_distance"]
+        assert sum(x["n"] for x in bins) >= 2 * b[task]["n"] and bins[0]["n"] > 0  # a replan at least
+        assert all(x[f"{ax}_abs_mm"] < 1e-9 for x in bins if x["n"] for ax in "xyz")
+    for name in ("BENCH.md", "navigate.png", "distractor.png", "estimates.png", "localize.png", "vessel.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert "0.072" in (tmp_path / "BENCH.md").read_text()  # the paper's numbers beside ours
 
@@ -44,3 +48,14 @@ def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
     assert b["config"]["eye_diameter_mm"] == 22.0
     assert b["navigate"]["success_rate"] == 1.0
     assert b["localize"]["radius_error_mm"] <= 0.02 and "vessel" not in b
+
+
+def test_estimate_bins_split_by_distance_and_keep_the_sign() -> None:
+    rows = [[0.1, 0.01, 0.0, -0.3], [0.2, -0.03, 0.0, 0.1], [0.7, 0.0, 0.02, -0.5], [9.0, 0.0, 0.0, 2.0]]
+    bins = {(x["from_mm"], x["to_mm"]): x for x in estimate_error_bins(rows)}
+    near = bins[(0.0, 0.25)]
+    assert near["n"] == 2 and np.isclose(near["x_abs_mm"], 0.02) and np.isclose(near["z_abs_mm"], 0.2)
+    assert np.isclose(near["z_signed_mm"], -0.1)  # deeper than the retina on balance
+    assert bins[(0.5, 1.0)]["n"] == 1 and np.isclose(bins[(0.5, 1.0)]["y_abs_mm"], 0.02)
+    assert bins[(2.0, None)]["n"] == 1
+    assert bins[(0.25, 0.5)]["n"] == 0 and bins[(0.25, 0.5)]["z_abs_mm"] is None
