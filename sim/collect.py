@@ -36,7 +36,7 @@ import json
 import multiprocessing as mp
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.config import EYE_SPLITS
+from sim.config import EYE_SPLITS, RenderConfig, SimConfig
 
 SPLIT_IDS = {"train": 1, "val": 2, "test": 3}
 
@@ -58,6 +58,9 @@ class CollectConfig:
     spacing_power: float = 2.0  # distance-to-goal of frame i ∝ (1 − i/(F−1))^power
     jpeg_quality: int = 95
     distractor_prob: float = 0.2  # fraction of episodes with the forceps in view (the paper's distractor)
+    # the render quality the frames are made at; the shipped GoalNet is trained on the default, so a
+    # directory holds one quality (shards do not record it, the card does)
+    render: RenderConfig = field(default_factory=RenderConfig)
 
     def __post_init__(self) -> None:
         if self.frames_per_episode < 2 or not (0 <= self.goal_margin < 0.5) or self.spacing_power <= 0:
@@ -78,13 +81,15 @@ def episode_seeds(split: str, index: int) -> tuple[int, int]:
 _SIM: Any = None  # one simulator (and GL context) per worker process
 
 
-def _worker_sim() -> Any:
+def _worker_sim(render: RenderConfig) -> Any:
     global _SIM
-    if _SIM is None:
+    if _SIM is None or _SIM.cfg.render != render:
         os.environ.setdefault("MUJOCO_GL", "egl")
         from sim.simulator import EyeSim
 
-        _SIM = EyeSim()
+        if _SIM is not None:
+            _SIM.close()
+        _SIM = EyeSim(SimConfig(render=render))
     return _SIM
 
 
@@ -157,7 +162,7 @@ def shard_path(out: Path, index: int) -> Path:
 
 def _write_episode(job: tuple[str, int, str, CollectConfig]) -> int:
     split, index, out, cfg = job
-    arrays = record_episode(_worker_sim(), split, index, cfg)
+    arrays = record_episode(_worker_sim(cfg.render), split, index, cfg)
     path = shard_path(Path(out), index)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
@@ -235,9 +240,21 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--frames-per-episode", type=int, default=CollectConfig.frames_per_episode)
+    d = RenderConfig()
+    ap.add_argument(
+        "--msaa", type=int, default=d.samples, help="render MSAA samples (the trained: %(default)s)"
+    )
+    ap.add_argument("--shadow-size", type=int, default=d.shadow_size, help="shadow map side (%(default)s)")
     a = ap.parse_args(argv)
     card = collect(
-        a.split, a.episodes, a.out, a.workers, CollectConfig(frames_per_episode=a.frames_per_episode)
+        a.split,
+        a.episodes,
+        a.out,
+        a.workers,
+        CollectConfig(
+            frames_per_episode=a.frames_per_episode,
+            render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa),
+        ),
     )
     print(json.dumps({k: v for k, v in card.items() if k != "eye_seeds"}))
     return 0

@@ -1,5 +1,6 @@
 """The demonstration shards: writer and reader agree, labels are the paper's, collection resumes."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +9,7 @@ import torch
 from models.data import ShardDataset
 from models.inputs import InputConfig
 from sim.collect import CollectConfig, collect, episode_seeds, record_episode
+from sim.collect import main as collect_main
 from sim.config import EYE_SPLITS
 from sim.simulator import EyeSim
 
@@ -58,6 +60,18 @@ def test_collection_is_deterministic_and_resumes(tmp_path: Path, tiny_data: Path
         sim.close()
     with np.load(shard) as z:
         assert np.array_equal(again["d"], z["d"]) and np.array_equal(again["seeds"], z["seeds"])
+
+
+def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, tiny_data: Path) -> None:
+    """`--msaa/--shadow-size` change the frames only, and the card says which quality a directory holds."""
+    out = tmp_path / "cheap"
+    args = ["--split", "train", "--episodes", "1", "--out", str(out), "--frames-per-episode", "4"]
+    assert collect_main([*args, "--msaa", "0", "--shadow-size", "1024"]) == 0
+    with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
+        assert np.array_equal(a["d"], b["d"]) and np.array_equal(a["tip_uv"], b["tip_uv"])
+        assert not np.array_equal(a["jpeg"], b["jpeg"])
+    card = json.loads((out / "card.json").read_text())
+    assert card["config"]["render"] == {"shadow_size": 1024, "samples": 0}
 
 
 def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
