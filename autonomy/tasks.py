@@ -56,6 +56,10 @@ class TaskConfig:
     max_navigate_s: float = 20.0  # a receding approach not frozen by then is a fault (robot time)
     min_landing_nodes: int = 5  # the shortest replan of a receding approach closing in fast
     fuse_window: int = 3  # successive goal estimates fused (inverse-variance) into one
+    # a navigate goal estimate further than this from the one the flight was validated on is perception
+    # following the tool, not the retina (a network shown a tip it cannot see, e.g. inside the retina, keeps
+    # predicting the goal a fixed step ahead of it): stop. Above a moving eye's excursion (0.3 mm amplitude)
+    max_goal_shift_mm: float = 1.0
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
@@ -413,6 +417,7 @@ class TaskRunner:
         self.check_on_retina(est.world)
         fused = [(est, uv[0].copy())]  # the estimates fused, each with where the point was in its frame
         goal, sigma = self._fuse([est])
+        goal0 = goal.copy()
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(goal - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
@@ -448,6 +453,14 @@ class TaskRunner:
             fused.append((est, uv[0].copy()))
             n_est += 1
             goal, sigma = self._fuse([e for e, _ in fused])
+            shift = float(np.linalg.norm(goal - goal0))
+            if shift > cfg.max_goal_shift_mm:
+                robot.hold()
+                raise TaskRefused(
+                    f"the goal estimate moved {shift:.2f} mm during the approach (limit "
+                    f"{cfg.max_goal_shift_mm} mm): perception is not following the retina; stopped, "
+                    "confirm the goal"
+                )
             x = robot.state()
             if abs(goal[2] - x[2]) < cfg.freeze_depth_mm:
                 frozen = True

@@ -165,6 +165,24 @@ def test_an_approach_that_never_closes_in_is_a_timeout_fault(sim: EyeSim) -> Non
     assert np.linalg.norm(sim.state.v) == 0.0
 
 
+def test_a_goal_that_runs_away_with_the_tool_stops_it(sim: EyeSim) -> None:
+    """What GoalNet does with the tip hidden inside the retina: the goal always a step ahead of the tip."""
+    run = make_runner(sim)
+    _start(run, sim, 29)
+    p0 = sim.state.p.copy()
+
+    def ahead(e: Estimate) -> Estimate:  # 0.6 mm below and 0.2 mm beside the tip, wherever it is
+        return dataclasses.replace(e, world=(sim.state.p + np.array([0.2, 0.0, -0.6]))[None])
+
+    run.perception = Tampered(run.perception, ahead)
+    rec = run.navigate(*UV)
+    assert rec.status == "refused" and "moved" in rec.reason, rec.reason
+    moved = float(np.linalg.norm(sim.state.p - p0))
+    limit = run.cfg.max_goal_shift_mm
+    assert limit < moved <= limit + run.cfg.speed_mm_s * 1.5 * run.cfg.replan_every * sim.cfg.robot.dt
+    assert np.linalg.norm(sim.state.v) == 0.0
+
+
 def test_an_implausible_eye_fit_is_refused_and_not_used(sim: EyeSim) -> None:
     run = make_runner(sim)
     _start(run, sim, 29)
