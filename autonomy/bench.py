@@ -209,9 +209,9 @@ class Bench:
         return summary, rows
 
     def _estimate_errors(self, rec: TaskRecord, g_eye: Array, p0: Array) -> list[list[float]]:
-        """Per goal estimate of a navigation: [distance from the tip to the true goal, estimate − true goal
-        (x, y, z)], the true goal at the estimate's time (it moves with a moving eye), the tip where the
-        control steps put it then."""
+        """Per goal estimate of a navigation (a refused one's first too): [distance from the tip to the
+        true goal, estimate − true goal (x, y, z)], the true goal at the estimate's time (it moves with a
+        moving eye), the tip where the control steps put it then."""
         if not rec.predictions:
             return []
         path = np.array([[float(rec.predictions[0]["t"]), *p0]] + rec.path)  # the first estimate is at rest
@@ -432,7 +432,8 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
         f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
         f"{f(dis.get('success_rate'), 2)}",
-        "- goal estimates in flight (navigate), depth error by the tip's distance to the goal, mean abs / "
+        "- navigate's goal estimates (a refused click's first one included), depth error by the tip's "
+        "distance to the goal, mean abs / "
         "mean signed (negative: inside the retina): "
         + "; ".join(
             f"{x['from_mm']}–{x['to_mm'] or '∞'} mm: {f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} "

@@ -1,5 +1,5 @@
 """The benchmark's PNG figures (matplotlib, headless): targets and landings on the retina, the depth
-error of the goal estimates in flight, the fitted sphere against the true one, the vessel path against
+error of navigate's goal estimates, the fitted sphere against the true one, the vessel path against
 the retina."""
 
 from __future__ import annotations
@@ -57,17 +57,17 @@ def _landings(
 
 
 def _estimates(rows: dict[str, Any], path: Path) -> None:
-    """Depth error of every goal estimate the flights acted on against the tip's distance to the goal:
+    """Depth error of every goal estimate of the navigations against the tip's distance to the goal:
     below zero the estimate lies inside the retina."""
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for task, colour in (("navigate", "tab:blue"), ("distractor", "tab:orange")):
         E = np.array([e for r in rows.get(task, []) for e in r["estimates"]]).reshape(-1, 4)
-        ax.scatter(E[:, 0], E[:, 3], s=6, c=colour, alpha=0.6, label=f"{task} ({len(E)})")
+        ax.scatter(np.maximum(E[:, 0], 1e-3), E[:, 3], s=6, c=colour, alpha=0.6, label=f"{task} ({len(E)})")
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xscale("symlog", linthresh=0.1)
-    ax.set_xlabel("tip to the true goal [mm]")
+    ax.set_xscale("log")
+    ax.set_xlabel("tip to the true goal [mm] (log; below 0.001 drawn at 0.001)")
     ax.set_ylabel("estimate − truth, depth [mm]")
-    ax.set_title("goal estimates in flight (negative: inside the retina)", fontsize=9)
+    ax.set_title("navigate's goal estimates (negative: inside the retina)", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 from pathlib import Path
 from typing import Any
@@ -115,6 +116,24 @@ def plot_summary(summary: dict[str, Any], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def write_frames(path: Path, ds: ShardDataset, res: dict[str, NDArray[np.float64]]) -> None:
+    """One row per frame: where it comes from, the tip's distance and clearance, the tool-frame
+    prediction, label and spread, and the prediction and label in the network's label frame (for the
+    camera frame, z is depth) [mm], for analyses the summary does not make."""
+    cols = ["eye_seed", "episode", "frame", "goal_u", "goal_v", "dist_mm", "clearance_mm"]
+    groups = ("pred", "true", "spread", "pred_label", "true_label")
+    cols += [f"{g}_{a}" for g in groups for a in "xyz"]
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for i in range(len(ds)):
+            w.writerow(
+                [int(ds.seeds[i, 0]), int(ds.seeds[i, 2]), int(ds.index[i][1]), *ds.goal_uv[i].tolist()]
+                + [float(np.linalg.norm(res["true"][i])), float(ds.clearance[i])]
+                + [float(v) for g in groups for v in res[g][i]]
+            )
+
+
 def main(argv: list[str]) -> int:
     from models.checkpoint import load_goalnet
 
@@ -124,6 +143,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--data", type=Path, default=None, help="split directory (default data/SPLIT)")
     ap.add_argument("--out", type=Path, default=Path("out/eval"))
     ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--frames", action="store_true", help="also write frames.csv: every frame's error")
     a = ap.parse_args(argv)
     net, meta = load_goalnet(a.checkpoint)
     ds = ShardDataset(a.data or Path("data") / a.split, net.inputs, train=False, label_frame=net.label_frame)
@@ -139,5 +159,7 @@ def main(argv: list[str]) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "eval.json").write_text(json.dumps(summary, indent=1))
     plot_summary(summary, a.out / "eval.png", f"GoalNet on {a.split} eyes ({summary['n']} frames)")
+    if a.frames:
+        write_frames(a.out / "frames.csv", ds, res)
     print(json.dumps({k: summary[k] for k in ("n", "overall", "within_1mm", "err3d_mm")}))
     return 0

@@ -2,6 +2,7 @@
 
 import csv
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -61,6 +62,16 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [int(r["epoch"]) for r in rows] == [1, 2] and int(rows[1]["step"]) == 4
     assert np.isfinite(float(rows[1]["val_x_mm"]))
+    ev = tmp_path / "eval"  # `retinav eval` on the run: the summary, its figure, and every frame agreeing
+    ev_args = ["--checkpoint", str(out / "best.pt"), "--data", str(tiny_data / "val"), "--out", str(ev)]
+    assert main(["eval", *ev_args, "--frames"]) == 0
+    summary = json.loads((ev / "eval.json").read_text())
+    frames = list(csv.DictReader(open(ev / "frames.csv")))
+    assert (ev / "eval.png").stat().st_size > 0 and len(frames) == summary["n"] == 4
+    assert [int(f["frame"]) for f in frames] == [0, 1, 2, 3]
+    for a in "xyz":
+        err = [abs(float(f[f"pred_{a}"]) - float(f[f"true_{a}"])) for f in frames]
+        assert np.isclose(np.mean(err), summary["overall"][a]["mean"])
 
 
 @pytest.mark.slow
