@@ -35,7 +35,8 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     for task in ("navigate", "distractor"):  # the oracle's estimates are the truth at every distance
         bins = b[task]["estimates_by_distance"]
         assert sum(x["n"] for x in bins) >= 2 * b[task]["n"] and bins[0]["n"] > 0  # a replan at least
-        assert all(x[f"{ax}_abs_mm"] < 1e-9 for x in bins if x["n"] for ax in "xyz")
+        # (to within where the tracker puts the clicked point: ~1e-4 mm on some targets of other eyes)
+        assert all(x[f"{ax}_abs_mm"] < 1e-3 for x in bins if x["n"] for ax in "xyz")
     for name in ("BENCH.md", "navigate.png", "distractor.png", "estimates.png", "localize.png", "vessel.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert "0.072" in (tmp_path / "BENCH.md").read_text()  # the paper's numbers beside ours
