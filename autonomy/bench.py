@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -61,15 +62,37 @@ def _axis_means(A: Array) -> dict[str, float]:
 ESTIMATE_BINS_MM = (0.0, 0.25, 0.5, 1.0, 2.0, math.inf)
 
 
-def estimate_error_bins(rows: list[list[float]]) -> list[dict[str, Any]]:
-    """Goal-estimate errors of the flights, binned by the tip's distance to the true goal: the mean abs
-    error per axis and the mean signed depth error (negative: the estimate lies deeper than the retina,
-    the direction that ends in a penetration)."""
-    A = np.array(rows, float).reshape(-1, 4)
+def estimate_errors(
+    predictions: list[dict[str, Any]], path: list[list[float]], p0: Array, goal_at: Callable[[float], Array]
+) -> list[list[float]]:
+    """Each goal estimate of a navigation (its ``TaskRecord.predictions``) against the truth: rows
+    [distance from the tip to the true goal, estimate − true goal (x, y, z), the estimate's largest
+    spread] in mm. ``goal_at(t)`` is the true goal at time t (it moves with a moving eye); the tip is where
+    the executed ``path`` ([t, x, y, z] per control step) had it then, ``p0`` before the first step."""
+    if not predictions:
+        return []
+    P = np.array([[float(predictions[0]["t"]), *p0]] + list(path))  # the first estimate is made at rest
+    out = []
+    for e in predictions:
+        t = float(e["t"])
+        tip = np.array([np.interp(t, P[:, 0], P[:, k]) for k in (1, 2, 3)])
+        g = goal_at(t)
+        err = np.asarray(e["world"][0], float) - g
+        if np.all(np.isfinite(err)):
+            out.append([float(np.linalg.norm(g - tip)), *err.tolist(), float(np.max(e["spread"][0]))])
+    return out
+
+
+def estimate_error_bins(rows: list[list[float]], max_spread_mm: float) -> list[dict[str, Any]]:
+    """``estimate_errors`` rows within the uncertainty bound (those a flight may act on), binned by the
+    tip's distance to the true goal: the mean abs error per axis and the mean signed depth error (world z;
+    negative: the estimate lies deeper than the retina, the direction that ends in a penetration)."""
+    A = np.array(rows, float).reshape(-1, 5)
+    A = A[A[:, 4] <= max_spread_mm]
     out = []
     for lo, hi in zip(ESTIMATE_BINS_MM[:-1], ESTIMATE_BINS_MM[1:], strict=True):
         m = (A[:, 0] >= lo) & (A[:, 0] < hi)
-        E = A[m, 1:]
+        E = A[m, 1:4]
         out.append(
             {
                 "from_mm": lo,
@@ -176,7 +199,9 @@ class Bench:
                     "penetration": float(max(0.0, -tr[:, 1].min())) if len(tr) else 0.0,
                     "predict_ms": rec.timings["predict_ms"],
                     "plan_ms": rec.timings["plan_ms"],
-                    "estimates": self._estimate_errors(rec, g_eye, p0),
+                    "estimates": estimate_errors(
+                        rec.predictions, rec.path, p0, functools.partial(self._goal_at, g_eye)
+                    ),
                 }
             )
         done = [r for r in rows if r["status"] == "done"]
@@ -204,26 +229,15 @@ class Bench:
             "penetration_mm": {"max": float(pen.max())},
             "success_rate": float(np.mean(ok)),
             "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
-            "estimates_by_distance": estimate_error_bins([e for r in rows for e in r["estimates"]]),
+            "estimates_by_distance": estimate_error_bins(
+                [e for r in rows for e in r["estimates"]], self.cfg.max_spread_mm
+            ),
         }
         return summary, rows
 
-    def _estimate_errors(self, rec: TaskRecord, g_eye: Array, p0: Array) -> list[list[float]]:
-        """Per goal estimate of a navigation (a refused one's first too): [distance from the tip to the
-        true goal, estimate − true goal (x, y, z)], the true goal at the estimate's time (it moves with a
-        moving eye), the tip where the control steps put it then."""
-        if not rec.predictions:
-            return []
-        path = np.array([[float(rec.predictions[0]["t"]), *p0]] + rec.path)  # the first estimate is at rest
-        out = []
-        for e in rec.predictions:
-            t = float(e["t"])
-            tip = np.array([np.interp(t, path[:, 0], path[:, k]) for k in (1, 2, 3)])
-            g = g_eye + self.robot.eye_centre_at(t)
-            err = np.asarray(e["world"][0], float) - g
-            if np.all(np.isfinite(err)):
-                out.append([float(np.linalg.norm(g - tip)), *err.tolist()])
-        return out
+    def _goal_at(self, g_eye: Array, t: float) -> Array:
+        """The true goal at time t: the clicked retina point, which moves with the eye."""
+        return g_eye + self.robot.eye_centre_at(t)
 
     # ---------------------------------------------------------------- localization
     def localize(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -432,11 +446,11 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
         f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
         f"{f(dis.get('success_rate'), 2)}",
-        "- navigate's goal estimates (a refused click's first one included), depth error by the tip's "
-        "distance to the goal, mean abs / "
+        "- navigate's goal estimates within the uncertainty bound, depth error by the tip's distance to the "
+        "goal, mean abs / "
         "mean signed (negative: inside the retina): "
         + "; ".join(
-            f"{x['from_mm']}–{x['to_mm'] or '∞'} mm: {f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} "
+            f"{x['from_mm']:g}–{x['to_mm'] or '∞'} mm: {f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} "
             f"(n {x['n']})"
             for x in nav.get("estimates_by_distance", [])
         ),

@@ -23,7 +23,7 @@ def bench_figures(
         if task in rows:
             _landings(rows[task], images, out / f"{task}.png", task)
     if any(task in rows for task in ("navigate", "distractor")):
-        _estimates(rows, out / "estimates.png")
+        _estimates(rows, out / "estimates.png", args.max_spread_mm)
     if "localize" in rows:
         _sphere(rows["localize"], out / "localize.png")
     if "vessel" in rows:
@@ -56,18 +56,21 @@ def _landings(
     plt.close(fig)
 
 
-def _estimates(rows: dict[str, Any], path: Path) -> None:
-    """Depth error of every goal estimate of the navigations against the tip's distance to the goal:
-    below zero the estimate lies inside the retina."""
+def _estimates(rows: dict[str, Any], path: Path, max_spread_mm: float) -> None:
+    """Depth error (world z) of every goal estimate of the navigations against the tip's distance to the
+    goal: below zero the estimate lies inside the retina; hollow: over the uncertainty bound, not acted on."""
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for task, colour in (("navigate", "tab:blue"), ("distractor", "tab:orange")):
-        E = np.array([e for r in rows.get(task, []) for e in r["estimates"]]).reshape(-1, 4)
-        ax.scatter(np.maximum(E[:, 0], 1e-3), E[:, 3], s=6, c=colour, alpha=0.6, label=f"{task} ({len(E)})")
+        E = np.array([e for r in rows.get(task, []) for e in r["estimates"]]).reshape(-1, 5)
+        ok = E[:, 4] <= max_spread_mm
+        x = np.maximum(E[:, 0], 1e-3)
+        ax.scatter(x[ok], E[ok, 3], s=7, c=colour, label=f"{task} ({ok.sum()} within the bound)")
+        ax.scatter(x[~ok], E[~ok, 3], s=7, facecolors="none", edgecolors=colour, alpha=0.6)
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xscale("log")
     ax.set_xlabel("tip to the true goal [mm] (log; below 0.001 drawn at 0.001)")
     ax.set_ylabel("estimate − truth, depth [mm]")
-    ax.set_title("navigate's goal estimates (negative: inside the retina)", fontsize=9)
+    ax.set_title("goal estimates of the navigations (negative: inside the retina)", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -56,9 +56,10 @@ class TaskConfig:
     max_navigate_s: float = 20.0  # a receding approach not frozen by then is a fault (robot time)
     min_landing_nodes: int = 5  # the shortest replan of a receding approach closing in fast
     fuse_window: int = 3  # successive goal estimates fused (inverse-variance) into one
-    # a navigate goal estimate further than this from the one the flight was validated on is perception
-    # following the tool, not the retina (a network shown a tip it cannot see, e.g. inside the retina, keeps
-    # predicting the goal a fixed step ahead of it): stop. Above a moving eye's excursion (0.3 mm amplitude)
+    # navigate's fused goal further than this from its first (clicked) estimate is perception following
+    # the tool, not the retina (a network shown a tip it cannot see, e.g. inside the retina, keeps putting
+    # the goal a step ahead of it): stop. Good benchmark flights moved theirs up to 0.81 mm; a moving eye's
+    # travel counts too (up to 0.6 mm peak to peak for the benchmark's): such a stop is safe, not silent
     max_goal_shift_mm: float = 1.0
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
@@ -93,7 +94,9 @@ class TaskConfig:
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
             raise ValueError(f"bad task speeds/horizons: {self}")
-        if not (self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0):
+        if not (self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0) or not (
+            self.max_goal_shift_mm > 0
+        ):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
             raise ValueError(f"bad fault settings: {self}")

@@ -58,8 +58,8 @@ class CollectConfig:
     spacing_power: float = 2.0  # distance-to-goal of frame i ∝ (1 − i/(F−1))^power
     jpeg_quality: int = 95
     distractor_prob: float = 0.2  # fraction of episodes with the forceps in view (the paper's distractor)
-    # the render quality the frames are made at; the shipped GoalNet is trained on the default, so a
-    # directory holds one quality (shards do not record it, the card does)
+    # the render quality the frames are made at; the shipped GoalNet is trained on the default. A directory
+    # holds one quality (shards do not record it, the card does, and a resume at another is refused)
     render: RenderConfig = field(default_factory=RenderConfig)
 
     def __post_init__(self) -> None:
@@ -212,6 +212,11 @@ def collect(
         raise ValueError(f"unknown split {split!r}")
     cfg = cfg or CollectConfig()
     out.mkdir(parents=True, exist_ok=True)
+    card = out / "card.json"
+    if card.exists() and any(out.glob("ep-*.npz")):  # shards do not record their render quality: keep one
+        had = json.loads(card.read_text()).get("config", {}).get("render", asdict(RenderConfig()))
+        if had != asdict(cfg.render):
+            raise ValueError(f"{out} holds frames rendered with {had}, not {asdict(cfg.render)}: another DIR")
     for stale in out.glob("*.tmp.npz"):
         stale.unlink()
     todo = [(split, i, str(out), cfg) for i in range(episodes) if not shard_path(out, i).exists()]

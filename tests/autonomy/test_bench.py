@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autonomy.bench import estimate_error_bins, main
+from autonomy.bench import estimate_error_bins, estimate_errors, main
 
 KEYS = {
     "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
@@ -52,11 +52,31 @@ def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
 
 
 def test_estimate_bins_split_by_distance_and_keep_the_sign() -> None:
-    rows = [[0.1, 0.01, 0.0, -0.3], [0.2, -0.03, 0.0, 0.1], [0.7, 0.0, 0.02, -0.5], [9.0, 0.0, 0.0, 2.0]]
-    bins = {(x["from_mm"], x["to_mm"]): x for x in estimate_error_bins(rows)}
-    near = bins[(0.0, 0.25)]
+    rows = [[0.1, 0.01, 0.0, -0.3, 0.1], [0.2, -0.03, 0.0, 0.1, 0.2], [0.7, 0.0, 0.02, -0.5, 0.3],
+            [9.0, 0.0, 0.0, 2.0, 0.4], [0.1, 5.0, 5.0, 5.0, 0.9]]  # fmt: skip
+    bins = {(x["from_mm"], x["to_mm"]): x for x in estimate_error_bins(rows, max_spread_mm=0.5)}
+    near = bins[(0.0, 0.25)]  # the last row is over the bound: nothing acted on it
     assert near["n"] == 2 and np.isclose(near["x_abs_mm"], 0.02) and np.isclose(near["z_abs_mm"], 0.2)
     assert np.isclose(near["z_signed_mm"], -0.1)  # deeper than the retina on balance
     assert bins[(0.5, 1.0)]["n"] == 1 and np.isclose(bins[(0.5, 1.0)]["y_abs_mm"], 0.02)
     assert bins[(2.0, None)]["n"] == 1
     assert bins[(0.25, 0.5)]["n"] == 0 and bins[(0.25, 0.5)]["z_abs_mm"] is None
+
+
+def test_estimate_errors_use_the_tip_and_the_goal_at_each_estimates_time() -> None:
+    """A moving goal and a moving tip: each estimate is compared with where both were at its time."""
+    p0 = np.zeros(3)
+    path = [[0.1 * k, 0.0, 0.0, -0.1 * k] for k in range(1, 11)]  # the tip descends 1 mm/s from t = 0
+
+    def goal_at(t: float) -> np.ndarray:
+        return np.array([0.3 * t, 0.0, -2.0])  # the eye drifts 0.3 mm/s in x
+
+    spread = [[0.1, 0.2, 0.3]]
+    preds = [{"t": t, "world": [[0.3 * t + 0.01, 0.0, -2.05]], "spread": spread} for t in (0.0, 0.5)]
+    preds.append({"t": 1.0, "world": [[float("nan")] * 3], "spread": [[0.1] * 3]})  # a pixel off the retina
+    rows = estimate_errors(preds, path, p0, goal_at)
+    assert len(rows) == 2
+    for (dist, ex, ey, ez, spread), t in zip(rows, (0.0, 0.5), strict=True):
+        tip = np.array([0.0, 0.0, -t])
+        assert np.isclose(dist, np.linalg.norm(goal_at(t) - tip))
+        assert np.allclose([ex, ey, ez], [0.01, 0.0, -0.05]) and spread == 0.3

@@ -179,7 +179,9 @@ def test_a_goal_that_runs_away_with_the_tool_stops_it(sim: EyeSim) -> None:
     assert rec.status == "refused" and "moved" in rec.reason, rec.reason
     moved = float(np.linalg.norm(sim.state.p - p0))
     limit = run.cfg.max_goal_shift_mm
-    assert limit < moved <= limit + run.cfg.speed_mm_s * 1.5 * run.cfg.replan_every * sim.cfg.robot.dt
+    # the fused goal trails the tip (it averages the last estimates), so the tip has moved past the limit
+    # when the guard trips; it trips promptly, not at the end of a 20 s chase
+    assert limit < moved < 2 * limit
     assert np.linalg.norm(sim.state.v) == 0.0
 
 

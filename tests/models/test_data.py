@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from models.data import ShardDataset
@@ -72,6 +73,8 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
         assert not np.array_equal(a["jpeg"], b["jpeg"])
     card = json.loads((out / "card.json").read_text())
     assert card["config"]["render"] == {"shadow_size": 1024, "samples": 0}
+    with pytest.raises(ValueError, match="another DIR"):  # a resume at the default quality would mix them
+        collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
 
 
 def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
