@@ -94,9 +94,8 @@ class TaskConfig:
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
             raise ValueError(f"bad task speeds/horizons: {self}")
-        if not (self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0) or not (
-            self.max_goal_shift_mm > 0
-        ):
+        replanning = self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0
+        if not (replanning and self.max_goal_shift_mm > 0):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
             raise ValueError(f"bad fault settings: {self}")
