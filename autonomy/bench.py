@@ -447,11 +447,10 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
         f"{f(dis.get('success_rate'), 2)}",
         "- navigate's goal estimates within the uncertainty bound, depth error by the tip's distance to the "
-        "goal, mean abs / "
-        "mean signed (negative: inside the retina): "
+        "goal, mean abs / mean signed (negative: inside the retina): "
         + "; ".join(
-            f"{x['from_mm']:g}–{x['to_mm'] or '∞'} mm: {f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} "
-            f"(n {x['n']})"
+            f"{x['from_mm']:g}–{'∞' if x['to_mm'] is None else format(x['to_mm'], 'g')} mm: "
+            f"{f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} (n {x['n']})"
             for x in nav.get("estimates_by_distance", [])
         ),
         f"- vessel: hover error vs the true retina mean "
