@@ -72,11 +72,11 @@ def estimate_errors(
     if not predictions:
         return []
     P = np.array([[float(predictions[0]["t"]), *p0]] + list(path))  # the first estimate is made at rest
+    T = np.array([float(e["t"]) for e in predictions])
+    tips = np.stack([np.interp(T, P[:, 0], P[:, k]) for k in (1, 2, 3)], axis=1)
     out = []
-    for e in predictions:
-        t = float(e["t"])
-        tip = np.array([np.interp(t, P[:, 0], P[:, k]) for k in (1, 2, 3)])
-        g = goal_at(t)
+    for e, t, tip in zip(predictions, T, tips, strict=True):
+        g = goal_at(float(t))
         err = np.asarray(e["world"][0], float) - g
         if np.all(np.isfinite(err)):
             out.append([float(np.linalg.norm(g - tip)), *err.tolist(), float(np.max(e["spread"][0]))])
