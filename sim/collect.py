@@ -7,6 +7,8 @@ through the port, and each frame is recorded with its kinematics.
 
 Frames are spaced more densely near the goal (the robot slows as it nears the retina), so that
 about half of them have the tip within 1 mm of the goal, where the depth cue matters most.
+Optionally (``past_contact_frames``, off by default) the tip pushes on past contact along the same
+line into the retina, labelled like any frame: there d points back out of the retina.
 
 Dataset format (one directory per split, one shard per episode, written atomically):
 
@@ -61,6 +63,12 @@ class CollectConfig:
     # the render quality the frames are made at; the shipped GoalNet is trained on the default. A directory
     # holds one quality (shards do not record it, the card does, and a resume at another is refused)
     render: RenderConfig = field(default_factory=RenderConfig)
+    # frames after contact, the tip pushed on along its line up to ``past_contact_mm`` into the retina
+    # (Algorithm 1 stops at contact). In the closed loop the network shown a tip past the retina, which no
+    # training frame showed it, keeps placing the goal ahead of the shaft; these frames label the
+    # overshoot (d points back out). 0: the paper's episodes. No checkpoint is trained on them yet.
+    past_contact_frames: int = 0
+    past_contact_mm: float = 0.5
 
     def __post_init__(self) -> None:
         if self.frames_per_episode < 2 or not (0 <= self.goal_margin < 0.5) or self.spacing_power <= 0:
@@ -69,6 +77,16 @@ class CollectConfig:
             raise ValueError(f"bad collect config: {self}")
         if not (0 < self.start_height_mm[0] <= self.start_height_mm[1]):
             raise ValueError("start heights must be positive and ordered")
+        if self.past_contact_frames < 0 or not (0 < self.past_contact_mm <= 2.0):
+            raise ValueError(f"bad past-contact settings: {self}")
+
+    def frame_making(self) -> dict[str, Any]:
+        """What shapes the frames but is recorded only in the card: one directory holds one of each."""
+        return {
+            "render": asdict(self.render),
+            "past_contact_frames": self.past_contact_frames,
+            "past_contact_mm": self.past_contact_mm,
+        }
 
 
 def episode_seeds(split: str, index: int) -> tuple[int, int]:
@@ -120,9 +138,14 @@ def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict
     F = cfg.frames_per_episode
     frac = (1.0 - np.arange(F) / (F - 1)) ** cfg.spacing_power
     frac[:-1] *= rng.uniform(0.9, 1.1, size=F - 1)  # jitter the spacing; the last frame is contact
+    frac = np.clip(frac, 0.0, 1.0)
+    if cfg.past_contact_frames:  # on along the same line beyond the goal, evenly to past_contact_mm
+        K = cfg.past_contact_frames
+        past = cfg.past_contact_mm * np.arange(1, K + 1) / K / np.linalg.norm(start - g)
+        frac = np.r_[frac, -past]
     blobs: list[bytes] = []
     rec: dict[str, list[Any]] = {k: [] for k in ("d", "tip_p", "tip_R", "clearance", "tip_uv")}
-    for s in np.clip(frac, 0.0, 1.0):
+    for s in frac:
         sim.insert_tool(g + s * (start - g))
         frame = sim.render()
         ok, buf = cv2.imencode(
@@ -142,7 +165,7 @@ def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict
         "jpeg": np.frombuffer(b"".join(blobs), np.uint8),
         "offsets": offsets,
         "d": np.asarray(rec["d"], np.float32),
-        "goal_uv": np.repeat(uv[None].astype(np.float32), F, 0),
+        "goal_uv": np.repeat(uv[None].astype(np.float32), len(frac), 0),
         "tip_p": np.asarray(rec["tip_p"]),
         "tip_R": np.asarray(rec["tip_R"]),
         "goal_p": g,
@@ -213,10 +236,12 @@ def collect(
     cfg = cfg or CollectConfig()
     out.mkdir(parents=True, exist_ok=True)
     card = out / "card.json"
-    if card.exists() and any(out.glob("ep-*.npz")):  # shards do not record their render quality: keep one
-        had = json.loads(card.read_text()).get("config", {}).get("render", asdict(RenderConfig()))
-        if had != asdict(cfg.render):
-            raise ValueError(f"{out} holds frames rendered with {had}, not {asdict(cfg.render)}: another DIR")
+    if card.exists() and any(out.glob("ep-*.npz")):  # shards do not record how frames were made: keep one
+        had_cfg = json.loads(card.read_text()).get("config", {})
+        dflt = CollectConfig().frame_making()  # cards older than a setting were made at its default
+        had = {k: had_cfg.get(k, v) for k, v in dflt.items()}
+        if had != cfg.frame_making():
+            raise ValueError(f"{out} holds frames made with {had}, not {cfg.frame_making()}: another DIR")
     for stale in out.glob("*.tmp.npz"):
         stale.unlink()
     todo = [(split, i, str(out), cfg) for i in range(episodes) if not shard_path(out, i).exists()]
@@ -250,6 +275,11 @@ def main(argv: list[str]) -> int:
         "--msaa", type=int, default=d.samples, help="render MSAA samples (the trained: %(default)s)"
     )
     ap.add_argument("--shadow-size", type=int, default=d.shadow_size, help="shadow map side (%(default)s)")
+    c = CollectConfig()
+    ap.add_argument(
+        "--past-contact-frames", type=int, default=c.past_contact_frames, help="frames past contact (0: none)"
+    )
+    ap.add_argument("--past-contact-mm", type=float, default=c.past_contact_mm, help="how far past contact")
     a = ap.parse_args(argv)
     card = collect(
         a.split,
@@ -259,6 +289,8 @@ def main(argv: list[str]) -> int:
         CollectConfig(
             frames_per_episode=a.frames_per_episode,
             render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa),
+            past_contact_frames=a.past_contact_frames,
+            past_contact_mm=a.past_contact_mm,
         ),
     )
     print(json.dumps({k: v for k, v in card.items() if k != "eye_seeds"}))

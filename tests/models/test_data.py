@@ -77,6 +77,30 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
 
 
+def test_frames_past_contact_go_on_along_the_line_and_label_the_way_back(tiny_data: Path) -> None:
+    """`past_contact_frames`: the same episode, then the tip on into the retina to `past_contact_mm`."""
+    out = tiny_data.parent / "past"
+    args = ["--split", "train", "--episodes", "1", "--out", str(out), "--frames-per-episode", "4"]
+    assert collect_main([*args, "--past-contact-frames", "2", "--past-contact-mm", "0.4"]) == 0
+    with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
+        assert len(a["offsets"]) == 7 and a["goal_uv"].shape == (6, 2)
+        assert np.array_equal(a["d"][:4], b["d"]) and np.array_equal(a["tip_p"][:4], b["tip_p"])
+        g, p = a["goal_p"], a["tip_p"]
+        line = (p[0] - g) / np.linalg.norm(p[0] - g)  # start → goal, continued past the goal
+        past = p[4:] - g
+        assert np.allclose(past, -np.linalg.norm(past, axis=1)[:, None] * line, atol=1e-9)
+        assert np.allclose(np.linalg.norm(past, axis=1), [0.2, 0.4], atol=1e-9)
+        assert np.all(a["clearance"][4:] < 0) and a["clearance"][5] < a["clearance"][4]  # inside, deeper
+        for R, pi, d in zip(a["tip_R"][4:], p[4:], a["d"][4:], strict=True):
+            assert np.allclose(d, R.T @ (g - pi), atol=1e-5)  # the label points back to the goal
+    card = json.loads((out / "card.json").read_text())
+    assert card["frames"] == 6 and card["config"]["past_contact_frames"] == 2
+    with pytest.raises(ValueError, match="another DIR"):  # one kind of episode per directory
+        collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
+    with pytest.raises(ValueError, match="past-contact"):
+        CollectConfig(past_contact_frames=-1)
+
+
 def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
     """Decoding once into memory changes nothing a training step sees (augmentation included)."""
     cfg = InputConfig()
