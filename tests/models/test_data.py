@@ -77,9 +77,9 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
 
 
-def test_frames_past_contact_go_on_along_the_line_and_label_the_way_back(tiny_data: Path) -> None:
+def test_frames_past_contact_go_on_and_label_the_way_back(tmp_path: Path, tiny_data: Path) -> None:
     """`past_contact_frames`: the same episode, then the tip on into the retina to `past_contact_mm`."""
-    out = tiny_data.parent / "past"
+    out = tmp_path / "past"
     args = ["--split", "train", "--episodes", "1", "--out", str(out), "--frames-per-episode", "4"]
     assert collect_main([*args, "--past-contact-frames", "2", "--past-contact-mm", "0.4"]) == 0
     with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
