@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,8 @@ from models.labels import from_tool
 
 
 class ShardDataset(Dataset[dict[str, Any]]):
-    """All frames of the shards in ``root`` (labels in memory; JPEG bytes decoded per sample).
+    """All frames of the shards in ``root`` — one directory or several, in order (labels in memory; JPEG
+    bytes decoded per sample).
 
     ``d`` is the label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the
     paper's tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
@@ -26,7 +28,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
 
     def __init__(
         self,
-        root: Path | str,
+        root: Path | str | Sequence[Path | str],
         inputs: InputConfig,
         train: bool = False,
         seed: int = 0,
@@ -34,9 +36,14 @@ class ShardDataset(Dataset[dict[str, Any]]):
         label_frame: str = "tool",
         cache: bool = False,
     ) -> None:
-        shards = sorted(Path(root).glob("ep-*.npz"))[:max_episodes]
-        if not shards:
-            raise FileNotFoundError(f"no shards (ep-*.npz) in {root}")
+        roots = [root] if isinstance(root, (str, Path)) else list(root)
+        if not roots:
+            raise ValueError("no shard directory given")
+        for r in roots:
+            if not any(Path(r).glob("ep-*.npz")):
+                raise FileNotFoundError(f"no shards (ep-*.npz) in {r}")
+        shards = [s for r in roots for s in sorted(Path(r).glob("ep-*.npz"))][:max_episodes]
+        self.episodes = len(shards)
         self.inputs, self.train, self.seed = inputs, train, seed
         self.blobs: list[NDArray[np.uint8]] = []
         self.offsets: list[NDArray[np.int64]] = []

@@ -32,6 +32,9 @@ from models.labels import LABEL_FRAMES
 @dataclass(frozen=True)
 class TrainConfig:
     train_dir: str = "data/train"
+    # more shard directories trained on with it, e.g. episodes made with other collect settings (which
+    # live in a directory of their own); max_train_episodes counts train_dir's shards first
+    extra_train_dirs: tuple[str, ...] = ()
     val_dir: str = "data/val"
     out: str = "runs/goalnet"
     epochs: int = 8
@@ -127,7 +130,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     )
     label_frame = ck.get("label_frame", "tool") if ck is not None else cfg.label_frame
     train_ds = ShardDataset(
-        cfg.train_dir,
+        [cfg.train_dir, *cfg.extra_train_dirs],
         cfg.inputs,
         train=True,
         seed=cfg.seed,
@@ -265,7 +268,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
                 "history": history,
                 "best": min(best, metric),
                 "train_config": _cfg_dict(cfg),
-                "train_episodes": len(set(map(int, train_ds.seeds[:, 2]))),
+                "train_episodes": train_ds.episodes,
                 "train_frames": len(train_ds),
             }
             tmp = out / "last.tmp.pt"
@@ -318,6 +321,9 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="retinav train", description=__doc__)
     d = TrainConfig()
     ap.add_argument("--train", default=d.train_dir)
+    ap.add_argument(
+        "--train-extra", action="append", default=[], metavar="DIR", help="another shard directory (repeat)"
+    )
     ap.add_argument("--val", default=d.val_dir)
     ap.add_argument("--out", default=d.out)
     ap.add_argument("--epochs", type=int, default=d.epochs)
@@ -345,6 +351,7 @@ def main(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     cfg = TrainConfig(
         train_dir=a.train,
+        extra_train_dirs=tuple(a.train_extra),
         val_dir=a.val,
         out=a.out,
         epochs=a.epochs,

@@ -95,6 +95,9 @@ def test_frames_past_contact_go_on_and_label_the_way_back(tmp_path: Path, tiny_d
             assert np.allclose(d, R.T @ (g - pi), atol=1e-5)  # the label points back to the goal
     card = json.loads((out / "card.json").read_text())
     assert card["frames"] == 6 and card["config"]["past_contact_frames"] == 2
+    both = ShardDataset([tiny_data / "train", out], InputConfig())  # trained on beside the paper's episodes
+    assert len(both) == 8 + 6 and both.episodes == 3 and np.all(both.clearance[-2:] < 0)
+    assert np.array_equal(both.d[8:], ShardDataset(out, InputConfig()).d)
     with pytest.raises(ValueError, match="another DIR"):  # one kind of episode per directory
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
     with pytest.raises(ValueError, match="past-contact"):
