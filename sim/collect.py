@@ -229,8 +229,11 @@ def collect(
     workers: int = 1,
     cfg: CollectConfig | None = None,
     progress: bool = True,
+    first: int = 0,
 ) -> dict[str, Any]:
-    """Write episodes 0..episodes−1 of ``split`` into ``out`` (skipping shards already there)."""
+    """Write episodes first..episodes−1 of ``split`` into ``out`` (skipping shards already there). A
+    directory of other episodes (e.g. past contact) starts where the main one ends, so that no episode
+    of the split is in both."""
     if split not in EYE_SPLITS:
         raise ValueError(f"unknown split {split!r}")
     cfg = cfg or CollectConfig()
@@ -244,12 +247,18 @@ def collect(
             raise ValueError(f"{out} holds frames made with {had}, not {cfg.frame_making()}: another DIR")
     for stale in out.glob("*.tmp.npz"):
         stale.unlink()
-    todo = [(split, i, str(out), cfg) for i in range(episodes) if not shard_path(out, i).exists()]
+    if not 0 <= first < episodes:
+        raise ValueError(f"no episodes from {first} to {episodes}")
+    todo = [(split, i, str(out), cfg) for i in range(first, episodes) if not shard_path(out, i).exists()]
     t0 = time.time()
     from tqdm import tqdm
 
     bar = tqdm(
-        total=episodes, initial=episodes - len(todo), desc=f"collect {split}", unit="ep", disable=not progress
+        total=episodes - first,
+        initial=episodes - first - len(todo),
+        desc=f"collect {split}",
+        unit="ep",
+        disable=not progress,
     )
     if workers <= 1:
         for job in todo:
@@ -266,7 +275,8 @@ def collect(
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="retinav collect", description="collect expert demonstrations")
     ap.add_argument("--split", choices=sorted(EYE_SPLITS), required=True)
-    ap.add_argument("--episodes", type=int, required=True)
+    ap.add_argument("--episodes", type=int, required=True, help="up to this episode index (exclusive)")
+    ap.add_argument("--first-episode", type=int, default=0, help="from this episode index")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--frames-per-episode", type=int, default=CollectConfig.frames_per_episode)
@@ -292,6 +302,7 @@ def main(argv: list[str]) -> int:
             past_contact_frames=a.past_contact_frames,
             past_contact_mm=a.past_contact_mm,
         ),
+        first=a.first_episode,
     )
     print(json.dumps({k: v for k, v in card.items() if k != "eye_seeds"}))
     return 0

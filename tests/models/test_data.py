@@ -104,6 +104,17 @@ def test_frames_past_contact_go_on_and_label_the_way_back(tmp_path: Path, tiny_d
         CollectConfig(past_contact_frames=-1)
 
 
+def test_collection_can_start_at_a_later_episode(tmp_path: Path, tiny_data: Path) -> None:
+    """`--first-episode`: a directory of other episodes holds none of the main one's (same seeds)."""
+    out = tmp_path / "later"
+    card = collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False, first=1)
+    assert [p.name for p in sorted(out.glob("ep-*.npz"))] == ["ep-000001.npz"] and card["episodes"] == 1
+    with np.load(out / "ep-000001.npz") as a, np.load(tiny_data / "train" / "ep-000001.npz") as b:
+        assert np.array_equal(a["seeds"], b["seeds"]) and np.array_equal(a["d"], b["d"])
+    with pytest.raises(ValueError, match="no episodes"):
+        collect("train", 1, out, progress=False, first=1)
+
+
 def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
     """Decoding once into memory changes nothing a training step sees (augmentation included)."""
     cfg = InputConfig()
