@@ -39,10 +39,13 @@ class ShardDataset(Dataset[dict[str, Any]]):
         roots = [root] if isinstance(root, (str, Path)) else list(root)
         if not roots:
             raise ValueError("no shard directory given")
+        shards = []
         for r in roots:
-            if not any(Path(r).glob("ep-*.npz")):
+            found = sorted(Path(r).glob("ep-*.npz"))
+            if not found:
                 raise FileNotFoundError(f"no shards (ep-*.npz) in {r}")
-        shards = [s for r in roots for s in sorted(Path(r).glob("ep-*.npz"))][:max_episodes]
+            shards += found
+        shards = shards[:max_episodes]
         self.episodes = len(shards)
         self.inputs, self.train, self.seed = inputs, train, seed
         self.blobs: list[NDArray[np.uint8]] = []
