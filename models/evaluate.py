@@ -64,8 +64,13 @@ def _axis_stats(err: NDArray[np.float64]) -> dict[str, dict[str, float]]:
     return out
 
 
-def summarize(pred: NDArray[np.float64], true: NDArray[np.float64]) -> dict[str, Any]:
-    """Absolute error per axis [mm] overall and binned by ‖d‖ (the tip's distance to the goal)."""
+def summarize(
+    pred: NDArray[np.float64], true: NDArray[np.float64], clearance: NDArray[np.float64] | None = None
+) -> dict[str, Any]:
+    """Absolute error per axis [mm] overall and binned by ‖d‖ (the tip's distance to the goal). With the
+    tip's ``clearance`` [mm] per frame, frames with the tip inside the retina (a past-contact collection)
+    get their own block: the closed loop needs the network to point back there, so ``points_back`` is the
+    fraction whose prediction points the label's way (pred · true > 0) rather than on into the retina."""
     err = np.abs(pred - true)
     dist = np.linalg.norm(true, axis=1)
     bins = []
@@ -81,7 +86,7 @@ def summarize(pred: NDArray[np.float64], true: NDArray[np.float64]) -> dict[str,
                 }
             )
     near = dist < 1.0
-    return {
+    out: dict[str, Any] = {
         "n": int(len(err)),
         "overall": _axis_stats(err),
         "within_1mm": {"n": int(near.sum()), **_axis_stats(err[near])} if near.any() else None,
@@ -91,6 +96,14 @@ def summarize(pred: NDArray[np.float64], true: NDArray[np.float64]) -> dict[str,
         },
         "by_distance": bins,
     }
+    inside = np.zeros(len(err), bool) if clearance is None else np.asarray(clearance) < 0
+    if inside.any():
+        out["past_contact"] = {
+            "n": int(inside.sum()),
+            **_axis_stats(err[inside]),
+            "points_back": float(np.mean(np.sum(pred[inside] * true[inside], axis=1) > 0)),
+        }
+    return out
 
 
 def plot_summary(summary: dict[str, Any], path: Path, title: str) -> None:
@@ -153,7 +166,7 @@ def main(argv: list[str]) -> int:
         "split": a.split,
         "checkpoint": str(a.checkpoint or "shipped"),
         "label_frame": net.label_frame,
-        **summarize(res["pred"], res["true"]),  # the paper's tool-frame d, whatever the label frame
+        **summarize(res["pred"], res["true"], ds.clearance),  # the paper's tool-frame d, any label frame
     }
     if net.label_frame != "tool":
         summary["in_label_frame"] = summarize(res["pred_label"], res["true_label"])
@@ -162,5 +175,6 @@ def main(argv: list[str]) -> int:
     plot_summary(summary, a.out / "eval.png", f"GoalNet on {a.split} eyes ({summary['n']} frames)")
     if a.frames:
         write_frames(a.out / "frames.csv", ds, res)
-    print(json.dumps({k: summary[k] for k in ("n", "overall", "within_1mm", "err3d_mm")}))
+    keys = ("n", "overall", "within_1mm", "err3d_mm", "past_contact")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}))
     return 0
