@@ -18,6 +18,7 @@ from models.goalnet import GoalNet
 from models.labels import spread_to_tool, to_tool
 
 DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
+PAST_CONTACT_MM = 0.01  # deeper than this inside the retina is past contact (contact frames read ±1e-13)
 
 
 @torch.no_grad()
@@ -68,9 +69,10 @@ def summarize(
     pred: NDArray[np.float64], true: NDArray[np.float64], clearance: NDArray[np.float64] | None = None
 ) -> dict[str, Any]:
     """Absolute error per axis [mm] overall and binned by ‖d‖ (the tip's distance to the goal). With the
-    tip's ``clearance`` [mm] per frame, frames with the tip inside the retina (a past-contact collection)
-    get their own block: the closed loop needs the network to point back there, so ``points_back`` is the
-    fraction whose prediction points the label's way (pred · true > 0) rather than on into the retina."""
+    tip's ``clearance`` [mm] per frame, frames with the tip more than ``PAST_CONTACT_MM`` inside the
+    retina (a past-contact collection) get their own block: the closed loop needs the network to point
+    back there, so ``points_back`` is the fraction whose prediction points the label's way (pred · true
+    > 0) rather than on into the retina."""
     err = np.abs(pred - true)
     dist = np.linalg.norm(true, axis=1)
     bins = []
@@ -96,7 +98,7 @@ def summarize(
         },
         "by_distance": bins,
     }
-    inside = np.zeros(len(err), bool) if clearance is None else np.asarray(clearance) < 0
+    inside = np.zeros(len(err), bool) if clearance is None else np.asarray(clearance) < -PAST_CONTACT_MM
     if inside.any():
         out["past_contact"] = {
             "n": int(inside.sum()),

@@ -17,7 +17,7 @@ def test_summary_bins_errors_by_the_tips_distance() -> None:
     assert [(b["from_mm"], b["n"]) for b in s["by_distance"]] == [(0.0, 1), (0.5, 1), (2.0, 1), (4.0, 1)]
     assert np.isclose(s["by_distance"][3]["z"]["mean"], 1.0)
     assert "past_contact" not in s  # no clearances given, or none negative
-    assert "past_contact" not in summarize(pred, true, np.ones(4))
+    assert "past_contact" not in summarize(pred, true, np.array([1.0, 0.5, -1e-13, 0.0]))  # contact: not past
 
 
 def test_past_contact_frames_count_whether_the_prediction_points_back() -> None:
