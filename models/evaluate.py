@@ -98,8 +98,8 @@ def summarize(
         },
         "by_distance": bins,
     }
-    inside = np.zeros(len(err), bool) if clearance is None else np.asarray(clearance) < -PAST_CONTACT_MM
-    if inside.any():
+    inside = np.asarray(clearance) < -PAST_CONTACT_MM if clearance is not None else None
+    if inside is not None and inside.any():
         out["past_contact"] = {
             "n": int(inside.sum()),
             **_axis_stats(err[inside]),

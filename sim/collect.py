@@ -66,7 +66,7 @@ class CollectConfig:
     # frames after contact, the tip pushed on along its line up to ``past_contact_mm`` into the retina
     # (Algorithm 1 stops at contact). In the closed loop the network shown a tip past the retina, which no
     # training frame showed it, keeps placing the goal ahead of the shaft; these frames label the
-    # overshoot (d points back out). 0: the paper's episodes. No checkpoint is trained on them yet.
+    # overshoot (d points back out). 0: the paper's episodes.
     past_contact_frames: int = 0
     past_contact_mm: float = 0.5
 
@@ -236,6 +236,8 @@ def collect(
     of the split is in both."""
     if split not in EYE_SPLITS:
         raise ValueError(f"unknown split {split!r}")
+    if not 0 <= first < episodes:
+        raise ValueError(f"no episodes from {first} to {episodes}")
     cfg = cfg or CollectConfig()
     out.mkdir(parents=True, exist_ok=True)
     card = out / "card.json"
@@ -247,8 +249,6 @@ def collect(
             raise ValueError(f"{out} holds frames made with {had}, not {cfg.frame_making()}: another DIR")
     for stale in out.glob("*.tmp.npz"):
         stale.unlink()
-    if not 0 <= first < episodes:
-        raise ValueError(f"no episodes from {first} to {episodes}")
     todo = [(split, i, str(out), cfg) for i in range(first, episodes) if not shard_path(out, i).exists()]
     t0 = time.time()
     from tqdm import tqdm
