@@ -138,7 +138,7 @@ class Bench:
         self.perception: Perception = (
             OraclePerception(self.sim) if args.perception == "oracle" else NetPerception(args.checkpoint)
         )
-        self.cfg = dataclasses.replace(TaskConfig(), max_spread_mm=args.max_spread_mm)
+        self.cfg = dataclasses.replace(TaskConfig(), max_spread_mm=args.max_spread_mm, **args.task_set)
         self.runner = TaskRunner(
             self.robot,
             self.perception,
@@ -366,6 +366,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
         "moving_eye": dataclasses.asdict(EyeMotion()) if args.moving_eye else None,
         "hover_mm": args.hover_mm,
         "max_spread_mm": args.max_spread_mm,
+        "task_set": dict(args.task_set),
         "tasks": list(args.tasks),
         "task_config": _jsonable(dataclasses.asdict(b.cfg)),
     }
@@ -397,7 +398,9 @@ def bench_markdown(b: dict[str, Any]) -> str:
         "# RetiNav benchmark: the paper's Table 1 and ours",
         "",
         f"Perception: **{b['config']['perception']}**; eyes {b['config']['eye_seeds']} "
-        f"(diameter {b['config']['eye_diameter_mm']} mm); moving eye: {bool(b['config']['moving_eye'])}. "
+        f"(diameter {b['config']['eye_diameter_mm']} mm); moving eye: {bool(b['config']['moving_eye'])}; "
+        f"uncertainty bound {b['config']['max_spread_mm']} mm; task settings changed: "
+        f"{b['config'].get('task_set') or 'none'}. "
         "Paper numbers are its phantom experiments (Table 1); ours are simulation on held-out eyes. "
         "Errors are mean absolute per axis (z = depth along the optical axis, which the paper does not "
         "report).",
@@ -467,6 +470,26 @@ def bench_markdown(b: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def parse_task_set(items: list[str]) -> dict[str, Any]:
+    """``FIELD=VALUE`` strings → TaskConfig overrides, each typed as the field's default (int, float or
+    bool); anything else is a ValueError."""
+    defaults = TaskConfig()
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        default = getattr(defaults, name, None)
+        if not sep or not isinstance(default, (int, float)):  # bool is an int
+            raise ValueError(f"--set {item!r}: not FIELD=VALUE for a number or flag of TaskConfig")
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"--set {item!r}: {name} is true or false")
+            out[name] = text.lower() in ("true", "1")
+        else:
+            out[name] = type(default)(text)  # int("2.5") raises: an int field takes an int
+    dataclasses.replace(defaults, **out)  # TaskConfig checks the values together
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="retinav bench", description=__doc__.split("\n")[0])
     ap.add_argument("--tasks", default=",".join(TASKS))
@@ -483,6 +506,14 @@ def main(argv: list[str] | None = None) -> int:
         default=TaskConfig().max_spread_mm,
         help="uncertainty bound above which tasks refuse (a safety setting: raise it only to study a net)",
     )
+    ap.add_argument(
+        "--set",
+        dest="task_set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change a number or flag of TaskConfig, e.g. approach_stages=2 (repeat)",
+    )
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     a.tasks = [t for t in a.tasks.split(",") if t]
@@ -490,6 +521,10 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         ap.error(f"unknown tasks {sorted(bad)}; choose from {TASKS}")
     a.eye_seeds = [int(s) for s in a.eye_seeds.split(",") if s]
+    try:
+        a.task_set = parse_task_set(a.task_set)
+    except ValueError as e:
+        ap.error(str(e))
     if not a.eye_seeds or a.points < 1 or a.eye_diameter_mm <= 0:
         ap.error("need at least one eye seed, one point and a positive diameter")
     out = run_bench(a)

@@ -63,6 +63,16 @@ class TaskConfig:
     max_goal_shift_mm: float = 1.0
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
+    # navigate from afar, opt-in: a first estimate too uncertain to land on still says roughly where the
+    # goal is, and the network is sharper near the retina (its spread and error fall with distance). With
+    # ``approach_stages`` > 0 the tool closes in along the line to the estimate, to rest ``standoff_spreads``
+    # spreads short of it and at most ``stage_fraction`` of the way, and looks again, up to that many times;
+    # a step shorter than ``min_stage_mm`` is not worth the risk: refused. 0 (the default, the issue's rule):
+    # an uncertain first estimate is refused before anything moves
+    approach_stages: int = 0
+    standoff_spreads: float = 2.0
+    stage_fraction: float = 1.0 / 3.0
+    min_stage_mm: float = 0.25
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
     max_compute_s: float = 1.0  # a perception or planning call longer than this (wall) in flight: fault
     max_torque: float = 20.0  # commanded torque clamp (force and speed are clamped to ``limits``)
@@ -99,6 +109,9 @@ class TaskConfig:
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
             raise ValueError(f"bad fault settings: {self}")
+        staging = self.approach_stages >= 0 and self.standoff_spreads > 0 and self.min_stage_mm > 0
+        if not (staging and 0 < self.stage_fraction < 1):
+            raise ValueError(f"bad approach staging: {self}")
 
 
 class TaskRefused(Exception):
@@ -410,11 +423,70 @@ class TaskRunner:
             n = min(n, max(self.cfg.min_landing_nodes, int(2.0 * d / v_to / self.robot.config.dt)))
         return n
 
+    def _stage_point(self, est: Estimate, p: Array) -> Array | None:
+        """Where to close in to from tip p on an estimate too uncertain to land on: on the line to it,
+        ``standoff_spreads`` spreads short of it (an estimate that much too deep still leaves the tip
+        above the retina) and at most ``stage_fraction`` of the way; None for a step below min_stage_mm."""
+        cfg = self.cfg
+        g = est.world[0]
+        L = float(np.linalg.norm(g - p))
+        standoff = max(cfg.standoff_spreads * float(np.max(est.spread[0])), (1.0 - cfg.stage_fraction) * L)
+        if L - standoff < cfg.min_stage_mm:
+            return None
+        return np.asarray(g + (p - g) * (standoff / L), float)
+
+    def _close_in(self, rec: TaskRecord, point: Array, tracker: PixelTracker | None, uv: Array) -> Array:
+        """Fly to rest at ``point`` (validated first, with no landing allowance: it is not a landing),
+        replanning when the moving eye takes the port along, and keep tracking the clicked pixel; returns
+        where the pixel is now."""
+        cfg, robot = self.cfg, self.robot
+        limits = dataclasses.replace(cfg.limits, landing_radius_mm=0.0)
+        x = robot.state()
+        n = self.horizon(float(np.linalg.norm(point - x[0:3])), cfg.speed_mm_s)
+        port = robot.sclera_point()
+        plan = self.plan(rec, reach_problem(self.dynamics, n, point, port, cfg.reach), x, None, "stage")
+        self.validate(rec, plan, limits, self.current_eye())
+        k = 0
+        while k < plan.U.shape[0]:
+            steps = min(cfg.replan_every, plan.U.shape[0] - k)
+            self.execute(rec, plan, k, k + steps)
+            k += steps
+            if tracker is not None:
+                uv, _ = tracker.update(robot.camera().image)
+            remaining = plan.U.shape[0] - k
+            moved = float(np.linalg.norm(robot.sclera_point() - port))
+            if remaining >= cfg.min_replan_nodes and moved > cfg.port_replan_mm:
+                port = robot.sclera_point()
+                problem = reach_problem(self.dynamics, remaining, point, port, cfg.reach)
+                plan = self.plan(rec, problem, robot.state(), shift_warm_start(plan, k, remaining), "stage")
+                self.validate(rec, plan, limits, self.current_eye())
+                k = 0
+        robot.hold()
+        return uv
+
+    def _first_estimate(
+        self, rec: TaskRecord, uv: Array, tracker: PixelTracker | None
+    ) -> tuple[Estimate, Array, int]:
+        """The first estimate of the clicked point certain enough to fly on, closing in on it in stages
+        while it is not; with the pixel where it was seen and the number of stages flown."""
+        est = self.perceive(rec, uv)
+        stages = 0
+        while stages < self.cfg.approach_stages and np.all(np.isfinite(est.world)) and not self._good(est):
+            self.check_fresh(est)
+            point = self._stage_point(est, self.robot.state()[0:3])
+            if point is None:
+                break
+            uv = self._close_in(rec, point, tracker, uv)
+            self._check_stop()
+            stages += 1
+            est = self.perceive(rec, uv)
+        self._require_usable(est, "the clicked pixel" + (f" after closing in {stages}×" if stages else ""))
+        return est, uv, stages
+
     def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
         cfg, robot = self.cfg, self.robot
         tracker = self._tracker(uv)
-        est = self.perceive(rec, uv)
-        self._require_usable(est, "the clicked pixel")
+        est, uv, stages = self._first_estimate(rec, uv, tracker)
         self.check_fresh(est)
         self.check_on_retina(est.world)
         fused = [(est, uv[0].copy())]  # the estimates fused, each with where the point was in its frame
@@ -482,6 +554,7 @@ class TaskRunner:
             "goal_sigma_mm": sigma,
             "tip": p.tolist(),
             "frames": n_est,
+            "approach_stages": stages,
             "goal_uv": uv[0].tolist(),  # where the clicked point was last seen
         }
 

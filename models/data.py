@@ -71,9 +71,12 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.clearance = np.concatenate(clear)
         self.seeds = np.concatenate(seeds)  # (N, 3): eye, episode, index
         self.epoch = 0
+        self.views: dict[str, NDArray[np.uint8]] | None = None
         h, w = self.frame(0).shape[:2]
         self.frame_size = (w, h)
-        self.views: dict[str, NDArray[np.uint8]] | None = self._decode_all() if cache else None
+        if cache:  # the JPEG bytes are as large again as the views: let them go once decoded
+            self.views = self._decode_all()
+            self.blobs, self.offsets = [], []
 
     def _decode_all(self) -> dict[str, NDArray[np.uint8]]:
         from concurrent.futures import ThreadPoolExecutor
@@ -93,6 +96,8 @@ class ShardDataset(Dataset[dict[str, Any]]):
         return len(self.index)
 
     def frame(self, i: int) -> NDArray[np.uint8]:
+        if self.views is not None:
+            raise RuntimeError("a cached ShardDataset keeps only the network's views, not the frames")
         si, fi = self.index[i]
         o = self.offsets[si]
         bgr = cv2.imdecode(self.blobs[si][o[fi] : o[fi + 1]], cv2.IMREAD_COLOR)

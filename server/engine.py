@@ -101,7 +101,7 @@ class Engine:
                 OraclePerception(self.sim) if s.perception == "oracle" else NetPerception(s.checkpoint)
             )
         self.perception = perception
-        self.task_config = TaskConfig()
+        self.task_config = TaskConfig(approach_stages=s.approach_stages)
         self.runner = TaskRunner(
             self.robot,
             perception,

@@ -33,3 +33,4 @@ class Settings(BaseSettings):
     control_lease_s: float = Field(5.0, gt=0)  # a controller's claim lapses after this long unheard
     max_click_age_s: float = Field(5.0, gt=0)  # a click names a frame at most this old (sim time)
     moving_eye: bool = False
+    approach_stages: int = Field(0, ge=0, le=5)  # navigate: close in on an uncertain first estimate (opt-in)

@@ -6,8 +6,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from autonomy.bench import estimate_error_bins, estimate_errors, main
+from autonomy.bench import estimate_error_bins, estimate_errors, main, parse_task_set
 
 KEYS = {
     "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
@@ -44,9 +45,11 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
     main(["--perception", "oracle", "--tasks", "navigate,localize", "--points", "1", "--eye-seeds", "3040",
-          "--eye-diameter-mm", "22", "--out", str(tmp_path)])  # fmt: skip
+          "--eye-diameter-mm", "22", "--set", "approach_stages=1", "--out", str(tmp_path)])  # fmt: skip
     b = json.loads((tmp_path / "bench.json").read_text())
     assert b["config"]["eye_diameter_mm"] == 22.0
+    assert b["config"]["task_set"] == {"approach_stages": 1}
+    assert b["config"]["task_config"]["approach_stages"] == 1
     assert b["navigate"]["success_rate"] == 1.0
     assert b["localize"]["radius_error_mm"] <= 0.02 and "vessel" not in b
 
@@ -80,3 +83,13 @@ def test_estimate_errors_use_the_tip_and_the_goal_at_each_estimates_time() -> No
         tip = np.array([0.0, 0.0, -t])
         assert np.isclose(dist, np.linalg.norm(goal_at(t) - tip))
         assert np.allclose([ex, ey, ez], [0.01, 0.0, -0.05]) and spread == 0.3
+
+
+def test_task_settings_are_typed_like_their_defaults_and_checked() -> None:
+    got = parse_task_set(["approach_stages=2", "standoff_spreads=3", "receding=false"])
+    assert got == {"approach_stages": 2, "standoff_spreads": 3.0, "receding": False}
+    assert type(got["standoff_spreads"]) is float
+    for bad in ["approach_stages=2.5", "nonsense=1", "ddp=1", "approach_stages", "receding=maybe",
+                "stage_fraction=1.5"]:  # fmt: skip
+        with pytest.raises(ValueError):
+            parse_task_set([bad])

@@ -118,3 +118,46 @@ def test_an_uncertain_prediction_in_flight_stops_the_tool_at_once(sim: EyeSim) -
     assert np.linalg.norm(sim.state.v) == 0.0  # braked where it was, not flown on along the old plan
     t_vague = rec.predictions[2]["t"]
     assert rec.path[-1][0] <= t_vague + 1e-9  # no step executed after the uncertain frame
+
+
+def test_an_uncertain_first_estimate_closes_in_then_lands(sim: EyeSim) -> None:
+    """Opt-in staging: a first estimate too vague to land on (spread ∝ distance, as the network's) is
+    flown towards in a stage that stops at rest short of it; the sharper estimate from there is landed on."""
+    run = make_runner(sim, cfg=TaskConfig(approach_stages=2))
+    run.robot.reset(3000, 15, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
+    goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
+
+    def vaguer_far(e: Estimate) -> Estimate:
+        return dataclasses.replace(e, spread=np.full_like(e.d, 0.25 * float(np.linalg.norm(e.d))))
+
+    run.perception = Tampered(run.perception, vaguer_far)
+    L0 = float(np.linalg.norm(goal - sim.state.p))
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "done", rec.reason
+    assert rec.result["approach_stages"] == 1 and rec.plans[0]["label"] == "stage"
+    assert np.linalg.norm(sim.state.p - goal) <= 0.02
+    assert np.array(rec.truth)[:, 1].min() >= 0.0
+    # the stage ended at rest where the second estimate was made: a third of the way, on the line
+    path = np.array(rec.path)
+    p1 = path[np.searchsorted(path[:, 0], rec.predictions[1]["t"], side="right") - 1, 1:4]
+    assert np.linalg.norm(p1 - goal) == pytest.approx(2.0 / 3.0 * L0, abs=0.02)
+
+
+def test_closing_in_on_an_estimate_too_deep_stays_off_the_retina(sim: EyeSim) -> None:
+    """Estimates 1 mm too deep that never become certain: the stages keep their standoff, the tool never
+    touches the retina, and the task is refused with the tool at rest."""
+    run = make_runner(sim, cfg=TaskConfig(approach_stages=2))
+    run.robot.reset(3000, 16, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
+    deeper = np.array([0.0, 0.0, -1.0])  # world z is up, towards the microscope
+
+    def deep_and_vague(e: Estimate) -> Estimate:
+        return dataclasses.replace(e, world=e.world + deeper, spread=np.full_like(e.d, 0.6))
+
+    run.perception = Tampered(run.perception, deep_and_vague)
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "refused" and "after closing in 2×" in rec.reason, rec.reason
+    assert np.array(rec.truth)[:, 1].min() > 0.05
+    assert np.linalg.norm(sim.state.v) == 0.0
+    assert [p["label"] for p in rec.plans] == ["stage", "stage"]

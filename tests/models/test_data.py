@@ -124,3 +124,6 @@ def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
     for i in range(len(a)):
         x, y = a[i], b[i]
         assert x.keys() == y.keys() and all(torch.equal(x[k], y[k]) for k in x)
+    assert not b.blobs  # the JPEG bytes are freed once decoded
+    with pytest.raises(RuntimeError, match="cached"):
+        b.frame(0)
