@@ -324,6 +324,23 @@ class TaskRunner:
         )
         return res
 
+    def plan_reach(
+        self,
+        record: TaskRecord,
+        n: int,
+        goal: Array,
+        x0: Array,
+        init: WarmStart | None,
+        label: str,
+        limits: PlanLimits,
+        retina: SphereFit | None,
+    ) -> DDPResult:
+        """A reach plan of n nodes from x0 to rest at ``goal`` about the port where it is now, validated."""
+        problem = reach_problem(self.dynamics, n, goal, self.robot.sclera_point(), self.cfg.reach)
+        res = self.plan(record, problem, x0, init, label)
+        self.validate(record, res, limits, retina)
+        return res
+
     def validate(
         self, record: TaskRecord, res: DDPResult, limits: PlanLimits, retina: SphereFit | None
     ) -> None:
@@ -444,8 +461,7 @@ class TaskRunner:
         x = robot.state()
         n = self.horizon(float(np.linalg.norm(point - x[0:3])), cfg.speed_mm_s)
         port = robot.sclera_point()
-        plan = self.plan(rec, reach_problem(self.dynamics, n, point, port, cfg.reach), x, None, "stage")
-        self.validate(rec, plan, limits, self.current_eye())
+        plan = self.plan_reach(rec, n, point, x, None, "stage", limits, self.current_eye())
         k = 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -457,9 +473,10 @@ class TaskRunner:
             moved = float(np.linalg.norm(robot.sclera_point() - port))
             if remaining >= cfg.min_replan_nodes and moved > cfg.port_replan_mm:
                 port = robot.sclera_point()
-                problem = reach_problem(self.dynamics, remaining, point, port, cfg.reach)
-                plan = self.plan(rec, problem, robot.state(), shift_warm_start(plan, k, remaining), "stage")
-                self.validate(rec, plan, limits, self.current_eye())
+                warm = shift_warm_start(plan, k, remaining)
+                plan = self.plan_reach(
+                    rec, remaining, point, robot.state(), warm, "stage", limits, self.current_eye()
+                )
                 k = 0
         robot.hold()
         return uv
@@ -496,10 +513,7 @@ class TaskRunner:
         N = self.horizon(float(np.linalg.norm(goal - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
         eye = self.current_eye()
-        plan = self.plan(
-            rec, reach_problem(self.dynamics, N, goal, robot.sclera_point(), cfg.reach), x, None, "reach"
-        )
-        self.validate(rec, plan, limits, eye)
+        plan = self.plan_reach(rec, N, goal, x, None, "reach", limits, eye)
         k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -542,10 +556,7 @@ class TaskRunner:
                 continue
             n = self._receding_horizon(goal, x) if cfg.receding else remaining
             warm = shift_warm_start(plan, k, n)
-            problem = reach_problem(self.dynamics, n, goal, robot.sclera_point(), cfg.reach)
-            new = self.plan(rec, problem, x, warm, "replan")
-            self.validate(rec, new, limits, eye)
-            plan, k = new, 0
+            plan, k = self.plan_reach(rec, n, goal, x, warm, "replan", limits, eye), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
         p = robot.state()[0:3]
@@ -705,10 +716,8 @@ class TaskRunner:
         # on from the first node of the flight, which keeps DDP's Gauss–Newton steps well conditioned).
         x = robot.state()
         N0 = self.horizon(float(np.linalg.norm(W[0] - x[0:3])), cfg.speed_mm_s)
-        approach = self.plan(
-            rec, reach_problem(self.dynamics, N0, W[0], robot.sclera_point(), cfg.reach), x, None, "approach"
-        )
-        self.validate(rec, approach, dataclasses.replace(limits, start_radius_mm=1.0), eye)
+        approach_limits = dataclasses.replace(limits, start_radius_mm=1.0)
+        approach = self.plan_reach(rec, N0, W[0], x, None, "approach", approach_limits, eye)
         # Plan (and check) the flight from where the approach comes to rest before anything moves.
         x1 = approach.X[-1].copy()
         x1[12:18] = 0.0
