@@ -29,7 +29,7 @@ from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, SimRobot
 from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
 from planning.lie import Array
-from sim.config import EyeConfig, SimConfig
+from sim.config import EyeConfig, RenderConfig, SimConfig
 
 DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)
 TASKS = ("navigate", "distractor", "localize", "vessel")
@@ -132,12 +132,14 @@ class Bench:
         from sim.simulator import EyeSim
 
         r = 0.5 * args.eye_diameter_mm
-        self.sim_cfg = SimConfig(eye=dataclasses.replace(EyeConfig(), semi_axes=(r, r, r)))
+        net = NetPerception(args.checkpoint) if args.perception == "net" else None
+        self.sim_cfg = SimConfig(
+            eye=dataclasses.replace(EyeConfig(), semi_axes=(r, r, r)),
+            render=net.render if net is not None else RenderConfig(),  # as the network's training frames
+        )
         self.sim = EyeSim(self.sim_cfg, eye_seed=args.eye_seeds[0])
         self.robot = SimRobot(self.sim, EyeMotion() if args.moving_eye else None)
-        self.perception: Perception = (
-            OraclePerception(self.sim) if args.perception == "oracle" else NetPerception(args.checkpoint)
-        )
+        self.perception: Perception = net if net is not None else OraclePerception(self.sim)
         self.cfg = dataclasses.replace(TaskConfig(), max_spread_mm=args.max_spread_mm, **args.task_set)
         self.runner = TaskRunner(
             self.robot,

@@ -1,8 +1,10 @@
 """Rendering speed of the simulator: 640×480 microscope frames per second on this machine.
 
 Prints one JSON line: median/p95 per-frame time of the full frame (MuJoCo render + lens remap),
-the MuJoCo render alone, and the frame rate from the median. The tool moves between frames so no
-frame is a cached repeat.
+the MuJoCo render alone, and the frame rate from the median, for the default render settings and,
+measured in the same run with frames interleaved, for the shells drawn into the shadow map (how the
+frames made before 2026-12-15 and the networks trained on them look). The tool moves between frames
+so no frame is a cached repeat.
 """
 
 from __future__ import annotations
@@ -12,12 +14,15 @@ import json
 import os
 import platform
 import time
+from dataclasses import asdict
+from typing import Any
 
 import numpy as np
 
 
 def main(argv: list[str]) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim.config import RenderConfig, SimConfig
     from sim.simulator import EyeSim
 
     ap = argparse.ArgumentParser(prog="retinav bench-render", description=__doc__)
@@ -25,41 +30,55 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--eye-seed", type=int, default=3000)
     ap.add_argument("--distractor", action="store_true")
     a = ap.parse_args(argv)
-    sim = EyeSim(eye_seed=a.eye_seed, episode_seed=0, distractor=a.distractor)
+    renders = {"default": RenderConfig(), "shell_shadows": RenderConfig(shell_shadows=True)}
+    sims = {
+        k: EyeSim(SimConfig(render=r), eye_seed=a.eye_seed, episode_seed=0, distractor=a.distractor)
+        for k, r in renders.items()
+    }
     try:
         uv = np.array([320.0, 240.0])
-        sim.place_tip_above(uv, 1.0)
-        sim.render()  # first frame builds the GL context and shadow map
-        full, pin = [], []
+        full: dict[str, list[float]] = {k: [] for k in sims}
+        pin: dict[str, list[float]] = {k: [] for k in sims}
+        for sim in sims.values():
+            sim.place_tip_above(uv, 1.0)
+            sim.render()  # first frame builds the GL context and shadow map
         for i in range(a.frames):
-            sim.place_tip_above(uv + [40 * np.sin(i / 10), 30 * np.cos(i / 13)], 0.2 + 2.0 * (i % 20) / 20)
-            t0 = time.perf_counter()
-            sim.render()
-            full.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            sim.render_pinhole()
-            pin.append(time.perf_counter() - t0)
-        w, h = sim.cfg.camera.width, sim.cfg.camera.height
-        med = float(np.median(full))
-        print(
-            json.dumps(
-                {
-                    "bench": "render",
-                    "width": w,
-                    "height": h,
-                    "frames": a.frames,
-                    "frame_ms_median": round(1e3 * med, 2),
-                    "frame_ms_p95": round(1e3 * float(np.percentile(full, 95)), 2),
-                    "mujoco_ms_median": round(1e3 * float(np.median(pin)), 2),
-                    "fps": round(1.0 / med, 1),
-                    "shadow_size": sim.cfg.render.shadow_size,
-                    "msaa": sim.cfg.render.samples,
-                    "gl": os.environ.get("MUJOCO_GL"),
-                    "cpus": os.cpu_count(),
-                    "machine": platform.machine(),
-                }
-            )
-        )
+            at, height = uv + [40 * np.sin(i / 10), 30 * np.cos(i / 13)], 0.2 + 2.0 * (i % 20) / 20
+            for k, sim in sims.items():
+                sim.place_tip_above(at, height)
+                t0 = time.perf_counter()
+                sim.render()
+                full[k].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                sim.render_pinhole()
+                pin[k].append(time.perf_counter() - t0)
+
+        def stats(k: str) -> dict[str, Any]:
+            med = float(np.median(full[k]))
+            return {
+                "frame_ms_median": round(1e3 * med, 2),
+                "frame_ms_p95": round(1e3 * float(np.percentile(full[k], 95)), 2),
+                "mujoco_ms_median": round(1e3 * float(np.median(pin[k])), 2),
+                "fps": round(1.0 / med, 1),
+                **asdict(renders[k]),
+            }
+
+        cam = sims["default"].cfg.camera
+        base, shells = stats("default"), stats("shell_shadows")
+        out = {
+            "bench": "render",
+            "width": cam.width,
+            "height": cam.height,
+            "frames": a.frames,
+            **base,
+            "with_shell_shadows": shells,
+            "speedup_vs_shell_shadows": round(shells["frame_ms_median"] / base["frame_ms_median"], 2),
+            "gl": os.environ.get("MUJOCO_GL"),
+            "cpus": os.cpu_count(),
+            "machine": platform.machine(),
+        }
+        print(json.dumps(out))
     finally:
-        sim.close()
+        for sim in sims.values():
+            sim.close()
     return 0

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +17,23 @@ from torch.utils.data import Dataset
 
 from models.inputs import InputConfig, augment, crop_views, finish_inputs, make_inputs
 from models.labels import from_tool
+from sim.config import RenderConfig
+
+
+def data_render(roots: Sequence[Path | str]) -> dict[str, Any]:
+    """The render settings the frames in ``roots`` were made with (their cards); one for all of them,
+    since a network learns the look of its frames and must be shown frames made the same way."""
+    seen = {}
+    for r in roots:
+        card = Path(r) / "card.json"
+        if not card.exists():
+            raise FileNotFoundError(f"{r} has no card.json: how its frames were rendered is unknown")
+        cfg = json.loads(card.read_text()).get("config", {})
+        seen[str(r)] = asdict(RenderConfig.from_dict(cfg.get("render", {})))
+    kinds = {json.dumps(v, sort_keys=True) for v in seen.values()}
+    if len(kinds) != 1:
+        raise ValueError(f"these directories hold frames rendered differently: {seen}")
+    return next(iter(seen.values()))
 
 
 class ShardDataset(Dataset[dict[str, Any]]):

@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from models.bins import BinSpec
 from models.checkpoint import build
-from models.data import ShardDataset
+from models.data import ShardDataset, data_render
 from models.evaluate import predict_dataset, summarize
 from models.goalnet import GoalNet
 from models.inputs import InputConfig
@@ -147,6 +147,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         cache=cfg.cache_inputs,
     )
     src: dict[str, Any] | None = None
+    render = data_render([cfg.train_dir, *cfg.extra_train_dirs, cfg.val_dir])
     if ck is not None:
         meta = {"inputs": ck["inputs"], "bins": ck["bins"], "label_frame": label_frame}
     else:
@@ -157,6 +158,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
             if src.get("label_frame", "tool") == label_frame:  # keep its bins so its heads stay meaningful
                 bins = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
         meta = {"inputs": cfg.inputs.to_dict(), "bins": bins.to_dict(), "label_frame": label_frame}
+    meta["render"] = render  # the frames it learnt from: whoever runs it must render the same way
     bf16 = _use_bf16(cfg.bf16, device)
     net: GoalNet = build(meta).to(device).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     if src is not None:

@@ -27,6 +27,7 @@ from autonomy.robot import EyeMotion, Frame, SimRobot
 from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
 from server.settings import Settings
 from server.store import TaskStore
+from sim.config import RenderConfig, SimConfig
 
 
 class Conflict(Exception):
@@ -94,12 +95,17 @@ class Engine:
         from sim.simulator import EyeSim
 
         s = self.settings
-        self.sim = EyeSim(eye_seed=s.eye_seed, episode_seed=s.episode_seed, distractor=s.distractor)
+        if perception is None and s.perception == "net":
+            perception = NetPerception(s.checkpoint)
+        self.sim = EyeSim(  # rendering as the network's training frames were
+            SimConfig(render=getattr(perception, "render", RenderConfig())),
+            eye_seed=s.eye_seed,
+            episode_seed=s.episode_seed,
+            distractor=s.distractor,
+        )
         self.robot = SimRobot(self.sim, EyeMotion() if s.moving_eye else None, on_frame=self._on_frame)
         if perception is None:
-            perception = (
-                OraclePerception(self.sim) if s.perception == "oracle" else NetPerception(s.checkpoint)
-            )
+            perception = OraclePerception(self.sim)
         self.perception = perception
         self.task_config = TaskConfig(approach_stages=s.approach_stages)
         self.runner = TaskRunner(

@@ -245,6 +245,8 @@ def collect(
         had_cfg = json.loads(card.read_text()).get("config", {})
         dflt = CollectConfig().frame_making()  # cards older than a setting were made at its default
         had = {k: had_cfg.get(k, v) for k, v in dflt.items()}
+        if "render" in had_cfg:
+            had["render"] = asdict(RenderConfig.from_dict(had_cfg["render"]))
         if had != cfg.frame_making():
             raise ValueError(f"{out} holds frames made with {had}, not {cfg.frame_making()}: another DIR")
     for stale in out.glob("*.tmp.npz"):
@@ -285,6 +287,12 @@ def main(argv: list[str]) -> int:
         "--msaa", type=int, default=d.samples, help="render MSAA samples (the trained: %(default)s)"
     )
     ap.add_argument("--shadow-size", type=int, default=d.shadow_size, help="shadow map side (%(default)s)")
+    ap.add_argument(
+        "--shell-shadows",
+        action=argparse.BooleanOptionalAction,
+        default=d.shell_shadows,
+        help="draw the eye's shells into the shadow map, as frames made before 2026-12-15 (%(default)s)",
+    )
     c = CollectConfig()
     ap.add_argument(
         "--past-contact-frames", type=int, default=c.past_contact_frames, help="frames past contact (0: none)"
@@ -298,7 +306,7 @@ def main(argv: list[str]) -> int:
         a.workers,
         CollectConfig(
             frames_per_episode=a.frames_per_episode,
-            render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa),
+            render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa, shell_shadows=a.shell_shadows),
             past_contact_frames=a.past_contact_frames,
             past_contact_mm=a.past_contact_mm,
         ),

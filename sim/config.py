@@ -8,6 +8,7 @@ v down, integer values at pixel centres.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from sim.robot import RobotConfig
 
@@ -144,10 +145,20 @@ class RandomizationConfig:
 class RenderConfig:
     shadow_size: int = 2048
     samples: int = 2  # MSAA: keeps the thin needle's edges smooth; 4 costs ~20 ms more
+    # Draw the eye's shells (retina, sclera) into the chandelier's shadow map. A light inside the
+    # eye cannot be occluded by the shells (the inside is convex), so drawing them adds only cost
+    # (~25 ms a frame here) and shadow acne where the light grazes the wall. True reproduces the
+    # frames recorded before 2026-12-15 (data/train, val, test).
+    shell_shadows: bool = False
 
     def __post_init__(self) -> None:
         if self.shadow_size < 256 or self.samples < 0:
             raise ValueError(f"bad render config: {self}")
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RenderConfig:
+        """From a data card's or checkpoint's record (made before ``shell_shadows``: the shells drawn)."""
+        return cls(**{"shell_shadows": True, **d})
 
 
 @dataclass(frozen=True)

@@ -150,6 +150,9 @@ class EyeSim:
         self.tool_geoms = {
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("needle_shaft", "needle_tip")
         }
+        self.shell_geoms = {
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("retina", "sclera")
+        }
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
         self.reset(eye_seed, episode_seed, distractor)
 
@@ -308,11 +311,15 @@ class EyeSim:
         """
         r = self.renderer
         r.update_scene(self.data, camera="microscope")
-        if ghost_tool:
-            scn = r.scene
-            for i in range(scn.ngeom):
-                if scn.geoms[i].objtype == mujoco.mjtObj.mjOBJ_GEOM and scn.geoms[i].objid in self.tool_geoms:
-                    scn.geoms[i].rgba[3] = 0.0
+        scn = r.scene
+        for i in range(scn.ngeom):
+            g = scn.geoms[i]
+            if g.objtype != mujoco.mjtObj.mjOBJ_GEOM:
+                continue
+            if ghost_tool and g.objid in self.tool_geoms:
+                g.rgba[3] = 0.0
+            if not self.cfg.render.shell_shadows and g.objid in self.shell_geoms:
+                g.category = mujoco.mjtCatBit.mjCAT_DECOR  # MuJoCo leaves decor out of the shadow map
         return r.render().copy()
 
     def render(self, ghost_tool: bool = False) -> NDArray[np.uint8]:

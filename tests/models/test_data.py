@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from models.data import ShardDataset
+from models.data import ShardDataset, data_render
 from models.inputs import InputConfig
 from sim.collect import CollectConfig, collect, episode_seeds, record_episode
 from sim.collect import main as collect_main
@@ -72,7 +72,14 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
         assert np.array_equal(a["d"], b["d"]) and np.array_equal(a["tip_uv"], b["tip_uv"])
         assert not np.array_equal(a["jpeg"], b["jpeg"])
     card = json.loads((out / "card.json").read_text())
-    assert card["config"]["render"] == {"shadow_size": 1024, "samples": 0}
+    assert card["config"]["render"] == {"shadow_size": 1024, "samples": 0, "shell_shadows": False}
+    assert data_render([out]) == card["config"]["render"]
+    with pytest.raises(ValueError, match="rendered differently"):  # one network, one look of frames
+        data_render([out, tiny_data / "train"])
+    legacy = tmp_path / "legacy"  # a card from before shell_shadows: its frames drew the shells
+    legacy.mkdir()
+    (legacy / "card.json").write_text(json.dumps({"config": {"render": {"shadow_size": 2048, "samples": 2}}}))
+    assert data_render([legacy])["shell_shadows"] is True
     with pytest.raises(ValueError, match="another DIR"):  # a resume at the default quality would mix them
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
 

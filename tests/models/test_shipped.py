@@ -13,10 +13,12 @@ pytestmark = pytest.mark.skipif(not SHIPPED.exists(), reason="no checkpoint ship
 
 def test_shipped_checkpoint_loads_and_predicts() -> None:
     from models.predict import GoalPredictor
+    from sim.config import RenderConfig, SimConfig
     from sim.simulator import EyeSim
 
     pred = GoalPredictor()
-    sim = EyeSim(eye_seed=3010, episode_seed=3)
+    render = RenderConfig.from_dict(pred.meta.get("render", {}))  # frames as the ones it learnt from
+    sim = EyeSim(SimConfig(render=render), eye_seed=3010, episode_seed=3)
     try:
         errs, zero = [], []
         for uv in [(260.0, 200.0), (380.0, 260.0), (320.0, 300.0)]:

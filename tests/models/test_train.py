@@ -13,10 +13,11 @@ import pytest
 import torch
 
 from models.bins import BinSpec
-from models.data import ShardDataset
+from models.data import ShardDataset, data_render
 from models.goalnet import GoalNet
 from models.inputs import InputConfig, make_inputs
 from server.cli import main
+from sim.config import RenderConfig
 
 SMALL = ["--input", "foveated", "--context", "64", "48", "--fovea", "32", "--bins", "40", "40", "40"]
 
@@ -62,6 +63,10 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [int(r["epoch"]) for r in rows] == [1, 2] and int(rows[1]["step"]) == 4
     assert np.isfinite(float(rows[1]["val_x_mm"]))
+    # the checkpoint records how its frames were rendered, and whoever runs it renders the same way
+    from autonomy.perception import NetPerception
+
+    assert NetPerception(out / "best.pt").render == RenderConfig.from_dict(data_render([tiny_data / "train"]))
     ev = tmp_path / "eval"  # `retinav eval` on the run: the summary, its figure, and every frame agreeing
     ev_args = ["--checkpoint", str(out / "best.pt"), "--data", str(tiny_data / "val"), "--out", str(ev)]
     assert main(["eval", *ev_args, "--frames"]) == 0

@@ -153,3 +153,29 @@ def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
     with client.websocket_connect("/api/v1/ws") as viewer:
         viewer.send_text(json.dumps({"type": "reset"}))
         assert next_message(viewer, "error")["status"] == 401
+
+
+def test_p16_the_simulator_renders_as_the_networks_training_frames(tmp_path: Path) -> None:
+    """A network trained on frames with the shells in the shadow map gets frames made that way."""
+    from autonomy.perception import Estimate
+    from autonomy.robot import Frame
+    from sim.config import RenderConfig
+    from tests.server.conftest import make_settings
+
+    class Trained:  # a perception that says how its training frames were rendered
+        name = "net"
+        render = RenderConfig(shell_shadows=True)
+
+        def predict(self, frame: Frame, goals_uv: Any, x: Any) -> Estimate:
+            raise NotImplementedError("not asked to predict here")
+
+    e = Engine(make_settings(tmp_path / "tasks.db"), Trained())
+    try:
+        assert e.sim.cfg.render == Trained.render
+    finally:
+        e.close()
+    e = Engine(make_settings(tmp_path / "tasks2.db"))  # the oracle: the default render
+    try:
+        assert e.sim.cfg.render == RenderConfig()
+    finally:
+        e.close()

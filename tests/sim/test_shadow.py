@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from sim.config import RenderConfig, SimConfig
 from sim.measure import measure_tip_shadow
 from sim.simulator import EyeSim
 
@@ -33,3 +34,26 @@ def test_shadow_cue_holds_in_a_randomized_episode(random_sim: EyeSim) -> None:
         sim.place_tip_above(np.array([300.0, 250.0]), h)
         out.append(measure_tip_shadow(sim).distance_px)
     assert far[0] > 25.0 and near[0] < 3.0
+
+
+def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(random_sim: EyeSim) -> None:
+    """The chandelier sits inside the eye, whose inside is convex: the shells cannot shadow it.
+
+    So drawing them into the shadow map (the frames recorded before 2026-12-15) can only darken
+    pixels wrongly (acne); the needle's shadow must come out the same without them.
+    """
+    sim = random_sim
+    sim.reset(3003, 7)
+    with_shells = EyeSim(SimConfig(render=RenderConfig(shell_shadows=True)), eye_seed=3003, episode_seed=7)
+    try:
+        for s in (sim, with_shells):
+            s.place_tip_above(np.array([300.0, 250.0]), 0.5)
+        lean, full = sim.render().astype(int), with_shells.render().astype(int)
+        assert (full - lean).max() <= 2  # the shells only ever took light away
+        changed = np.abs(full - lean).max(-1) > 2
+        assert 0 < changed.mean() < 0.02  # a speckle where the light grazes the wall, not more
+        needle_shadow = (sim.render_without_tool().astype(int) - lean).max(-1) > 30
+        assert needle_shadow.sum() > 200
+        assert changed[needle_shadow].mean() < 0.01
+    finally:
+        with_shells.close()
