@@ -2,9 +2,9 @@
 
 Prints one JSON line: median/p95 per-frame time of the full frame (MuJoCo render + lens remap),
 the MuJoCo render alone, and the frame rate from the median, for the default render settings and,
-measured in the same run with frames interleaved, for the shells drawn into the shadow map (how the
-frames made before 2026-12-15 and the networks trained on them look). The tool moves between frames
-so no frame is a cached repeat.
+measured in the same run with frames interleaved, for the eye's shells left out of the shadow map
+(faster and without acne, but not what the shipped network was trained on). The tool moves between
+frames so no frame is a cached repeat.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--eye-seed", type=int, default=3000)
     ap.add_argument("--distractor", action="store_true")
     a = ap.parse_args(argv)
-    renders = {"default": RenderConfig(), "shell_shadows": RenderConfig(shell_shadows=True)}
+    renders = {"default": RenderConfig(), "lean": RenderConfig(shell_shadows=False)}
     sims = {
         k: EyeSim(SimConfig(render=r), eye_seed=a.eye_seed, episode_seed=0, distractor=a.distractor)
         for k, r in renders.items()
@@ -64,15 +64,15 @@ def main(argv: list[str]) -> int:
             }
 
         cam = sims["default"].cfg.camera
-        base, shells = stats("default"), stats("shell_shadows")
+        base, lean = stats("default"), stats("lean")
         out = {
             "bench": "render",
             "width": cam.width,
             "height": cam.height,
             "frames": a.frames,
             **base,
-            "with_shell_shadows": shells,
-            "speedup_vs_shell_shadows": round(shells["frame_ms_median"] / base["frame_ms_median"], 2),
+            "without_shell_shadows": lean,
+            "speedup_without_shell_shadows": round(base["frame_ms_median"] / lean["frame_ms_median"], 2),
             "gl": os.environ.get("MUJOCO_GL"),
             "cpus": os.cpu_count(),
             "machine": platform.machine(),

@@ -291,7 +291,7 @@ def main(argv: list[str]) -> int:
         "--shell-shadows",
         action=argparse.BooleanOptionalAction,
         default=d.shell_shadows,
-        help="draw the eye's shells into the shadow map, as frames made before 2026-12-15 (%(default)s)",
+        help="draw the eye's shells into the shadow map (%(default)s; without: ~25 ms faster, no acne)",
     )
     c = CollectConfig()
     ap.add_argument(

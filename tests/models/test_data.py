@@ -64,10 +64,11 @@ def test_collection_is_deterministic_and_resumes(tmp_path: Path, tiny_data: Path
 
 
 def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, tiny_data: Path) -> None:
-    """`--msaa/--shadow-size` change the frames only, and the card says which quality a directory holds."""
+    """`--msaa/--shadow-size/--no-shell-shadows` change the frames only, and the card says which quality a
+    directory holds; training data must all be of one."""
     out = tmp_path / "cheap"
     args = ["--split", "train", "--episodes", "1", "--out", str(out), "--frames-per-episode", "4"]
-    assert collect_main([*args, "--msaa", "0", "--shadow-size", "1024"]) == 0
+    assert collect_main([*args, "--msaa", "0", "--shadow-size", "1024", "--no-shell-shadows"]) == 0
     with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
         assert np.array_equal(a["d"], b["d"]) and np.array_equal(a["tip_uv"], b["tip_uv"])
         assert not np.array_equal(a["jpeg"], b["jpeg"])

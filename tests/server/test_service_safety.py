@@ -156,7 +156,7 @@ def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
 
 
 def test_p16_the_simulator_renders_as_the_networks_training_frames(tmp_path: Path) -> None:
-    """A network trained on frames with the shells in the shadow map gets frames made that way."""
+    """A network trained on frames without the shells in the shadow map gets frames made that way."""
     from autonomy.perception import Estimate
     from autonomy.robot import Frame
     from sim.config import RenderConfig
@@ -164,7 +164,7 @@ def test_p16_the_simulator_renders_as_the_networks_training_frames(tmp_path: Pat
 
     class Trained:  # a perception that says how its training frames were rendered
         name = "net"
-        render = RenderConfig(shell_shadows=True)
+        render = RenderConfig(shell_shadows=False)
 
         def predict(self, frame: Frame, goals_uv: Any, x: Any) -> Estimate:
             raise NotImplementedError("not asked to predict here")

@@ -36,15 +36,14 @@ def test_shadow_cue_holds_in_a_randomized_episode(random_sim: EyeSim) -> None:
     assert far[0] > 25.0 and near[0] < 3.0
 
 
-def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(random_sim: EyeSim) -> None:
+def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne() -> None:
     """The chandelier sits inside the eye, whose inside is convex: the shells cannot shadow it.
 
     So drawing them into the shadow map (the frames recorded before 2026-12-15) can only darken
     pixels wrongly (acne); the needle's shadow must come out the same without them.
     """
-    sim = random_sim
-    sim.reset(3003, 7)
     with_shells = EyeSim(SimConfig(render=RenderConfig(shell_shadows=True)), eye_seed=3003, episode_seed=7)
+    sim = EyeSim(SimConfig(render=RenderConfig(shell_shadows=False)), eye_seed=3003, episode_seed=7)
     try:
         for s in (sim, with_shells):
             s.place_tip_above(np.array([300.0, 250.0]), 0.5)
@@ -57,3 +56,4 @@ def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(random_sim: 
         assert changed[needle_shadow].mean() < 0.01
     finally:
         with_shells.close()
+        sim.close()
