@@ -39,7 +39,7 @@ def test_shadow_cue_holds_in_a_randomized_episode(random_sim: EyeSim) -> None:
 def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne() -> None:
     """The chandelier sits inside the eye, whose inside is convex: the shells cannot shadow it.
 
-    So drawing them into the shadow map (the frames recorded before 2026-12-15) can only darken
+    So drawing them into the shadow map (the default, as every dataset so far) can only darken
     pixels wrongly (acne); the needle's shadow must come out the same without them.
     """
     with_shells = EyeSim(SimConfig(render=RenderConfig(shell_shadows=True)), eye_seed=3003, episode_seed=7)
