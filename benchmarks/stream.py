@@ -74,7 +74,8 @@ async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: floa
     while get_json(base + "/api/v1/state")["active_task"] is not None:
         await asyncio.sleep(0.1)
     post_json(base + "/api/v1/reset", {}, token)
-    render = get_json(base + "/api/v1/metrics")["control_loop"].get("render_p50_ms")
+    m = get_json(base + "/api/v1/metrics")
+    render = m["control_loop"].get("render_p50_ms")
     fps = [r["fps"] for r in res]
     lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
     return {
@@ -85,6 +86,7 @@ async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: floa
         # the same run's render time: the frame rate cannot exceed 1000 / render_ms on one sim thread
         "render_p50_ms": render,
         "render_bound_fps": None if not render else 1e3 / render,
+        "render": m["render"],
     }
 
 

@@ -4,6 +4,7 @@ authorize, hand to the engine, map its exceptions to status codes."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import secrets
 import struct
@@ -222,6 +223,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
         e = eng()
         return {
             "control_loop": e.loop_stats(),
+            "render": dataclasses.asdict(e.sim.cfg.render),  # how frames are made (as the network's training)
             "tasks": len(e.store.list(100000)),
             "frame_id": e.state()["frame_id"],
         }

@@ -48,6 +48,8 @@ def test_health_state_frame_and_schema(client: TestClient) -> None:
     r = client.get("/api/v1/frame.jpg")
     assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg" and r.content[:2] == b"\xff\xd8"
     assert int(r.headers["x-frame-id"]) >= 1
+    m = client.get("/api/v1/metrics").json()  # the oracle's frames: the default render
+    assert m["render"] == {"shadow_size": 2048, "samples": 2, "shell_shadows": True}
     paths = client.get("/openapi.json").json()["paths"]
     assert {
         "/api/v1/tasks",
