@@ -362,6 +362,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     out["config"] = {
         "perception": args.perception,
         "checkpoint": str(args.checkpoint) if args.perception == "net" else None,
+        "render": dataclasses.asdict(b.sim_cfg.render),
         "eye_seeds": list(args.eye_seeds),
         "eye_diameter_mm": args.eye_diameter_mm,
         "points": args.points,

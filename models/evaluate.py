@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -13,9 +14,10 @@ import torch
 from numpy.typing import NDArray
 from torch.utils.data import DataLoader
 
-from models.data import ShardDataset
+from models.data import ShardDataset, data_render
 from models.goalnet import GoalNet
 from models.labels import spread_to_tool, to_tool
+from sim.config import RenderConfig
 
 DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
 PAST_CONTACT_MM = 0.01  # deeper than this inside the retina is past contact (contact frames read ±1e-13)
@@ -162,12 +164,20 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--frames", action="store_true", help="also write frames.csv: every frame's error")
     a = ap.parse_args(argv)
     net, meta = load_goalnet(a.checkpoint)
-    ds = ShardDataset(a.data or Path("data") / a.split, net.inputs, train=False, label_frame=net.label_frame)
+    data = a.data or Path("data") / a.split
+    # Frames rendered unlike the network's training frames measure it off its distribution: allowed
+    # (that is how such a change is measured), recorded and said.
+    trained = asdict(RenderConfig.from_dict(meta.get("render", {})))
+    render = {"data": data_render([data]), "checkpoint": trained}
+    if render["data"] != trained:
+        print(f"warning: {data} is rendered {render['data']}, the network learnt from {render['checkpoint']}")
+    ds = ShardDataset(data, net.inputs, train=False, label_frame=net.label_frame)
     res = predict_dataset(net, ds, a.batch_size)
     summary = {
         "split": a.split,
         "checkpoint": str(a.checkpoint or "shipped"),
         "label_frame": net.label_frame,
+        "render": render,
         **summarize(res["pred"], res["true"], ds.clearance),  # the paper's tool-frame d, any label frame
     }
     if net.label_frame != "tool":

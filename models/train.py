@@ -129,6 +129,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         torch.load(last, map_location="cpu", weights_only=False) if last.exists() else None
     )
     label_frame = ck.get("label_frame", "tool") if ck is not None else cfg.label_frame
+    render = data_render([cfg.train_dir, *cfg.extra_train_dirs, cfg.val_dir])  # before the slow decode
+    if ck is not None and ck.get("render", render) != render:
+        raise ValueError(
+            f"{last} learnt from frames rendered {ck['render']}, these are {render}: another --out"
+        )
     train_ds = ShardDataset(
         [cfg.train_dir, *cfg.extra_train_dirs],
         cfg.inputs,
@@ -147,7 +152,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         cache=cfg.cache_inputs,
     )
     src: dict[str, Any] | None = None
-    render = data_render([cfg.train_dir, *cfg.extra_train_dirs, cfg.val_dir])
     if ck is not None:
         meta = {"inputs": ck["inputs"], "bins": ck["bins"], "label_frame": label_frame}
     else:

@@ -245,10 +245,11 @@ def collect(
         had_cfg = json.loads(card.read_text()).get("config", {})
         dflt = CollectConfig().frame_making()  # cards older than a setting were made at its default
         had = {k: had_cfg.get(k, v) for k, v in dflt.items()}
-        if "render" in had_cfg:
-            had["render"] = asdict(RenderConfig.from_dict(had_cfg["render"]))
+        had["render"] = asdict(RenderConfig.from_dict(had_cfg.get("render", {})))
         if had != cfg.frame_making():
             raise ValueError(f"{out} holds frames made with {had}, not {cfg.frame_making()}: another DIR")
+    if not card.exists():  # a card from the start: a run cut short still says how its frames were made
+        write_card(out, split, cfg)
     for stale in out.glob("*.tmp.npz"):
         stale.unlink()
     todo = [(split, i, str(out), cfg) for i in range(first, episodes) if not shard_path(out, i).exists()]
@@ -291,7 +292,7 @@ def main(argv: list[str]) -> int:
         "--shell-shadows",
         action=argparse.BooleanOptionalAction,
         default=d.shell_shadows,
-        help="draw the eye's shells into the shadow map (%(default)s; without: ~25 ms faster, no acne)",
+        help="draw the eye's shells into the shadow map (%(default)s; without: ~1.35x faster, no acne)",
     )
     c = CollectConfig()
     ap.add_argument(

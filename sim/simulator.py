@@ -198,6 +198,9 @@ class EyeSim:
                 self._renderer.close()
                 self._renderer = None
             else:
+                gl = getattr(self._renderer, "_gl_context", None)
+                if gl is not None:  # another simulator in this process may hold the current context
+                    gl.make_current()
                 mujoco.mjr_uploadTexture(self.model, ctx, self._tex)
         self._eye_seed = int(eye_seed)
         self.texture = tex

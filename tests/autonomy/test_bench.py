@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -93,3 +94,26 @@ def test_task_settings_are_typed_like_their_defaults_and_checked() -> None:
                 "stage_fraction=1.5"]:  # fmt: skip
         with pytest.raises(ValueError):
             parse_task_set([bad])
+
+
+def test_the_bench_renders_as_the_networks_training_frames(monkeypatch: pytest.MonkeyPatch) -> None:
+    import autonomy.bench as bench
+    from sim.config import RenderConfig
+
+    class Trained:  # a network whose training frames left the shells out of the shadow map
+        name = "net"
+        render = RenderConfig(shell_shadows=False)
+
+        def __init__(self, checkpoint: object) -> None:
+            pass
+
+    monkeypatch.setattr(bench, "NetPerception", Trained)
+    args = argparse.Namespace(
+        eye_diameter_mm=25.4, eye_seeds=[3003], moving_eye=False, perception="net", checkpoint=None,
+        max_spread_mm=0.5, task_set={},
+    )  # fmt: skip
+    b = bench.Bench(args)
+    try:
+        assert b.sim.cfg.render == Trained.render and b.perception.render == Trained.render
+    finally:
+        b.sim.close()

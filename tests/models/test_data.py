@@ -1,6 +1,7 @@
 """The demonstration shards: writer and reader agree, labels are the paper's, collection resumes."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,12 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
     legacy.mkdir()
     (legacy / "card.json").write_text(json.dumps({"config": {"render": {"shadow_size": 2048, "samples": 2}}}))
     assert data_render([legacy])["shell_shadows"] is True
+    shutil.copy(tiny_data / "train" / "ep-000000.npz", legacy)  # resuming it: the shells, as its frames
+    assert (
+        collect("train", 1, legacy, cfg=CollectConfig(frames_per_episode=4), progress=False)["episodes"] == 1
+    )
+    with pytest.raises(ValueError, match="another DIR"):
+        collect_main(["--split", "train", "--episodes", "1", "--out", str(legacy), "--no-shell-shadows"])
     with pytest.raises(ValueError, match="another DIR"):  # a resume at the default quality would mix them
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
 

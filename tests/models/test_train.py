@@ -4,6 +4,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -66,13 +67,25 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
     # the checkpoint records how its frames were rendered, and whoever runs it renders the same way
     from autonomy.perception import NetPerception
 
-    assert NetPerception(out / "best.pt").render == RenderConfig.from_dict(data_render([tiny_data / "train"]))
+    render = data_render([tiny_data / "train"])
+    for f in ("best.pt", "last.pt"):
+        assert torch.load(out / f, map_location="cpu", weights_only=False)["render"] == render
+    assert NetPerception(out / "best.pt").render == RenderConfig.from_dict(render)
+    lean = tmp_path / "lean"  # the same shards, carded as rendered without the shells: not a resume
+    for split in ("train", "val"):
+        shutil.copytree(tiny_data / split, lean / split)
+        card = json.loads((lean / split / "card.json").read_text())
+        card["config"]["render"]["shell_shadows"] = False
+        (lean / split / "card.json").write_text(json.dumps(card))
+    with pytest.raises(ValueError, match="another --out"):
+        main(["train", *_args(lean, out), "--epochs", "3"])
     ev = tmp_path / "eval"  # `retinav eval` on the run: the summary, its figure, and every frame agreeing
     ev_args = ["--checkpoint", str(out / "best.pt"), "--data", str(tiny_data / "val"), "--out", str(ev)]
     assert main(["eval", *ev_args, "--frames"]) == 0
     summary = json.loads((ev / "eval.json").read_text())
     frames = list(csv.DictReader(open(ev / "frames.csv")))
     assert (ev / "eval.png").stat().st_size > 0 and len(frames) == summary["n"] == 4
+    assert summary["render"] == {"data": render, "checkpoint": render}
     assert [int(f["frame"]) for f in frames] == [0, 1, 2, 3]
     for a in "xyz":
         err = [abs(float(f[f"pred_{a}"]) - float(f[f"true_{a}"])) for f in frames]

@@ -155,23 +155,26 @@ def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
         assert next_message(viewer, "error")["status"] == 401
 
 
-def test_p16_the_simulator_renders_as_the_networks_training_frames(tmp_path: Path) -> None:
+def test_p16_the_simulator_renders_as_the_networks_training_frames(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A network trained on frames without the shells in the shadow map gets frames made that way."""
-    from autonomy.perception import Estimate
-    from autonomy.robot import Frame
+    import server.engine as engine
     from sim.config import RenderConfig
     from tests.server.conftest import make_settings
 
-    class Trained:  # a perception that says how its training frames were rendered
+    class Trained:  # a network that says how its training frames were rendered
         name = "net"
         render = RenderConfig(shell_shadows=False)
 
-        def predict(self, frame: Frame, goals_uv: Any, x: Any) -> Estimate:
-            raise NotImplementedError("not asked to predict here")
+        def __init__(self, checkpoint: object) -> None:
+            pass
 
-    e = Engine(make_settings(tmp_path / "tasks.db"), Trained())
+    monkeypatch.setattr(engine, "NetPerception", Trained)
+    settings = make_settings(tmp_path / "tasks.db").model_copy(update={"perception": "net"})
+    e = Engine(settings)
     try:
-        assert e.sim.cfg.render == Trained.render
+        assert isinstance(e.perception, Trained) and e.sim.cfg.render == Trained.render
     finally:
         e.close()
     e = Engine(make_settings(tmp_path / "tasks2.db"))  # the oracle: the default render

@@ -1,5 +1,6 @@
 """The depth cue is real: measured in rendered images, tip and shadow converge as the tip descends."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -36,24 +37,37 @@ def test_shadow_cue_holds_in_a_randomized_episode(random_sim: EyeSim) -> None:
     assert far[0] > 25.0 and near[0] < 3.0
 
 
-def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne() -> None:
+@pytest.mark.parametrize("distractor", [False, True])
+def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(distractor: bool) -> None:
     """The chandelier sits inside the eye, whose inside is convex: the shells cannot shadow it.
 
     So drawing them into the shadow map (the default, as every dataset so far) can only darken
-    pixels wrongly (acne); the needle's shadow must come out the same without them.
+    pixels wrongly (acne); the tools' shadows must come out the same without them.
     """
-    with_shells = EyeSim(SimConfig(render=RenderConfig(shell_shadows=True)), eye_seed=3003, episode_seed=7)
-    sim = EyeSim(SimConfig(render=RenderConfig(shell_shadows=False)), eye_seed=3003, episode_seed=7)
+    sims = [
+        EyeSim(
+            SimConfig(render=RenderConfig(shell_shadows=s)),
+            eye_seed=3003,
+            episode_seed=7,
+            distractor=distractor,
+        )
+        for s in (True, False)
+    ]
     try:
-        for s in (sim, with_shells):
+        frames, shadows = [], []
+        for s in sims:
             s.place_tip_above(np.array([300.0, 250.0]), 0.5)
-        lean, full = sim.render().astype(int), with_shells.render().astype(int)
+            img = s.render().astype(int)
+            tools = s.segmentation() != mujoco.mj_name2id(s.model, mujoco.mjtObj.mjOBJ_GEOM, "retina")
+            shadow = ((s.render_without_tool().astype(int) - img).max(-1) > 30) & ~tools
+            frames.append(img)
+            shadows.append(shadow)
+        full, lean = frames
         assert (full - lean).max() <= 2  # the shells only ever took light away
         changed = np.abs(full - lean).max(-1) > 2
         assert 0 < changed.mean() < 0.02  # a speckle where the light grazes the wall, not more
-        needle_shadow = (sim.render_without_tool().astype(int) - lean).max(-1) > 30
-        assert needle_shadow.sum() > 200
-        assert changed[needle_shadow].mean() < 0.01
+        assert shadows[1].sum() > 200  # the needle's shadow on the retina, tool pixels excluded
+        assert (shadows[0] ^ shadows[1]).sum() <= 0.01 * shadows[1].sum()
     finally:
-        with_shells.close()
-        sim.close()
+        for s in sims:
+            s.close()
