@@ -15,7 +15,6 @@ import numpy as np
 
 from autonomy.robot import Frame
 from planning.lie import Array, unpack_state
-from sim.config import RenderConfig
 from sim.simulator import EyeSim
 
 
@@ -50,8 +49,7 @@ class NetPerception:
         from models.predict import GoalPredictor  # torch only where the network is used
 
         self.predictor = GoalPredictor(checkpoint, threads)
-        # The frames must look like the ones it learnt from (checkpoints before the record: the shells drawn).
-        self.render = RenderConfig.from_dict(self.predictor.meta.get("render", {}))
+        self.render = self.predictor.render  # the simulator must render as its training frames were
 
     def predict(self, frame: Frame, goals_uv: Array, x: Array) -> Estimate:
         _, R, _, _ = unpack_state(x)

@@ -21,14 +21,13 @@ def main(argv: list[str]) -> int:
     import torch
 
     from models.predict import GoalPredictor
-    from sim.config import RenderConfig, SimConfig
+    from sim.config import SimConfig
     from sim.simulator import EyeSim
 
     t0 = time.perf_counter()
     pred = GoalPredictor(a.checkpoint)
     load_ms = 1e3 * (time.perf_counter() - t0)
-    render = RenderConfig.from_dict(pred.meta.get("render", {}))  # a frame like its training frames
-    sim = EyeSim(SimConfig(render=render), eye_seed=3000, episode_seed=0)
+    sim = EyeSim(SimConfig(render=pred.render), eye_seed=3000, episode_seed=0)  # a frame like its training
     try:
         sim.place_tip_above(np.array([320.0, 240.0]), 1.0)
         frame = sim.render()

@@ -10,6 +10,7 @@ import torch
 from models.bins import BinSpec
 from models.goalnet import GoalNet
 from models.inputs import InputConfig
+from sim.config import RenderConfig
 
 SHIPPED = Path(__file__).resolve().parent / "goalnet.pt"
 
@@ -21,6 +22,11 @@ def build(meta: dict[str, Any]) -> GoalNet:
         BinSpec.from_dict(meta["bins"]),
         meta.get("label_frame", "tool"),
     )
+
+
+def trained_render(meta: dict[str, Any]) -> RenderConfig:
+    """How the frames a checkpoint learnt from were rendered (before the record: the shells drawn)."""
+    return RenderConfig.from_dict(meta.get("render", {}))
 
 
 def load_goalnet(path: Path | str | None = None, device: str = "cpu") -> tuple[GoalNet, dict[str, Any]]:

@@ -30,10 +30,10 @@ def data_render(roots: Sequence[Path | str]) -> dict[str, Any]:
             raise FileNotFoundError(f"{r} has no card.json: how its frames were rendered is unknown")
         cfg = json.loads(card.read_text()).get("config", {})
         seen[str(r)] = asdict(RenderConfig.from_dict(cfg.get("render", {})))
-    kinds = {json.dumps(v, sort_keys=True) for v in seen.values()}
-    if len(kinds) != 1:
+    first = next(iter(seen.values()))
+    if any(v != first for v in seen.values()):
         raise ValueError(f"these directories hold frames rendered differently: {seen}")
-    return next(iter(seen.values()))
+    return first
 
 
 class ShardDataset(Dataset[dict[str, Any]]):

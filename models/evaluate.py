@@ -17,7 +17,6 @@ from torch.utils.data import DataLoader
 from models.data import ShardDataset, data_render
 from models.goalnet import GoalNet
 from models.labels import spread_to_tool, to_tool
-from sim.config import RenderConfig
 
 DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
 PAST_CONTACT_MM = 0.01  # deeper than this inside the retina is past contact (contact frames read ±1e-13)
@@ -153,7 +152,7 @@ def write_frames(path: Path, ds: ShardDataset, res: dict[str, NDArray[np.float64
 
 
 def main(argv: list[str]) -> int:
-    from models.checkpoint import load_goalnet
+    from models.checkpoint import load_goalnet, trained_render
 
     ap = argparse.ArgumentParser(prog="retinav eval", description=__doc__)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
@@ -167,7 +166,7 @@ def main(argv: list[str]) -> int:
     data = a.data or Path("data") / a.split
     # Frames rendered unlike the network's training frames measure it off its distribution: allowed
     # (that is how such a change is measured), recorded and said.
-    trained = asdict(RenderConfig.from_dict(meta.get("render", {})))
+    trained = asdict(trained_render(meta))
     render = {"data": data_render([data]), "checkpoint": trained}
     if render["data"] != trained:
         print(f"warning: {data} is rendered {render['data']}, the network learnt from {render['checkpoint']}")

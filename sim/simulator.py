@@ -315,13 +315,14 @@ class EyeSim:
         r = self.renderer
         r.update_scene(self.data, camera="microscope")
         scn = r.scene
-        for i in range(scn.ngeom):
+        lean = not self.cfg.render.shell_shadows
+        for i in range(scn.ngeom if ghost_tool or lean else 0):
             g = scn.geoms[i]
             if g.objtype != mujoco.mjtObj.mjOBJ_GEOM:
                 continue
             if ghost_tool and g.objid in self.tool_geoms:
                 g.rgba[3] = 0.0
-            if not self.cfg.render.shell_shadows and g.objid in self.shell_geoms:
+            if lean and g.objid in self.shell_geoms:
                 g.category = mujoco.mjtCatBit.mjCAT_DECOR  # MuJoCo leaves decor out of the shadow map
         return r.render().copy()
 

@@ -13,12 +13,11 @@ pytestmark = pytest.mark.skipif(not SHIPPED.exists(), reason="no checkpoint ship
 
 def test_shipped_checkpoint_loads_and_predicts() -> None:
     from models.predict import GoalPredictor
-    from sim.config import RenderConfig, SimConfig
+    from sim.config import SimConfig
     from sim.simulator import EyeSim
 
     pred = GoalPredictor()
-    render = RenderConfig.from_dict(pred.meta.get("render", {}))  # frames as the ones it learnt from
-    sim = EyeSim(SimConfig(render=render), eye_seed=3010, episode_seed=3)
+    sim = EyeSim(SimConfig(render=pred.render), eye_seed=3010, episode_seed=3)  # frames as it learnt from
     try:
         errs, zero = [], []
         for uv in [(260.0, 200.0), (380.0, 260.0), (320.0, 300.0)]:
