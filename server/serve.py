@@ -31,5 +31,14 @@ def main(argv: list[str] | None = None) -> int:
     app = create_app(settings)
     url = f"http://{settings.host}:{settings.port}/?token={settings.token}"
     print(f"RetiNav: open {url}\ncontrol token: {settings.token}", flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning", ws_ping_interval=None)
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_level="warning",
+        ws_ping_interval=None,
+        # the socket carries JPEG frames, which deflate cannot shrink: compressing each one per viewer
+        # only burns the CPU the renderer needs
+        ws_per_message_deflate=False,
+    )
     return 0

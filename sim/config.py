@@ -145,11 +145,12 @@ class RandomizationConfig:
 class RenderConfig:
     shadow_size: int = 2048
     samples: int = 2  # MSAA: keeps the thin needle's edges smooth; 4 costs ~20 ms more
-    # Draw the eye's shells (retina, sclera) into the chandelier's shadow map. A light inside the
-    # eye cannot be occluded by the shells (the inside is convex), so drawing them adds only cost
-    # (~25–30 ms a frame here, 1.35×) and shadow acne where the light grazes the wall. But every dataset and
-    # the shipped network were made with them, and the network reads the acne (shown frames without
-    # it, its error grows: docs/BENCHMARKS.md), so they stay on until a network learns without.
+    # Draw the retina into the chandelier's shadow map (the sclera, hidden behind it from the light,
+    # is never drawn there: the same pixels, cheaper). A light inside the eye cannot be occluded by the
+    # retina (the inside is convex), so drawing it adds only cost (~15–25 ms a frame here) and shadow
+    # acne where the light grazes the wall. But every dataset and the shipped network were made with
+    # it, and the network reads the acne (shown frames without it, its error grows:
+    # docs/BENCHMARKS.md), so it stays on until a network learns without.
     shell_shadows: bool = True
 
     def __post_init__(self) -> None:

@@ -150,9 +150,14 @@ class EyeSim:
         self.tool_geoms = {
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("needle_shaft", "needle_tip")
         }
-        self.shell_geoms = {
+        retina, sclera = (
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("retina", "sclera")
-        }
+        )
+        # Geoms MuJoCo leaves out of the chandelier's shadow map. The sclera always: seen from the
+        # light (inside the eye) it lies wholly behind the retina, so drawing it changes no pixel
+        # (tests/sim/test_shadow.py) and costs ~8 ms a frame. The retina too when ``shell_shadows``
+        # is off, which removes its acne and so does change the image.
+        self._unshadowed = {sclera} if self.cfg.render.shell_shadows else {retina, sclera}
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
         self.reset(eye_seed, episode_seed, distractor)
 
@@ -290,8 +295,8 @@ class EyeSim:
         self._check_warnings()
 
     def _check_warnings(self) -> None:
-        counts = [int(w.number) for w in self.data.warning]
-        if any(counts):
+        counts = self.data.warning.number  # one array read: a loop over the structs costs 0.1 ms a step
+        if counts.any():
             names = [mujoco.mjtWarning(i).name for i, c in enumerate(counts) if c]
             raise SimFault(f"MuJoCo warning(s): {', '.join(names)}")
         if not np.all(np.isfinite(self.data.mocap_pos)):
@@ -315,14 +320,13 @@ class EyeSim:
         r = self.renderer
         r.update_scene(self.data, camera="microscope")
         scn = r.scene
-        lean = not self.cfg.render.shell_shadows
-        for i in range(scn.ngeom if ghost_tool or lean else 0):
+        for i in range(scn.ngeom):
             g = scn.geoms[i]
             if g.objtype != mujoco.mjtObj.mjOBJ_GEOM:
                 continue
             if ghost_tool and g.objid in self.tool_geoms:
                 g.rgba[3] = 0.0
-            if lean and g.objid in self.shell_geoms:
+            if g.objid in self._unshadowed:
                 g.category = mujoco.mjtCatBit.mjCAT_DECOR  # MuJoCo leaves decor out of the shadow map
         return r.render().copy()
 

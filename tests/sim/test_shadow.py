@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.config import RenderConfig, SimConfig
+from sim.config import EyeConfig, RenderConfig, SimConfig
 from sim.measure import measure_tip_shadow
 from sim.simulator import EyeSim
 
@@ -71,3 +71,27 @@ def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(distractor: 
     finally:
         for s in sims:
             s.close()
+
+
+@pytest.mark.parametrize(("diameter", "distractor"), [(None, False), (22.0, True), (27.0, False)])
+def test_the_sclera_left_out_of_the_shadow_map_changes_no_pixel(
+    diameter: float | None, distractor: bool
+) -> None:
+    """Seen from the chandelier the sclera lies wholly behind the retina, so the default render leaves it
+    out of the shadow map: the frame must equal MuJoCo's own render with every geom in the map."""
+    eye = EyeConfig() if diameter is None else EyeConfig.sphere(diameter)
+    sim = EyeSim(SimConfig(eye=eye), eye_seed=3001, episode_seed=11, distractor=distractor)
+    rng = np.random.default_rng(5)
+    sclera = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "sclera")
+    decor = mujoco.mjtCatBit.mjCAT_DECOR
+    try:
+        for h in (0.0, 0.3, 2.0, 5.0):
+            sim.place_tip_above(rng.uniform([80.0, 60.0], [560.0, 420.0]), h)
+            ours = sim.render_pinhole()
+            scn = sim.renderer.scene
+            left_out = {scn.geoms[i].objid for i in range(scn.ngeom) if scn.geoms[i].category == decor}
+            assert left_out == {sclera}  # this frame was made without the sclera in the map
+            sim.renderer.update_scene(sim.data, camera="microscope")  # every geom in the map
+            assert np.array_equal(ours, sim.renderer.render())
+    finally:
+        sim.close()
