@@ -170,13 +170,18 @@ class Engine:
             self._ready.set()
             return
         self._ready.set()
+        period = 1.0 / self.settings.idle_fps
+        due = time.monotonic() + period
         while not self._closing.is_set():
             try:
-                job = self._jobs.get(timeout=1.0 / self.settings.idle_fps)
+                self._jobs.get(timeout=max(0.0, due - time.monotonic()))()
             except queue.Empty:
+                pass
+            # due by the clock, not by a quiet queue: quick jobs back to back (a client sending goal after
+            # goal that is refused at once) must not freeze the live view
+            if time.monotonic() >= due:
                 self._idle_tick()
-                continue
-            job()
+                due = max(due + period, time.monotonic())  # at a fixed rate, without bursts to catch up
         self.sim.close()
 
     def _idle_tick(self) -> None:

@@ -209,6 +209,28 @@ def test_websocket_frames_carry_ids_and_state(client: TestClient) -> None:
         assert next_message(ws, "error")["status"] == 400
 
 
+def test_goals_refused_back_to_back_do_not_freeze_the_live_view(client: TestClient, engine: Engine) -> None:
+    """The camera stays live by the clock: a client sending goal after goal that is refused at once (a
+    corner pixel, where no retina is seen) keeps the simulator's queue busy, and frames must keep coming."""
+    published: list[Any] = []
+    engine.add_listener(published.append)
+    try:
+        t0, started = time.time(), []
+        while time.time() - t0 < 2.0:  # 409 while one is still running: post again at once
+            r = client.post(
+                "/api/v1/tasks",
+                json={"type": "navigate", "u": 2, "v": 2, "frame_id": _frame(client)},
+                headers=AUTH,
+            )
+            if r.status_code == 201:
+                started.append(r.json()["id"])
+    finally:
+        engine.remove_listener(published.append)
+    assert len(started) >= 10 and _wait(client, started[-1])["status"] == "refused"
+    # idle frames are due every 1 / idle_fps = 50 ms; rendering bounds the rate (about 15 fps here)
+    assert len(published) >= 0.25 * engine.settings.idle_fps * 2.0, (len(published), len(started))
+
+
 def test_websocket_rejects_bad_token_and_origin(client: TestClient) -> None:
     from starlette.websockets import WebSocketDisconnect
 
