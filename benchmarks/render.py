@@ -4,9 +4,9 @@ Prints one JSON line: median/p95 per-frame time of the full frame (MuJoCo render
 the MuJoCo render alone, and the frame rate from the median, for the default render settings and,
 measured in the same run with frames interleaved, for the eye's shells left out of the shadow map
 (faster and without acne, but not what the shipped network was trained on). As a reference, it also
-times MuJoCo's own render of the default scene with every geom in the shadow map (the sclera
-included, which the default leaves out: the same pixels). The tool moves between frames so no frame
-is a cached repeat.
+times MuJoCo's render of the default scene with every geom drawn and in the shadow map (the sclera
+included, which the microscope's render leaves out: the same pixels). The tool moves between frames so
+no frame is a cached repeat.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import numpy as np
 
 def main(argv: list[str]) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
     from sim.config import RenderConfig, SimConfig
     from sim.simulator import EyeSim
 
@@ -41,7 +43,9 @@ def main(argv: list[str]) -> int:
         uv = np.array([320.0, 240.0])
         full: dict[str, list[float]] = {k: [] for k in sims}
         pin: dict[str, list[float]] = {k: [] for k in sims}
-        every: list[float] = []  # MuJoCo's render with every geom in the shadow map, default sim
+        every: list[float] = []  # MuJoCo's render of every geom, each in the shadow map, default sim
+        every_group = mujoco.MjvOption()
+        every_group.geomgroup[:] = 1
         for sim in sims.values():
             sim.place_tip_above(uv, 1.0)
             sim.render()  # first frame builds the GL context and shadow map
@@ -57,7 +61,7 @@ def main(argv: list[str]) -> int:
                 pin[k].append(time.perf_counter() - t0)
             ref = sims["default"]
             t0 = time.perf_counter()
-            ref.renderer.update_scene(ref.data, camera="microscope")
+            ref.renderer.update_scene(ref.data, camera="microscope", scene_option=every_group)
             ref.distort(ref.renderer.render())
             every.append(time.perf_counter() - t0)
 
@@ -81,10 +85,8 @@ def main(argv: list[str]) -> int:
             **base,
             "without_shell_shadows": lean,
             "speedup_without_shell_shadows": round(base["frame_ms_median"] / lean["frame_ms_median"], 2),
-            "every_geom_in_shadow_map_ms_median": round(1e3 * float(np.median(every)), 2),
-            "speedup_over_every_geom_in_shadow_map": round(
-                float(np.median(every)) / float(np.median(full["default"])), 2
-            ),
+            "every_geom_ms_median": round(1e3 * float(np.median(every)), 2),
+            "speedup_over_every_geom": round(float(np.median(every)) / float(np.median(full["default"])), 2),
             "gl": os.environ.get("MUJOCO_GL"),
             "cpus": os.cpu_count(),
             "machine": platform.machine(),

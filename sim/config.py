@@ -145,11 +145,11 @@ class RandomizationConfig:
 class RenderConfig:
     shadow_size: int = 2048
     samples: int = 2  # MSAA: keeps the thin needle's edges smooth; 4 costs ~20 ms more
-    # Draw the retina into the chandelier's shadow map (the sclera, hidden behind it from the light,
-    # is never drawn there: the same pixels, cheaper). A light inside the eye cannot be occluded by the
-    # retina (the inside is convex), so drawing it adds only cost (~15–25 ms a frame here) and shadow
-    # acne where the light grazes the wall. But every dataset and the shipped network were made with
-    # it, and the network reads the acne (shown frames without it, its error grows:
+    # Draw the retina into the chandelier's shadow map (the sclera, never seen and hidden behind it
+    # from the light, is not rendered at all: sim.scene.UNRENDERED_GROUP). A light inside the eye cannot
+    # be occluded by the retina (the inside is convex), so drawing it adds only cost (~10–20 ms a frame
+    # here) and shadow acne where the light grazes the wall. But every dataset and the shipped network
+    # were made with it, and the network reads the acne (shown frames without it, its error grows:
     # docs/BENCHMARKS.md), so it stays on until a network learns without.
     shell_shadows: bool = True
 

@@ -17,6 +17,11 @@ from numpy.typing import NDArray
 from sim.config import CameraConfig, EyeConfig, SimConfig, ToolConfig
 
 PARKED = np.array([0.0, 0.0, -500.0])  # where hidden bodies (the forceps when off) wait, out of view
+# Geom group the microscope's render leaves out (MuJoCo's default scene option shows groups 0–2 only).
+# The sclera is in it: the microscope never sees it (it is behind the retina and outside the view) and,
+# seen from the chandelier inside the eye, it lies wholly behind the retina, so it casts no shadow:
+# the frames are the same to the pixel without it (tests/sim/test_shadow.py), ~10 ms sooner.
+UNRENDERED_GROUP = 3
 
 
 def camera_fovy_deg(cam: CameraConfig, eye: EyeConfig) -> float:
@@ -130,7 +135,13 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
 
     eye = wb.add_body(name="eye_stage", mocap=True, pos=[0.0, 0.0, 0.0])
     eye.add_geom(name="retina", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="retina", material="retina")
-    eye.add_geom(name="sclera", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="sclera", material="sclera")
+    eye.add_geom(
+        name="sclera",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname="sclera",
+        material="sclera",
+        group=UNRENDERED_GROUP,
+    )
     eye.add_light(
         name="chandelier",
         type=mujoco.mjtLightType.mjLIGHT_SPOT,

@@ -20,7 +20,7 @@ from sim.camera import Lens, Pinhole
 from sim.config import LensConfig, SimConfig
 from sim.fundus import FundusLayout, make_fundus
 from sim.robot import RobotState
-from sim.scene import PARKED, build_spec, camera_fovy_deg
+from sim.scene import PARKED, UNRENDERED_GROUP, build_spec, camera_fovy_deg
 
 Array = NDArray[np.float64]
 
@@ -150,14 +150,11 @@ class EyeSim:
         self.tool_geoms = {
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("needle_shaft", "needle_tip")
         }
-        retina, sclera = (
-            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("retina", "sclera")
-        )
-        # Geoms MuJoCo leaves out of the chandelier's shadow map. The sclera always: seen from the
-        # light (inside the eye) it lies wholly behind the retina, so drawing it changes no pixel
-        # (tests/sim/test_shadow.py) and costs ~8 ms a frame. The retina too when ``shell_shadows``
-        # is off, which removes its acne and so does change the image.
-        self._unshadowed = {sclera} if self.cfg.render.shell_shadows else {retina, sclera}
+        # The retina left out of the chandelier's shadow map when ``shell_shadows`` is off (its acne goes).
+        retina = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "retina")
+        self._unshadowed = set() if self.cfg.render.shell_shadows else {retina}
+        self._scene_option = mujoco.MjvOption()  # the microscope's view: UNRENDERED_GROUP (the sclera) off
+        self._scene_option.geomgroup[UNRENDERED_GROUP] = 0
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
         self.reset(eye_seed, episode_seed, distractor)
 
@@ -318,9 +315,9 @@ class EyeSim:
         so the frame shows its whole shadow with nothing hiding it (for measurements).
         """
         r = self.renderer
-        r.update_scene(self.data, camera="microscope")
+        r.update_scene(self.data, camera="microscope", scene_option=self._scene_option)
         scn = r.scene
-        for i in range(scn.ngeom):
+        for i in range(scn.ngeom if ghost_tool or self._unshadowed else 0):
             g = scn.geoms[i]
             if g.objtype != mujoco.mjtObj.mjOBJ_GEOM:
                 continue
@@ -344,7 +341,7 @@ class EyeSim:
         r = self.renderer
         r.enable_segmentation_rendering()
         try:
-            r.update_scene(self.data, camera="microscope")
+            r.update_scene(self.data, camera="microscope", scene_option=self._scene_option)
             seg = r.render()[..., 0].astype(np.int32)
         finally:
             r.disable_segmentation_rendering()

@@ -74,24 +74,25 @@ def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(distractor: 
 
 
 @pytest.mark.parametrize(("diameter", "distractor"), [(None, False), (22.0, True), (27.0, False)])
-def test_the_sclera_left_out_of_the_shadow_map_changes_no_pixel(
+def test_the_microscope_renders_without_the_sclera_and_no_pixel_changes(
     diameter: float | None, distractor: bool
 ) -> None:
-    """Seen from the chandelier the sclera lies wholly behind the retina, so the default render leaves it
-    out of the shadow map: the frame must equal MuJoCo's own render with every geom in the map."""
+    """The microscope never sees the sclera, and seen from the chandelier it lies wholly behind the retina:
+    the frame without it must equal MuJoCo's render of every geom, each drawn and in the shadow map."""
     eye = EyeConfig() if diameter is None else EyeConfig.sphere(diameter)
     sim = EyeSim(SimConfig(eye=eye), eye_seed=3001, episode_seed=11, distractor=distractor)
     rng = np.random.default_rng(5)
     sclera = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "sclera")
-    decor = mujoco.mjtCatBit.mjCAT_DECOR
+    every = mujoco.MjvOption()
+    every.geomgroup[:] = 1
     try:
         for h in (0.0, 0.3, 2.0, 5.0):
             sim.place_tip_above(rng.uniform([80.0, 60.0], [560.0, 420.0]), h)
             ours = sim.render_pinhole()
             scn = sim.renderer.scene
-            left_out = {scn.geoms[i].objid for i in range(scn.ngeom) if scn.geoms[i].category == decor}
-            assert left_out == {sclera}  # this frame was made without the sclera in the map
-            sim.renderer.update_scene(sim.data, camera="microscope")  # every geom in the map
+            assert sclera not in {scn.geoms[i].objid for i in range(scn.ngeom)}  # made without it
+            sim.renderer.update_scene(sim.data, camera="microscope", scene_option=every)
+            assert sclera in {scn.geoms[i].objid for i in range(scn.ngeom)}
             assert np.array_equal(ours, sim.renderer.render())
     finally:
         sim.close()
