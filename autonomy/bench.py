@@ -135,7 +135,7 @@ class Bench:
         net = NetPerception(args.checkpoint) if args.perception == "net" else None
         self.sim_cfg = SimConfig(
             eye=dataclasses.replace(EyeConfig(), semi_axes=(r, r, r)),
-            render=net.render if net is not None else RenderConfig(),  # as the network's training frames
+            render=net.render if net is not None else RenderConfig(),  # as the network's checkpoint records
         )
         self.sim = EyeSim(self.sim_cfg, eye_seed=args.eye_seeds[0])
         self.robot = SimRobot(self.sim, EyeMotion() if args.moving_eye else None)

@@ -49,7 +49,7 @@ class NetPerception:
         from models.predict import GoalPredictor  # torch only where the network is used
 
         self.predictor = GoalPredictor(checkpoint, threads)
-        self.render = self.predictor.render  # the simulator must render as its training frames were
+        self.render = self.predictor.render  # the simulator must render as its checkpoint records
 
     def predict(self, frame: Frame, goals_uv: Array, x: Array) -> Estimate:
         _, R, _, _ = unpack_state(x)

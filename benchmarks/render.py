@@ -1,12 +1,12 @@
 """Rendering speed of the simulator: 640×480 microscope frames per second on this machine.
 
 Prints one JSON line: median/p95 per-frame time of the full frame (MuJoCo render + lens remap),
-the MuJoCo render alone, and the frame rate from the median, for the default render settings and,
-measured in the same run with frames interleaved, for the eye's shells left out of the shadow map
-(faster and without acne, but not what the shipped network was trained on). As a reference, it also
-times MuJoCo's render of the default scene with every geom drawn and in the shadow map (the sclera
-included, which the microscope's render leaves out: the same pixels). The tool moves between frames so
-no frame is a cached repeat.
+the MuJoCo render alone, and the frame rate from the median, for the default render and, measured in
+the same run with frames interleaved, for the first datasets' render (sim.config.FIRST_RENDER: 2048²
+shadow map, 2× MSAA, the retina in the map). As a reference it also times MuJoCo's render of the
+first render's scene with every geom drawn and in the shadow map (the sclera included, which the
+microscope's render leaves out: the same pixels). The tool moves between frames so no frame is a
+cached repeat.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def main(argv: list[str]) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
-    from sim.config import RenderConfig, SimConfig
+    from sim.config import FIRST_RENDER, RenderConfig, SimConfig
     from sim.simulator import EyeSim
 
     ap = argparse.ArgumentParser(prog="retinav bench-render", description=__doc__)
@@ -34,7 +34,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--eye-seed", type=int, default=3000)
     ap.add_argument("--distractor", action="store_true")
     a = ap.parse_args(argv)
-    renders = {"default": RenderConfig(), "lean": RenderConfig(shell_shadows=False)}
+    renders = {"default": RenderConfig(), "first": FIRST_RENDER}
     sims = {
         k: EyeSim(SimConfig(render=r), eye_seed=a.eye_seed, episode_seed=0, distractor=a.distractor)
         for k, r in renders.items()
@@ -43,7 +43,7 @@ def main(argv: list[str]) -> int:
         uv = np.array([320.0, 240.0])
         full: dict[str, list[float]] = {k: [] for k in sims}
         pin: dict[str, list[float]] = {k: [] for k in sims}
-        every: list[float] = []  # MuJoCo's render of every geom, each in the shadow map, default sim
+        every: list[float] = []  # MuJoCo's render of every geom, each in the shadow map, first render
         every_group = mujoco.MjvOption()
         every_group.geomgroup[:] = 1
         for sim in sims.values():
@@ -59,7 +59,7 @@ def main(argv: list[str]) -> int:
                 t0 = time.perf_counter()
                 sim.render_pinhole()
                 pin[k].append(time.perf_counter() - t0)
-            ref = sims["default"]
+            ref = sims["first"]
             t0 = time.perf_counter()
             ref.renderer.update_scene(ref.data, camera="microscope", scene_option=every_group)
             ref.distort(ref.renderer.render())
@@ -76,17 +76,18 @@ def main(argv: list[str]) -> int:
             }
 
         cam = sims["default"].cfg.camera
-        base, lean = stats("default"), stats("lean")
+        base, first = stats("default"), stats("first")
+        every_ms = 1e3 * float(np.median(every))
         out = {
             "bench": "render",
             "width": cam.width,
             "height": cam.height,
             "frames": a.frames,
             **base,
-            "without_shell_shadows": lean,
-            "speedup_without_shell_shadows": round(base["frame_ms_median"] / lean["frame_ms_median"], 2),
-            "every_geom_ms_median": round(1e3 * float(np.median(every)), 2),
-            "speedup_over_every_geom": round(float(np.median(every)) / float(np.median(full["default"])), 2),
+            "first_render": first,
+            "speedup_over_first_render": round(first["frame_ms_median"] / base["frame_ms_median"], 2),
+            "first_render_every_geom_ms_median": round(every_ms, 2),
+            "speedup_of_leaving_out_the_sclera": round(every_ms / first["frame_ms_median"], 2),
             "gl": os.environ.get("MUJOCO_GL"),
             "cpus": os.cpu_count(),
             "machine": platform.machine(),

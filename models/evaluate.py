@@ -152,7 +152,7 @@ def write_frames(path: Path, ds: ShardDataset, res: dict[str, NDArray[np.float64
 
 
 def main(argv: list[str]) -> int:
-    from models.checkpoint import load_goalnet, trained_render
+    from models.checkpoint import checkpoint_render, load_goalnet
 
     ap = argparse.ArgumentParser(prog="retinav eval", description=__doc__)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
@@ -164,12 +164,12 @@ def main(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     net, meta = load_goalnet(a.checkpoint)
     data = a.data or Path("data") / a.split
-    # Frames rendered unlike the network's training frames measure it off its distribution: allowed
-    # (that is how such a change is measured), recorded and said.
-    trained = asdict(trained_render(meta))
-    render = {"data": data_render([data]), "checkpoint": trained}
-    if render["data"] != trained:
-        print(f"warning: {data} is rendered {render['data']}, the network learnt from {render['checkpoint']}")
+    # Frames rendered unlike the checkpoint's record measure it off its distribution: allowed (that is
+    # how such a change is measured), recorded and said.
+    shown = asdict(checkpoint_render(meta))
+    render = {"data": data_render([data]), "checkpoint": shown}
+    if render["data"] != shown:
+        print(f"warning: {data} is rendered {render['data']}, the checkpoint is to be shown {shown}")
     ds = ShardDataset(data, net.inputs, train=False, label_frame=net.label_frame)
     res = predict_dataset(net, ds, a.batch_size)
     summary = {

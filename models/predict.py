@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from models.checkpoint import load_goalnet, trained_render
+from models.checkpoint import checkpoint_render, load_goalnet
 from models.inputs import make_inputs
 from models.labels import spread_to_tool, to_tool
 
@@ -27,7 +27,7 @@ class GoalPredictor:
         if threads is not None:
             torch.set_num_threads(threads)
         self.net, self.meta = load_goalnet(checkpoint)
-        self.render = trained_render(self.meta)  # show it frames made as its training frames were
+        self.render = checkpoint_render(self.meta)  # show it frames made as its checkpoint records
 
     @torch.inference_mode()
     def predict(

@@ -97,7 +97,7 @@ class Engine:
         s = self.settings
         if perception is None and s.perception == "net":
             perception = NetPerception(s.checkpoint)
-        self.sim = EyeSim(  # rendering as the network's training frames were
+        self.sim = EyeSim(  # rendering as the network's checkpoint records
             SimConfig(render=getattr(perception, "render", RenderConfig())),
             eye_seed=s.eye_seed,
             episode_seed=s.episode_seed,

@@ -284,15 +284,13 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--frames-per-episode", type=int, default=CollectConfig.frames_per_episode)
     d = RenderConfig()
-    ap.add_argument(
-        "--msaa", type=int, default=d.samples, help="render MSAA samples (the trained: %(default)s)"
-    )
+    ap.add_argument("--msaa", type=int, default=d.samples, help="render MSAA samples (%(default)s)")
     ap.add_argument("--shadow-size", type=int, default=d.shadow_size, help="shadow map side (%(default)s)")
     ap.add_argument(
         "--shell-shadows",
         action=argparse.BooleanOptionalAction,
         default=d.shell_shadows,
-        help="draw the eye's shells into the shadow map (%(default)s; without: ~1.35x faster, no acne)",
+        help="draw the retina into the shadow map (%(default)s; with it: slower, shadow acne)",
     )
     c = CollectConfig()
     ap.add_argument(

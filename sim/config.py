@@ -7,7 +7,7 @@ v down, integer values at pixel centres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from sim.robot import RobotConfig
@@ -143,15 +143,19 @@ class RandomizationConfig:
 
 @dataclass(frozen=True)
 class RenderConfig:
-    shadow_size: int = 2048
-    samples: int = 2  # MSAA: keeps the thin needle's edges smooth; 4 costs ~20 ms more
-    # Draw the retina into the chandelier's shadow map (the sclera, never seen and hidden behind it
-    # from the light, is not rendered at all: sim.scene.UNRENDERED_GROUP). A light inside the eye cannot
-    # be occluded by the retina (the inside is convex), so drawing it adds only cost (~10–20 ms a frame
-    # here) and shadow acne where the light grazes the wall. But every dataset and the shipped network
-    # were made with it, and the network reads the acne (shown frames without it, its error grows:
-    # docs/BENCHMARKS.md), so it stays on until a network learns without.
-    shell_shadows: bool = True
+    """How a microscope frame is made. The defaults are the cheap frame that the shipped network is
+    shown, 2.3× faster than the first datasets' (2048² map, 2× MSAA, the retina in the map: every
+    dataset and checkpoint before 2026-12-16). Shown both, on the same test episodes, the network
+    does as well on the cheap one (docs/BENCHMARKS.md); a checkpoint records the render it is to be
+    shown (``models.checkpoint.checkpoint_render``)."""
+
+    shadow_size: int = 1024  # the chandelier's shadow map side; 2048 costs ~6 ms more
+    samples: int = 0  # MSAA; 2 smooths the needle's edges at ~35 ms a frame here (the largest cost)
+    # Draw the retina into the chandelier's shadow map. A light inside the eye cannot be occluded by the
+    # retina (the inside is convex), so drawing it adds only cost (~10–15 ms a frame here) and shadow
+    # acne where the light grazes the wall. (The sclera, never seen and wholly behind the retina from the
+    # light, is not rendered at all: sim.scene.UNRENDERED_GROUP.)
+    shell_shadows: bool = False
 
     def __post_init__(self) -> None:
         if self.shadow_size < 256 or self.samples < 0:
@@ -159,8 +163,12 @@ class RenderConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RenderConfig:
-        """From a data card's or checkpoint's record (made before ``shell_shadows``: the shells drawn)."""
-        return cls(**{"shell_shadows": True, **d})
+        """From a data card's or checkpoint's record; what a record leaves out was made as FIRST_RENDER."""
+        return cls(**{**asdict(FIRST_RENDER), **d})
+
+
+# The render of every dataset and checkpoint before 2026-12-16 (and of records that predate a setting).
+FIRST_RENDER = RenderConfig(shadow_size=2048, samples=2, shell_shadows=True)
 
 
 @dataclass(frozen=True)

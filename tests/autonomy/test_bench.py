@@ -96,13 +96,13 @@ def test_task_settings_are_typed_like_their_defaults_and_checked() -> None:
             parse_task_set([bad])
 
 
-def test_the_bench_renders_as_the_networks_training_frames(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytest.MonkeyPatch) -> None:
     import autonomy.bench as bench
-    from sim.config import RenderConfig
+    from sim.config import FIRST_RENDER, RenderConfig
 
-    class Trained:  # a network whose training frames left the shells out of the shadow map
+    class Trained:  # a network whose checkpoint records the first datasets' render, not the default
         name = "net"
-        render = RenderConfig(shell_shadows=False)
+        render = FIRST_RENDER
 
         def __init__(self, checkpoint: object) -> None:
             pass
@@ -114,6 +114,6 @@ def test_the_bench_renders_as_the_networks_training_frames(monkeypatch: pytest.M
     )  # fmt: skip
     b = bench.Bench(args)
     try:
-        assert b.sim.cfg.render == Trained.render and b.perception.render == Trained.render
+        assert b.sim.cfg.render == Trained.render != RenderConfig() and b.perception.render == Trained.render
     finally:
         b.sim.close()

@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from models.data import ShardDataset, data_render
 from models.inputs import InputConfig
 from sim.collect import CollectConfig, collect, episode_seeds, record_episode
 from sim.collect import main as collect_main
-from sim.config import EYE_SPLITS
+from sim.config import EYE_SPLITS, FIRST_RENDER, RenderConfig
 from sim.simulator import EyeSim
 
 
@@ -67,14 +68,18 @@ def test_collection_is_deterministic_and_resumes(tmp_path: Path, tiny_data: Path
 def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, tiny_data: Path) -> None:
     """`--msaa/--shadow-size/--no-shell-shadows` change the frames only, and the card says which quality a
     directory holds; training data must all be of one."""
-    out = tmp_path / "cheap"
+    out = tmp_path / "first"  # the first datasets' quality, against the default (tiny_data)
     args = ["--split", "train", "--episodes", "1", "--out", str(out), "--frames-per-episode", "4"]
-    assert collect_main([*args, "--msaa", "0", "--shadow-size", "1024", "--no-shell-shadows"]) == 0
+    assert collect_main([*args, "--msaa", "2", "--shadow-size", "2048", "--shell-shadows"]) == 0
     with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
         assert np.array_equal(a["d"], b["d"]) and np.array_equal(a["tip_uv"], b["tip_uv"])
         assert not np.array_equal(a["jpeg"], b["jpeg"])
     card = json.loads((out / "card.json").read_text())
-    assert card["config"]["render"] == {"shadow_size": 1024, "samples": 0, "shell_shadows": False}
+    assert (
+        card["config"]["render"]
+        == {"shadow_size": 2048, "samples": 2, "shell_shadows": True}
+        != asdict(RenderConfig())
+    )
     assert data_render([out]) == card["config"]["render"]
     with pytest.raises(ValueError, match="rendered differently"):  # one network, one look of frames
         data_render([out, tiny_data / "train"])
@@ -83,11 +88,23 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
     (legacy / "card.json").write_text(json.dumps({"config": {"render": {"shadow_size": 2048, "samples": 2}}}))
     assert data_render([legacy])["shell_shadows"] is True
     shutil.copy(tiny_data / "train" / "ep-000000.npz", legacy)  # resuming it: the shells, as its frames
-    assert (
-        collect("train", 1, legacy, cfg=CollectConfig(frames_per_episode=4), progress=False)["episodes"] == 1
-    )
-    with pytest.raises(ValueError, match="another DIR"):
-        collect_main(["--split", "train", "--episodes", "1", "--out", str(legacy), "--no-shell-shadows"])
+    first = CollectConfig(frames_per_episode=4, render=FIRST_RENDER)
+    assert collect("train", 1, legacy, cfg=first, progress=False)["episodes"] == 1
+    with pytest.raises(ValueError, match="another DIR"):  # only the retina's shadow differs
+        collect_main(
+            [
+                "--split",
+                "train",
+                "--episodes",
+                "1",
+                "--out",
+                str(legacy),
+                "--msaa",
+                "2",
+                "--shadow-size",
+                "2048",
+            ]
+        )
     with pytest.raises(ValueError, match="another DIR"):  # a resume at the default quality would mix them
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4), progress=False)
 

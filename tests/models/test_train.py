@@ -71,11 +71,11 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
     for f in ("best.pt", "last.pt"):
         assert torch.load(out / f, map_location="cpu", weights_only=False)["render"] == render
     assert NetPerception(out / "best.pt").render == RenderConfig.from_dict(render)
-    lean = tmp_path / "lean"  # the same shards, carded as rendered without the shells: not a resume
+    lean = tmp_path / "shells"  # the same shards, carded as rendered with the retina's shadow: not a resume
     for split in ("train", "val"):
         shutil.copytree(tiny_data / split, lean / split)
         card = json.loads((lean / split / "card.json").read_text())
-        card["config"]["render"]["shell_shadows"] = False
+        card["config"]["render"]["shell_shadows"] = not card["config"]["render"]["shell_shadows"]
         (lean / split / "card.json").write_text(json.dumps(card))
     with pytest.raises(ValueError, match="another --out"):
         main(["train", *_args(lean, out), "--epochs", "3"])

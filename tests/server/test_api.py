@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 import time
@@ -14,6 +15,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.engine import Engine
+from sim.config import RenderConfig
 from tests.server.conftest import AUTH, make_settings, next_message
 
 
@@ -49,7 +51,7 @@ def test_health_state_frame_and_schema(client: TestClient) -> None:
     assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg" and r.content[:2] == b"\xff\xd8"
     assert int(r.headers["x-frame-id"]) >= 1
     m = client.get("/api/v1/metrics").json()  # the oracle's frames: the default render
-    assert m["render"] == {"shadow_size": 2048, "samples": 2, "shell_shadows": True}
+    assert m["render"] == dataclasses.asdict(RenderConfig())
     paths = client.get("/openapi.json").json()["paths"]
     assert {
         "/api/v1/tasks",

@@ -155,17 +155,18 @@ def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
         assert next_message(viewer, "error")["status"] == 401
 
 
-def test_p16_the_simulator_renders_as_the_networks_training_frames(
+def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A network trained on frames without the shells in the shadow map gets frames made that way."""
+    """A network whose checkpoint records another render than the default (the first datasets') gets
+    frames made that way."""
     import server.engine as engine
-    from sim.config import RenderConfig
+    from sim.config import FIRST_RENDER, RenderConfig
     from tests.server.conftest import make_settings
 
-    class Trained:  # a network that says how its training frames were rendered
+    class Trained:  # a network that says how its frames are to be rendered
         name = "net"
-        render = RenderConfig(shell_shadows=False)
+        render = FIRST_RENDER
 
         def __init__(self, checkpoint: object) -> None:
             pass
@@ -179,6 +180,6 @@ def test_p16_the_simulator_renders_as_the_networks_training_frames(
         e.close()
     e = Engine(make_settings(tmp_path / "tasks2.db"))  # the oracle: the default render
     try:
-        assert e.sim.cfg.render == RenderConfig()
+        assert e.sim.cfg.render == RenderConfig() != FIRST_RENDER
     finally:
         e.close()

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.config import EyeConfig, RenderConfig, SimConfig
+from sim.config import FIRST_RENDER, EyeConfig, RenderConfig, SimConfig
 from sim.measure import measure_tip_shadow
 from sim.simulator import EyeSim
 
@@ -80,7 +80,10 @@ def test_the_microscope_renders_without_the_sclera_and_no_pixel_changes(
     """The microscope never sees the sclera, and seen from the chandelier it lies wholly behind the retina:
     the frame without it must equal MuJoCo's render of every geom, each drawn and in the shadow map."""
     eye = EyeConfig() if diameter is None else EyeConfig.sphere(diameter)
-    sim = EyeSim(SimConfig(eye=eye), eye_seed=3001, episode_seed=11, distractor=distractor)
+    # the first datasets' render: the retina in the shadow map, in front of the sclera from the light
+    sim = EyeSim(
+        SimConfig(eye=eye, render=FIRST_RENDER), eye_seed=3001, episode_seed=11, distractor=distractor
+    )
     rng = np.random.default_rng(5)
     sclera = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "sclera")
     every = mujoco.MjvOption()
