@@ -24,9 +24,8 @@ import numpy as np
 
 def main(argv: list[str]) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    import mujoco
-
     from sim.config import FIRST_RENDER, RenderConfig, SimConfig
+    from sim.scene import scene_option
     from sim.simulator import EyeSim
 
     ap = argparse.ArgumentParser(prog="retinav bench-render", description=__doc__)
@@ -44,8 +43,7 @@ def main(argv: list[str]) -> int:
         full: dict[str, list[float]] = {k: [] for k in sims}
         pin: dict[str, list[float]] = {k: [] for k in sims}
         every: list[float] = []  # MuJoCo's render of every geom, each in the shadow map, first render
-        every_group = mujoco.MjvOption()
-        every_group.geomgroup[:] = 1
+        every_group = scene_option(every_geom=True)
         for sim in sims.values():
             sim.place_tip_above(uv, 1.0)
             sim.render()  # first frame builds the GL context and shadow map

@@ -174,9 +174,11 @@ class Engine:
         due = time.monotonic() + period
         while not self._closing.is_set():
             try:
-                self._jobs.get(timeout=max(0.0, due - time.monotonic()))()
+                job: Callable[[], None] | None = self._jobs.get(timeout=max(0.0, due - time.monotonic()))
             except queue.Empty:
-                pass
+                job = None
+            if job is not None:
+                job()
             # due by the clock, not by a quiet queue: quick jobs back to back (a client sending goal after
             # goal that is refused at once) must not freeze the live view
             if time.monotonic() >= due:

@@ -24,6 +24,17 @@ PARKED = np.array([0.0, 0.0, -500.0])  # where hidden bodies (the forceps when o
 UNRENDERED_GROUP = 3
 
 
+def scene_option(every_geom: bool = False) -> mujoco.MjvOption:
+    """The microscope's scene option: UNRENDERED_GROUP off; ``every_geom``: every group on (a reference
+    render with the sclera drawn, for tests and benchmarks)."""
+    opt = mujoco.MjvOption()
+    if every_geom:
+        opt.geomgroup[:] = 1
+    else:
+        opt.geomgroup[UNRENDERED_GROUP] = 0
+    return opt
+
+
 def camera_fovy_deg(cam: CameraConfig, eye: EyeConfig) -> float:
     """Vertical field of view that gives ``mm_per_px_at_pole`` at the nominal posterior pole."""
     depth = cam.distance_mm + eye.semi_axes[2]

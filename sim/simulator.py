@@ -20,7 +20,7 @@ from sim.camera import Lens, Pinhole
 from sim.config import LensConfig, SimConfig
 from sim.fundus import FundusLayout, make_fundus
 from sim.robot import RobotState
-from sim.scene import PARKED, UNRENDERED_GROUP, build_spec, camera_fovy_deg
+from sim.scene import PARKED, build_spec, camera_fovy_deg, scene_option
 
 Array = NDArray[np.float64]
 
@@ -153,8 +153,7 @@ class EyeSim:
         # The retina left out of the chandelier's shadow map when ``shell_shadows`` is off (its acne goes).
         retina = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "retina")
         self._unshadowed = set() if self.cfg.render.shell_shadows else {retina}
-        self._scene_option = mujoco.MjvOption()  # the microscope's view: UNRENDERED_GROUP (the sclera) off
-        self._scene_option.geomgroup[UNRENDERED_GROUP] = 0
+        self._scene_option = scene_option()  # the microscope's view: the sclera not drawn
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
         self.reset(eye_seed, episode_seed, distractor)
 

@@ -6,6 +6,7 @@ import pytest
 
 from sim.config import FIRST_RENDER, EyeConfig, RenderConfig, SimConfig
 from sim.measure import measure_tip_shadow
+from sim.scene import scene_option
 from sim.simulator import EyeSim
 
 HEIGHTS = [3.0, 2.5, 2.0, 1.5, 1.0, 0.5, 0.25, 0.1, 0.0]
@@ -86,8 +87,7 @@ def test_the_microscope_renders_without_the_sclera_and_no_pixel_changes(
     )
     rng = np.random.default_rng(5)
     sclera = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "sclera")
-    every = mujoco.MjvOption()
-    every.geomgroup[:] = 1
+    every = scene_option(every_geom=True)
     try:
         for h in (0.0, 0.3, 2.0, 5.0):
             sim.place_tip_above(rng.uniform([80.0, 60.0], [560.0, 420.0]), h)
