@@ -35,12 +35,17 @@ def main(argv: list[str]) -> int:
     finally:
         sim.close()
     goal = np.array([[320.0, 240.0]])
-    pred.predict(frame, goal, R)  # warm-up
-    one = []
+    # the reference in the same run, interleaved (this machine's speed drifts): the module as trained
+    plain = GoalPredictor(a.checkpoint, fold_bn=False)
+    one: list[float] = []
+    ref: list[float] = []
+    for p in (pred, plain):
+        p.predict(frame, goal, R)  # warm-up
     for _ in range(a.reps):
-        t = time.perf_counter()
-        pred.predict(frame, goal, R)
-        one.append(time.perf_counter() - t)
+        for p, out in [(pred, one), (plain, ref)]:
+            t = time.perf_counter()
+            p.predict(frame, goal, R)
+            out.append(time.perf_counter() - t)
     grid = np.stack(np.meshgrid(np.linspace(100, 540, 8), np.linspace(80, 400, a.goals // 8)), -1).reshape(
         -1, 2
     )
@@ -56,6 +61,8 @@ def main(argv: list[str]) -> int:
                 "predict_ms_median": round(1e3 * float(np.median(one)), 2),
                 "predict_ms_p95": round(1e3 * float(np.percentile(one, 95)), 2),
                 "hz": round(1.0 / float(np.median(one)), 1),
+                "unfused_predict_ms_median": round(1e3 * float(np.median(ref)), 2),
+                "speedup_of_folding": round(float(np.median(np.array(ref) / np.array(one))), 2),
                 f"batch_{len(grid)}_goals_ms": round(batch_ms, 1),
                 "torch_threads": torch.get_num_threads(),
                 "cpus": os.cpu_count(),

@@ -1,13 +1,16 @@
 """``retinav bench-stream``: 1, 4 and 16 WebSocket viewers on loopback while tasks run; frames per
 second per viewer and frame latency (publish → receipt, p50/p95). Starts its own ``retinav serve``.
-The bar (issue #6): one viewer ≥ 15 fps and p95 ≤ 150 ms while a task runs. Latency is the receipt time
-minus the publish wall time the frame header carries (one clock on loopback). Prints JSON."""
+The bar (issue #6): one viewer ≥ 15 fps and p95 ≤ 150 ms while a task runs: ``fps_while_running`` counts
+the frames over the spans the state messages showed a task running. With ``--perception net`` the goals
+are clicked near the tip, where the network is sure enough to fly. Latency is the receipt time minus the
+publish wall time the frame header carries (one clock on loopback). Prints JSON."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import json
+import math
 import struct
 import time
 import urllib.error
@@ -15,16 +18,22 @@ from typing import Any
 
 import numpy as np
 
+from planning.lie import Array
 from server.launch import free_port, get_json, post_json, start_server
+from sim.config import CameraConfig
 
 TARGETS = [(150.0, 130.0), (490.0, 350.0)]  # far apart: each flight lasts a second or two
+NEAR_PX = 40.0  # a network's goals: this far from the tip (1.6 mm on the retina at 0.04 mm/px)
+FRAME_SIZE = (CameraConfig().width, CameraConfig().height)
 HEADER = struct.Struct("<Qdd")  # frame id, sim time, publish wall time (same clock on loopback)
 
 
 async def _viewer(url: str, seconds: float) -> dict[str, Any]:
+    """Frames and their latencies over the window, and the intervals the state messages (5 a second)
+    showed a task running: the bar's condition is a task running, so the rate over those is reported too."""
     import websockets
 
-    lat, n = [], 0
+    lat, arrivals, states = [], [], []
     async with websockets.connect(url, max_size=None) as ws:
         t0 = time.time()
         while time.time() - t0 < seconds:
@@ -32,26 +41,65 @@ async def _viewer(url: str, seconds: float) -> dict[str, Any]:
                 msg = await asyncio.wait_for(ws.recv(), timeout=max(0.01, seconds - (time.time() - t0)))
             except TimeoutError:
                 break
+            now = time.time()
             if isinstance(msg, bytes):
                 _, _, wall = HEADER.unpack(msg[:24])
-                n += 1
-                lat.append(time.time() - wall)
-    return {"frames": n, "fps": n / seconds, "latency_ms": [1e3 * x for x in lat]}
+                arrivals.append(now)
+                lat.append(now - wall)
+            else:
+                m = json.loads(msg)
+                if m.get("type") == "state":
+                    states.append((now, m["active_task"] is not None))
+        t1 = time.time()
+    return {
+        "frames": len(arrivals),
+        "fps": len(arrivals) / seconds,
+        "latency_ms": [1e3 * x for x in lat],
+        **running_rate(np.array(arrivals), states, t1),
+    }
 
 
-async def _keep_busy(base: str, token: str, until: float, log: list[dict[str, Any]]) -> None:
-    """Keep a task running for the whole window: navigate back and forth between two far pixels."""
+def running_rate(arrivals: Array, states: list[tuple[float, bool]], end: float) -> dict[str, float]:
+    """Frames per second over the time a task ran: each state message (time, running) holds until the
+    next one (or ``end``); the frames that arrived in the running spans over their total length."""
+    span, n = 0.0, 0
+    for (t, running), t_next in zip(states, [s[0] for s in states[1:]] + [end], strict=True):
+        if running:
+            span += t_next - t
+            n += int(np.count_nonzero((arrivals >= t) & (arrivals < t_next)))
+    return {"running_s": span, "running_frames": n}
+
+
+def next_target(k: int, tip_uv: list[float] | None, near: bool, size: tuple[int, int]) -> tuple[float, float]:
+    """The k-th goal pixel: far (``TARGETS`` in turn, each flight a second or two) or, for a network, near
+    the tip (``NEAR_PX`` to one side, turning a quarter each time, kept on the image): the network is too
+    unsure of far goals to fly to them (issue #5), and the bar is about a task running."""
+    if not near or tip_uv is None:
+        return TARGETS[k % len(TARGETS)]
+    a = 0.5 * math.pi * k
+    w, h = size
+    u = float(np.clip(tip_uv[0] + NEAR_PX * math.cos(a), 0.15 * w, 0.85 * w))
+    v = float(np.clip(tip_uv[1] + NEAR_PX * math.sin(a), 0.15 * h, 0.85 * h))
+    return u, v
+
+
+async def _keep_busy(base: str, token: str, until: float, near: bool, log: list[dict[str, Any]]) -> None:
+    """Keep a task running for the whole window: navigate to the next target whenever none runs. For a
+    network each flight starts afresh (a reset: the tip back at its start height), since from a landing
+    it is too unsure of the next goal to fly."""
     k = 0
     while time.time() < until:
-        if get_json(base + "/api/v1/state")["active_task"] is None:
-            fid = get_json(base + "/api/v1/state")["frame_id"]
-            u, v = TARGETS[k % len(TARGETS)]
+        state = get_json(base + "/api/v1/state")
+        if state["active_task"] is None:
+            if near and k > 0:
+                state = await asyncio.to_thread(post_json, base + "/api/v1/reset", {}, token)
+            u, v = next_target(k, state["tool"]["tip_uv"], near, FRAME_SIZE)
             k += 1
             try:
                 task = await asyncio.to_thread(
                     post_json,
                     base + "/api/v1/tasks",
-                    {"type": "navigate", "u": u, "v": v, "frame_id": fid},
+                    {"type": "navigate", "u": u, "v": v, "frame_id": state["frame_id"]},
                     token,
                 )
             except urllib.error.HTTPError as e:
@@ -62,10 +110,12 @@ async def _keep_busy(base: str, token: str, until: float, log: list[dict[str, An
         await asyncio.sleep(0.05)
 
 
-async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: float) -> dict[str, Any]:
+async def _round(
+    base: str, ws_url: str, token: str, viewers: int, seconds: float, near: bool
+) -> dict[str, Any]:
     log: list[dict[str, Any]] = []
     until = time.time() + seconds + 0.5
-    busy = asyncio.create_task(_keep_busy(base, token, until, log))
+    busy = asyncio.create_task(_keep_busy(base, token, until, near, log))
     await asyncio.sleep(0.3)
     res = await asyncio.gather(*[_viewer(ws_url, seconds) for _ in range(viewers)])
     await busy
@@ -77,11 +127,15 @@ async def _round(base: str, ws_url: str, token: str, viewers: int, seconds: floa
     m = get_json(base + "/api/v1/metrics")
     render = m["control_loop"].get("render_p50_ms")
     fps = [r["fps"] for r in res]
+    running = [r["running_frames"] / r["running_s"] if r["running_s"] > 0 else math.nan for r in res]
     lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
     return {
         "viewers": viewers,
         "fps_per_viewer": {"median": float(np.median(fps)), "min": float(np.min(fps))},
         "latency_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95))},
+        # the bar's condition: the frame rate while a task was running, and for how long one ran
+        "fps_while_running": {"median": float(np.median(running)), "min": float(np.min(running))},
+        "running_s": float(np.median([r["running_s"] for r in res])),
         "tasks_during": statuses,
         # the same run's render time: the frame rate cannot exceed 1000 / render_ms on one sim thread
         "render_p50_ms": render,
@@ -103,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ws_url = f"ws://127.0.0.1:{port}/api/v1/ws"
         for n in [int(x) for x in a.viewers.split(",")]:
-            out = asyncio.run(_round(base, ws_url, token, n, a.seconds))
+            out = asyncio.run(_round(base, ws_url, token, n, a.seconds, a.perception == "net"))
             print(json.dumps(out), flush=True)
     finally:
         proc.terminate()

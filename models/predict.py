@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from models.checkpoint import checkpoint_render, load_goalnet
 from models.inputs import make_inputs
 from models.labels import spread_to_tool, to_tool
+from models.resnet import fused_for_inference
 
 
 @dataclass(frozen=True)
@@ -23,10 +24,16 @@ class Prediction:
 class GoalPredictor:
     """Loads a checkpoint once; ``predict`` maps (frame, goal pixels) to vectors-to-goal."""
 
-    def __init__(self, checkpoint: Path | str | None = None, threads: int | None = None) -> None:
+    def __init__(
+        self, checkpoint: Path | str | None = None, threads: int | None = None, fold_bn: bool = True
+    ) -> None:
         if threads is not None:
             torch.set_num_threads(threads)
         self.net, self.meta = load_goalnet(checkpoint)
+        # the network is most of the loop's time; fold_bn False: the module as trained (a reference)
+        self.memory_format = torch.channels_last if fold_bn else torch.contiguous_format
+        if fold_bn:
+            self.net.trunk = fused_for_inference(self.net.trunk)
         self.render = checkpoint_render(self.meta)  # show it frames made as its checkpoint records
 
     @torch.inference_mode()
@@ -45,7 +52,10 @@ class GoalPredictor:
         ds, ss = [], []
         for i in range(0, len(goals), batch_size):
             xs = [make_inputs(frame, g, self.net.inputs) for g in goals[i : i + batch_size]]
-            batch = {k: torch.from_numpy(np.stack([x[k] for x in xs])) for k in xs[0]}
+            batch = {
+                k: torch.from_numpy(np.stack([x[k] for x in xs])).contiguous(memory_format=self.memory_format)
+                for k in xs[0]
+            }
             d, s = self.net.predict(batch)
             ds.append(d.double().numpy())
             ss.append(s.double().numpy())

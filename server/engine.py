@@ -27,7 +27,7 @@ from autonomy.robot import EyeMotion, Frame, SimRobot
 from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
 from server.settings import Settings
 from server.store import TaskStore
-from sim.config import RenderConfig, SimConfig
+from sim.config import RenderConfig, SimConfig, ToolConfig
 
 
 class Conflict(Exception):
@@ -64,6 +64,7 @@ class Engine:
         self._snapshot: dict[str, Any] = {}
         self._pace: tuple[float, float] | None = None  # (wall, sim time) when pacing started
         self._last_pub = -1.0
+        self._tip_uv: list[float] | None = None  # the tip's pixel in the latest frame
         self._last_persist = 0
         self._last_scene = 0.0
         self._step_wall: collections.deque[float] = collections.deque(maxlen=2000)  # control-loop periods [s]
@@ -98,7 +99,10 @@ class Engine:
         if perception is None and s.perception == "net":
             perception = NetPerception(s.checkpoint)
         self.sim = EyeSim(  # rendering as the network's checkpoint records
-            SimConfig(render=getattr(perception, "render", RenderConfig())),
+            SimConfig(
+                render=getattr(perception, "render", RenderConfig()),
+                tool=ToolConfig(start_height_mm=s.start_height_mm),
+            ),
             eye_seed=s.eye_seed,
             episode_seed=s.episode_seed,
             distractor=s.distractor,
@@ -139,6 +143,9 @@ class Engine:
         if not ok:
             raise RuntimeError("JPEG encoding failed")
         pub = Published(frame.frame_id, frame.time, time.time(), frame.episode, buf.tobytes())
+        # where the tip is in this frame: the robot's kinematics through the camera model (its lens inverse
+        # is iterative: once a frame, not at every control step)
+        self._tip_uv = self.sim.tip_pixel().tolist()
         self.latest = pub
         self._ring.append(pub)
         self._last_pub = frame.time
@@ -363,6 +370,7 @@ class Engine:
                 "axis": st.axis.tolist(),
                 "R": st.R.tolist(),
                 "speed_mm_s": float(np.linalg.norm(st.v)),
+                "tip_uv": self._tip_uv,
             },
             "tip_to_retina_mm": self.sim.tip_clearance(),  # the simulator's truth
             "tip_to_estimate_mm": (eye.radius - float(np.linalg.norm(st.p - eye.centre))) if eye else None,

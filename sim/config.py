@@ -113,9 +113,12 @@ class ToolConfig:
     cone_mm: float = 0.45
     port_azimuth: float = 1.75  # [rad] sclera port on the eye wall, ~90° round from the light
     port_elevation: float = -0.35  # [rad] below the eye's equator
+    start_height_mm: float = 4.0  # at each reset the tip rests this far above the retina below the centre
 
     def __post_init__(self) -> None:
         if not (0 < self.diameter_mm < 2 and self.length_mm > 5 and 0 < self.cone_mm < 3):
+            raise ValueError(f"bad tool: {self}")
+        if not 0 < self.start_height_mm < 10:
             raise ValueError(f"bad tool: {self}")
 
 

@@ -185,8 +185,9 @@ class EyeSim:
             fq = _quat(geometry.look_rotation(np.asarray(ep.forceps_axis)))
         self.data.mocap_pos[self._mocap["forceps"]] = fp
         self.data.mocap_quat[self._mocap["forceps"]] = fq
-        # Tool at rest, inserted through the port, tip 4 mm above the retina point below the eye centre.
-        start = self.eye_center + np.array([0.0, 0.0, -self.cfg.eye.semi_axes[2] + 4.0])
+        # Tool at rest, inserted through the port, tip above the retina point below the eye centre.
+        height = self.cfg.tool.start_height_mm
+        start = self.eye_center + np.array([0.0, 0.0, -self.cfg.eye.semi_axes[2] + height])
         self.insert_tool(start)
         return ep
 

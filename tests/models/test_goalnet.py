@@ -72,3 +72,28 @@ def test_goal_blob_encodes_sub_pixel_position() -> None:
     ys, xs = np.mgrid[0:120, 0:160]
     ca, cb = (a * xs).sum() / a.sum(), (b * xs).sum() / b.sum()
     assert abs((cb - ca) - 0.25) < 0.01
+
+
+def test_folding_the_batch_norms_keeps_the_features() -> None:
+    """fused_for_inference (GoalPredictor's trunk): the same function as the eval-mode trunk, with trained
+    (non-trivial) batch-norm statistics, on both input sizes GoalNet feeds it."""
+    from models.resnet import fused_for_inference
+
+    torch.manual_seed(0)
+    net = ResNet18(4)
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):  # statistics and affine terms as training leaves them
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    net.eval()
+    fused = fused_for_inference(net)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())  # the original is untouched
+    with torch.no_grad():
+        for shape in [(2, 4, 96, 128), (3, 4, 96, 96)]:
+            x = torch.randn(shape)
+            ref = net(x)
+            out = fused(x.contiguous(memory_format=torch.channels_last))
+            torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-4 * float(ref.abs().max()))

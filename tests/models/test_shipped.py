@@ -31,3 +31,33 @@ def test_shipped_checkpoint_loads_and_predicts() -> None:
         assert np.mean(errs) < np.mean(zero)
     finally:
         sim.close()
+
+
+def test_the_frozen_trunk_predicts_as_the_module() -> None:
+    """GoalPredictor runs the trunk with its batch norms folded (speed): its answers equal the network's."""
+    import torch
+
+    from models.checkpoint import load_goalnet
+    from models.inputs import make_inputs
+    from models.labels import spread_to_tool, to_tool
+    from models.predict import GoalPredictor
+    from sim.config import SimConfig
+    from sim.simulator import EyeSim
+
+    pred = GoalPredictor()
+    net, _ = load_goalnet()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in pred.net.trunk.modules())
+    sim = EyeSim(SimConfig(render=pred.render), eye_seed=3011, episode_seed=5)
+    try:
+        sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
+        frame, R = sim.render(), sim.state.R
+    finally:
+        sim.close()
+    goals = np.array([[300.0, 220.0], [120.0, 90.0], [500.0, 400.0]])
+    xs = [make_inputs(frame, g, net.inputs) for g in goals]
+    with torch.inference_mode():
+        d, s = net.predict({k: torch.from_numpy(np.stack([x[k] for x in xs])) for k in xs[0]})
+    out = pred.predict(frame, goals, R)
+    lf = net.label_frame
+    np.testing.assert_allclose(out.d, to_tool(d.double().numpy(), R, lf), atol=1e-4)  # mm
+    np.testing.assert_allclose(out.spread, spread_to_tool(s.double().numpy(), R, lf), atol=1e-4)

@@ -77,6 +77,9 @@ def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
     assert t["record"]["plans"] and t["record"]["path"]
     goal = engine.sim.pixel_to_retina(np.array([[350.0, 260.0]]))[0]
     assert np.linalg.norm(np.array(t["result"]["tip"]) - goal) < 0.02
+    # the state shows the landed tip on the clicked pixel (within the 0.02 mm landing, < 1 px)
+    tip_uv = client.get("/api/v1/state").json()["tool"]["tip_uv"]
+    assert np.linalg.norm(np.array(tip_uv) - [350.0, 260.0]) < 1.0
     assert any(x["id"] == body["id"] for x in client.get("/api/v1/tasks").json())
     assert client.get("/api/v1/tasks/nope").status_code == 404
 
