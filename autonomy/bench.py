@@ -2,8 +2,9 @@
 
 Navigation: ``--points`` targets on a pixel grid over the visible retina, spread round-robin over the eye
 seeds; each target is a fresh episode (its own randomization) with the tip started 1.5–3 mm above a pixel
-near it, as a surgeon would bring it. Errors are the landed tip minus the ray cast of the clicked pixel
-(world axes: z is the microscope's optical axis, i.e. depth), in mm and in displayed pixels. The same
+near it, its shaft not over the target, as a surgeon would bring it. Errors are the landed tip minus the
+ray cast of the clicked pixel (world axes: z is the microscope's optical axis, i.e. depth), in mm and in
+displayed pixels. The same
 with the forceps in view (distractor). Localization: one frame per eye, the grid of predictions fitted
 with RANSAC. Vessel: waypoints along a curve on each eye, flown at ``hover_mm`` above the localized
 retina; hover error against the true retina along the flight. Writes DIR/bench.json, DIR/BENCH.md and
@@ -27,7 +28,7 @@ import numpy as np
 
 from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
+from autonomy.tasks import TaskConfig, TaskRecord, TaskRefused, TaskRunner
 from planning.lie import Array
 from sim.config import EyeConfig, RenderConfig, SimConfig
 
@@ -161,6 +162,10 @@ class Bench:
                 and np.all(np.isfinite(self.sim.pixel_to_retina(s[None])))
             ):
                 self.sim.place_tip_above(s, float(rng.uniform(1.5, 3.0)))
+                try:  # a start whose shaft hides the target would be a click on the needle: refused
+                    self.runner.check_off_the_needle(uv[None])
+                except TaskRefused:
+                    continue
                 return
         raise RuntimeError(f"no start near {uv}")
 
@@ -278,7 +283,7 @@ class Bench:
             if eye not in self.images:
                 self.images[eye] = self.sim.render_without_tool()
             uv = vessel_pixels(w, h, 5, phase=0.7 * j)
-            self.sim.place_tip_above(uv[0] + np.array([-30.0, 20.0]), 2.0)
+            self.sim.place_tip_short_of(uv[0], 36.0, 2.0)  # the shaft trails away from the waypoints
             # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
             g = self.sim.pixel_to_retina(uv)
             n = np.array([self.sim.inward_normal(p) for p in g])

@@ -52,6 +52,10 @@ class Robot(Protocol):
 
     def sclera_point(self) -> Array: ...
 
+    def project(self, points: Array) -> Array:
+        """World points (K, 3) → displayed pixels (K, 2): the camera's calibration."""
+        ...
+
     def apply(self, u: Array) -> Array:
         """One control step with body wrench u (6,); returns the new state x (18,)."""
         ...
@@ -132,6 +136,9 @@ class SimRobot:
 
     def sclera_point(self) -> Array:
         return self.sim.port
+
+    def project(self, points: Array) -> Array:
+        return self.sim.project(points)
 
     def eye_centre_at(self, t: float) -> Array:
         """The true eye centre at time t, moving or not (ground truth, for the benchmark)."""

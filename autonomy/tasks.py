@@ -100,6 +100,14 @@ class TaskConfig:
     tracker: TrackerConfig | None = field(default_factory=TrackerConfig)
     fuse_max_shift_px: float = 0.5  # estimates made before the tracked point moved further are not fused
     port_replan_mm: float = 0.01  # a vessel flight is replanned when the port has moved this far
+    # a clicked pixel this close to the image of the needle's shaft (from ``tip_free_mm`` behind the tip to
+    # the port) is refused: the retina there is hidden, and the network, shown the shaft, answers for a
+    # point it cannot see (measured: landings 1.3–1.4 mm off it). The tip itself may cover the goal (every
+    # approach in the training data ends so)
+    tool_clear_px: float = 8.0
+    tip_free_mm: float = 0.6
+    max_retract_mm: float = 5.0  # retract: the longest back-out along the shaft in one task
+    min_insertion_mm: float = 3.0  # … which leaves the tip at least this far past the port
 
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
@@ -109,6 +117,8 @@ class TaskConfig:
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
             raise ValueError(f"bad fault settings: {self}")
+        if not (self.min_insertion_mm > 0 and self.max_retract_mm > 0 and self.tool_clear_px >= 0):
+            raise ValueError(f"bad retract settings: {self}")
         staging = self.approach_stages >= 0 and self.standoff_spreads > 0 and self.min_stage_mm > 0
         if not (staging and 0 < self.stage_fraction < 1):
             raise ValueError(f"bad approach staging: {self}")
@@ -291,6 +301,25 @@ class TaskRunner:
                 f"{self.cfg.max_goal_off_retina_mm} mm): paused, confirm the goal or localize again"
             )
 
+    def check_off_the_needle(self, uv: Array) -> None:
+        """Property: no pixel of a task lies on the needle's own image (``TaskConfig.tool_clear_px``)."""
+        cfg = self.cfg
+        if cfg.tool_clear_px == 0:
+            return
+        p, R, _, _ = unpack_state(self.robot.state())
+        axis = R[:, 0]  # from the port toward the tip
+        length = float(axis @ (p - self.robot.sclera_point()))
+        s = np.arange(cfg.tip_free_mm, max(length, cfg.tip_free_mm) + 0.05, 0.05)  # ~1 px apart
+        shaft = self.robot.project(p - s[:, None] * axis)
+        uv = np.atleast_2d(uv)
+        d = np.min(np.linalg.norm(uv[:, None, :] - shaft[None, :, :], axis=2), axis=1)
+        if np.any(d < cfg.tool_clear_px):
+            k = int(np.argmin(d))
+            raise TaskRefused(
+                f"pixel ({uv[k, 0]:.0f}, {uv[k, 1]:.0f}) is on the needle ({d[k]:.1f} px from its shaft): "
+                "the retina there is hidden; click beside the needle"
+            )
+
     def horizon(self, length_mm: float, speed: float) -> int:
         n = math.ceil(length_mm / speed / self.robot.config.dt)
         return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
@@ -422,7 +451,7 @@ class TaskRunner:
         if not self._good(est):
             raise TaskRefused(
                 f"{what}: prediction uncertainty {float(np.max(est.spread)):.3f} mm is above "
-                f"{self.cfg.max_spread_mm} mm: move the tool or click again"
+                f"{self.cfg.max_spread_mm} mm: click nearer the tip, or retract the tool and click again"
             )
 
     def _receding_horizon(self, goal: Array, x: Array) -> int:
@@ -486,6 +515,7 @@ class TaskRunner:
     ) -> tuple[Estimate, Array, int]:
         """The first estimate of the clicked point certain enough to fly on, closing in on it in stages
         while it is not; with the pixel where it was seen and the number of stages flown."""
+        self.check_off_the_needle(uv)
         est = self.perceive(rec, uv)
         stages = 0
         while stages < self.cfg.approach_stages and np.all(np.isfinite(est.world)) and not self._good(est):
@@ -496,6 +526,7 @@ class TaskRunner:
             uv = self._close_in(rec, point, tracker, uv)
             self._check_stop()
             stages += 1
+            self.check_off_the_needle(uv)
             est = self.perceive(rec, uv)
         self._require_usable(est, "the clicked pixel" + (f" after closing in {stages}×" if stages else ""))
         return est, uv, stages
@@ -568,6 +599,30 @@ class TaskRunner:
             "approach_stages": stages,
             "goal_uv": uv[0].tolist(),  # where the clicked point was last seen
         }
+
+    def retract(self, mm: float, record: TaskRecord | None = None) -> TaskRecord:
+        rec = record or TaskRecord("retract", {"mm": mm})
+        return self.run(rec, lambda r: self._retract(r, mm))
+
+    def _retract(self, rec: TaskRecord, mm: float) -> dict[str, Any]:
+        """Back the tip out ``mm`` along the shaft, toward the port, to rest: no perception is needed (the
+        robot knows its axis), so it works where the network is unsure, e.g. on the retina after a landing
+        (the shaft leaves the wall at an angle: backing out raises the tip). Validated like any flight."""
+        cfg, robot = self.cfg, self.robot
+        if not (math.isfinite(mm) and 0 < mm <= cfg.max_retract_mm):
+            raise TaskRefused(f"retract by {mm} mm: must be above 0 and at most {cfg.max_retract_mm} mm")
+        p, R, _, _ = unpack_state(robot.state())
+        axis = R[:, 0]  # from the port toward the tip
+        inside = float(axis @ (p - robot.sclera_point()))
+        if inside - mm < cfg.min_insertion_mm:
+            raise TaskRefused(
+                f"retracting {mm} mm would leave the tip {inside - mm:.1f} mm past the port "
+                f"(at least {cfg.min_insertion_mm} mm)"
+            )
+        self._close_in(rec, p - mm * axis, None, np.zeros((0, 2)))
+        self._check_stop()
+        tip = robot.state()[0:3]
+        return {"tip": tip.tolist(), "retracted_mm": float(axis @ (p - tip))}
 
     def localize(self, record: TaskRecord | None = None) -> TaskRecord:
         rec = record or TaskRecord("localize", {})
@@ -700,6 +755,7 @@ class TaskRunner:
             self._localize(rec)  # the hover height needs the retina: localize from the current frame
             eye = self.current_eye()
             assert eye is not None
+        self.check_off_the_needle(uv)
         tracker = self._tracker(uv)
         est = self.perceive(rec, uv)
         self.check_fresh(est)

@@ -72,11 +72,12 @@ def running_rate(arrivals: Array, states: list[tuple[float, bool]], end: float) 
 
 def next_target(k: int, tip_uv: list[float] | None, near: bool, size: tuple[int, int]) -> tuple[float, float]:
     """The k-th goal pixel: far (``TARGETS`` in turn, each flight a second or two) or, for a network, near
-    the tip (``NEAR_PX`` to one side, turning a quarter each time, kept on the image): the network is too
-    unsure of far goals to fly to them (issue #5), and the bar is about a task running."""
+    the tip (``NEAR_PX`` to its right, below it, to its left in turn, kept on the image; the needle enters
+    from the top of the frame, and a click on it is refused): the network is too unsure of far goals to fly
+    to them (issue #5), and the bar is about a task running."""
     if not near or tip_uv is None:
         return TARGETS[k % len(TARGETS)]
-    a = 0.5 * math.pi * k
+    a = 0.5 * math.pi * (k % 3)
     w, h = size
     u = float(np.clip(tip_uv[0] + NEAR_PX * math.cos(a), 0.15 * w, 0.85 * w))
     v = float(np.clip(tip_uv[1] + NEAR_PX * math.sin(a), 0.15 * h, 0.85 * h))

@@ -72,7 +72,14 @@ class VesselTask(Strict):
     frame_id: FrameId
 
 
-TaskRequest = Annotated[NavigateTask | LocalizeTask | VesselTask, Field(discriminator="type")]
+class RetractTask(Strict):
+    """Back the tip out along the shaft (no click: the robot knows its axis)."""
+
+    type: Literal["retract"]
+    mm: Annotated[float, Field(gt=0, le=5.0, allow_inf_nan=False, strict=True)] = 1.0
+
+
+TaskRequest = Annotated[NavigateTask | LocalizeTask | VesselTask | RetractTask, Field(discriminator="type")]
 
 
 class ResetRequest(Strict):
@@ -394,7 +401,13 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             engine.stop()  # the controlling socket closed mid-task
 
 
-_WS_KINDS = {"click": "navigate", "navigate": "navigate", "vessel": "vessel", "localize": "localize"}
+_WS_KINDS = {
+    "click": "navigate",
+    "navigate": "navigate",
+    "vessel": "vessel",
+    "localize": "localize",
+    "retract": "retract",
+}
 
 
 def _error(status: int, detail: Any) -> dict[str, Any]:
@@ -440,4 +453,4 @@ def _handle_message(
     return {"type": "task", "id": task_id, "url": f"/api/v1/tasks/{task_id}"}
 
 
-_TASK_ADAPTER: TypeAdapter[NavigateTask | LocalizeTask | VesselTask] = TypeAdapter(TaskRequest)
+_TASK_ADAPTER: TypeAdapter[NavigateTask | LocalizeTask | VesselTask | RetractTask] = TypeAdapter(TaskRequest)

@@ -301,6 +301,8 @@ class Engine:
                 self.runner.localize(rec)
             elif rec.kind == "vessel":
                 self.runner.follow_vessel(np.asarray(p["waypoints"], float), float(p["hover_mm"]), rec)
+            elif rec.kind == "retract":
+                self.runner.retract(float(p["mm"]), rec)
             else:
                 rec.status, rec.reason = "failed", f"unknown task kind {rec.kind!r}"
         finally:

@@ -250,6 +250,14 @@ class EyeSim:
         self.insert_tool(g + height_mm * self.inward_normal(g))
         return g
 
+    def place_tip_short_of(self, uv: Array, px: float, height_mm: float) -> Array:
+        """Tip ``height_mm`` above the retina seen ``px`` pixels from ``uv`` toward the port's image: the
+        needle then points at uv with its shaft trailing away, hiding nothing ahead of it. Returns the retina
+        point under the tip."""
+        uv = np.asarray(uv, float)
+        to_port = self.project(self.port[None])[0] - uv
+        return self.place_tip_above(uv + px * to_port / np.linalg.norm(to_port), height_mm)
+
     def inward_normal(self, point: Array) -> Array:
         """Unit normal of the retina at a surface point (world), pointing into the eye."""
         q = (np.asarray(point, float) - self.eye_center) / self.semi_axes**2

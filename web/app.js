@@ -169,6 +169,7 @@ $("run-vessel").onclick = () => {
 };
 $("clear-waypoints").onclick = () => { waypoints = []; $("run-vessel").disabled = true; draw(); };
 $("localize").onclick = () => send({ type: "localize" });
+$("retract").onclick = () => send({ type: "retract", mm: 1.0 });
 function stopNow() {
   send({ type: "stop" });
   fetch("/api/v1/stop", { method: "POST" });  // a second path, in case the socket is down

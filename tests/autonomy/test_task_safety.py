@@ -21,8 +21,10 @@ UV = (330.0, 250.0)
 
 
 def _start(run: TaskRunner, sim: EyeSim, seed: int) -> None:
+    """The tip 2.5 mm up, 45 px short of UV: the shaft trails away from the goal, which it would otherwise
+    hide (a click on the needle is refused)."""
     run.robot.reset(3000, seed, False)  # type: ignore[attr-defined]
-    sim.place_tip_above(np.array([290.0, 230.0]), 2.5)
+    sim.place_tip_short_of(np.array(UV), 45.0, 2.5)
 
 
 def test_p1_a_stale_estimate_is_never_acted_on(sim: EyeSim) -> None:

@@ -132,7 +132,7 @@ def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
         robot = run.robot
         robot.reset(3002, 9, False)
         W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
-        sim.place_tip_above(W[0] + np.array([-30.0, 20.0]), 2.0)
+        sim.place_tip_short_of(W[0], 36.0, 2.0)  # the shaft trails away from the waypoints
         rec = run.follow_vessel(W, 0.2)
         assert rec.status == "done", rec.reason
         flight = np.array(rec.truth)[rec.result["path_start"] :]

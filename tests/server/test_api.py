@@ -82,6 +82,14 @@ def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
     assert np.linalg.norm(np.array(tip_uv) - [350.0, 260.0]) < 1.0
     assert any(x["id"] == body["id"] for x in client.get("/api/v1/tasks").json())
     assert client.get("/api/v1/tasks/nope").status_code == 404
+    # from the landing, back out along the shaft: the tip leaves the retina, the port stays put
+    r = client.post("/api/v1/tasks", json={"type": "retract", "mm": 1.5}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    t = _wait(client, r.json()["id"])
+    assert t["status"] == "done", t["reason"]
+    assert abs(t["result"]["retracted_mm"] - 1.5) < 0.02
+    s = client.get("/api/v1/state").json()
+    assert s["tip_to_retina_mm"] > 0.5 and s["sclera_error_mm"] < 0.05
 
 
 def test_localize_and_vessel_tasks(client: TestClient) -> None:
@@ -89,7 +97,7 @@ def test_localize_and_vessel_tasks(client: TestClient) -> None:
     t = _wait(client, r.json()["id"])
     assert t["status"] == "done" and abs(t["result"]["radius"] - 12.7) < 0.02
     assert client.get("/api/v1/state").json()["eye_estimate"] is not None
-    wp = [[260, 200], [300, 220], [340, 230]]
+    wp = [[260, 280], [300, 300], [340, 310]]  # below the tip: the shaft trails up, toward the port
     r = client.post(
         "/api/v1/tasks",
         json={"type": "vessel", "waypoints": wp, "hover_mm": 0.2, "frame_id": _frame(client)},
@@ -114,6 +122,9 @@ BAD = [
     ({"type": "navigate", "u": 100, "v": 100, "frame_id": 10**9}, 404),  # unknown frame id
     ({"type": "navigate", "u": 100, "v": 100, "frame_id": "1"}, 422),  # a string is not a frame id
     ({"type": "navigate", "u": True, "v": 100, "frame_id": 1}, 422),
+    ({"type": "retract", "mm": 0}, 422),  # no motion asked for
+    ({"type": "retract", "mm": 6.0}, 422),  # over the 5 mm a task may back out
+    ({"type": "retract", "mm": -1.0}, 422),
 ]
 
 
