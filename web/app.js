@@ -169,7 +169,9 @@ $("run-vessel").onclick = () => {
 };
 $("clear-waypoints").onclick = () => { waypoints = []; $("run-vessel").disabled = true; draw(); };
 $("localize").onclick = () => send({ type: "localize" });
-$("retract").onclick = () => send({ type: "retract", mm: 1.0 });
+// 4 mm along the inclined shaft lifts the tip ~1.6 mm: from there the network flew 14 of 15 clicks 40 px
+// off the tip (2026-12-16), from a landing hardly any
+$("retract").onclick = () => send({ type: "retract", mm: 4.0 });
 function stopNow() {
   send({ type: "stop" });
   fetch("/api/v1/stop", { method: "POST" });  // a second path, in case the socket is down

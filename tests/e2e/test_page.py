@@ -84,6 +84,10 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
         "() => document.querySelector('#task-status').textContent.includes('done')", timeout=10000
     )
     page.screenshot(path=str(SHOTS / "2-navigated.png"))
+    page.click("#retract")  # back off the retina along the shaft
+    task = _wait_task(server, "retract")
+    assert task["status"] == "done", task["reason"]
+    assert get_json(server + "/api/v1/state")["tip_to_retina_mm"] > 0.2
 
 
 def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
