@@ -29,6 +29,8 @@ from server.settings import Settings
 from server.store import TaskStore
 from sim.config import RenderConfig, SimConfig, ToolConfig
 
+SNAPSHOT_EVERY = 5  # control steps between state snapshots in a task (and at each published frame)
+
 
 class Conflict(Exception):
     """The request is well formed but the system's state forbids it now (HTTP 409)."""
@@ -65,6 +67,7 @@ class Engine:
         self._pace: tuple[float, float] | None = None  # (wall, sim time) when pacing started
         self._last_pub = -1.0
         self._tip_uv: list[float] | None = None  # the tip's pixel in the latest frame
+        self._steps = 0  # control steps of tasks, for the snapshot's cadence
         self._last_persist = 0
         self._last_scene = 0.0
         self._step_wall: collections.deque[float] = collections.deque(maxlen=2000)  # control-loop periods [s]
@@ -230,9 +233,12 @@ class Engine:
             ahead = (t - t0) / s.realtime - (time.time() - wall0)
             if ahead > 0:
                 time.sleep(ahead)
-        if t - self._last_pub >= 1.0 / s.camera_fps - 1e-9:
+        frame_due = t - self._last_pub >= 1.0 / s.camera_fps - 1e-9
+        if frame_due:
             self.robot.camera()
-        self._update_snapshot()
+        self._steps += 1
+        if frame_due or self._steps % SNAPSHOT_EVERY == 0:  # not all 100 a second: clients read 5 a second
+            self._update_snapshot()
         active = self.active
         if active is not None:
             task_id, rec = active
@@ -397,7 +403,12 @@ class Engine:
         }
 
     def state(self) -> dict[str, Any]:
-        return dict(self._snapshot, stopped=self.stopped)
+        snap = dict(self._snapshot, stopped=self.stopped)
+        active = self.active
+        if active is not None and snap.get("active_task") is None:  # submitted since the last snapshot
+            task = {"id": active[0], "kind": active[1].kind, "progress": None, "targets_uv": None}
+            snap["active_task"] = task
+        return snap
 
     def loop_stats(self) -> dict[str, float | int | None]:
         """Wall-clock period of the control loop while tasks ran (ms): how steady the 100 Hz loop is."""

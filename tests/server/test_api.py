@@ -72,6 +72,8 @@ def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
     assert r.status_code == 201, r.text
     body = r.json()
     assert r.headers["location"] == body["url"] == f"/api/v1/tasks/{body['id']}"
+    # at once, before the simulator thread has taken it up: a client polling the state sees it active
+    assert client.get("/api/v1/state").json()["active_task"]["id"] == body["id"]
     t = _wait(client, body["id"])
     assert t["status"] == "done" and t["progress"] == 1.0, t["reason"]
     assert t["record"]["plans"] and t["record"]["path"]
