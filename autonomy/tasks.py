@@ -649,7 +649,10 @@ class TaskRunner:
         try:
             sphere = fit_sphere_ransac(pts, self.cfg.ransac)
         except ValueError as e:
-            raise TaskRefused(f"no sphere fits the predicted retina points: {e}") from e
+            raise TaskRefused(
+                f"no sphere fits the predicted retina points ({int(ok.sum())} of {len(uv)} grid pixels "
+                f"predicted with a spread within {self.cfg.max_spread_mm} mm): {e}"
+            ) from e
         try:
             ell: EllipsoidFit | None = fit_ellipsoid(pts, self.cfg.ransac)
         except ValueError:

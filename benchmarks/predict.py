@@ -18,8 +18,6 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--reps", type=int, default=30)
     ap.add_argument("--goals", type=int, default=64, help="goal pixels for the batched (localize) case")
     a = ap.parse_args(argv)
-    import torch
-
     from models.predict import GoalPredictor
     from sim.config import SimConfig
     from sim.simulator import EyeSim
@@ -64,7 +62,10 @@ def main(argv: list[str]) -> int:
                 "unfused_predict_ms_median": round(1e3 * float(np.median(ref)), 2),
                 "speedup_of_folding": round(float(np.median(np.array(ref) / np.array(one))), 2),
                 f"batch_{len(grid)}_goals_ms": round(batch_ms, 1),
-                "torch_threads": torch.get_num_threads(),
+                "torch_threads": pred.tuner.best(),  # the tuned count, and each count's recent median
+                "thread_ms_median": {
+                    n: round(1e3 * float(np.median(t)), 2) for n, t in pred.tuner.times.items()
+                },
                 "cpus": os.cpu_count(),
             }
         )

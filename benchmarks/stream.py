@@ -120,7 +120,8 @@ async def _round(
     await asyncio.sleep(0.3)
     res = await asyncio.gather(*[_viewer(ws_url, seconds) for _ in range(viewers)])
     await busy
-    statuses = [get_json(base + f"/api/v1/tasks/{t['id']}")["status"] for t in log]
+    views = [get_json(base + f"/api/v1/tasks/{t['id']}") for t in log]
+    statuses = [v["status"] for v in views]
     post_json(base + "/api/v1/stop", {})
     while get_json(base + "/api/v1/state")["active_task"] is not None:
         await asyncio.sleep(0.1)
@@ -138,6 +139,7 @@ async def _round(
         "fps_while_running": {"median": float(np.median(running)), "min": float(np.min(running))},
         "running_s": float(np.median([r["running_s"] for r in res])),
         "tasks_during": statuses,
+        "failures": sorted({v["reason"] for v in views if v["status"] == "failed"}),
         # the same run's render time: the frame rate cannot exceed 1000 / render_ms on one sim thread
         "render_p50_ms": render,
         "render_bound_fps": None if not render else 1e3 / render,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import collections
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,11 +16,53 @@ from models.inputs import make_inputs
 from models.labels import spread_to_tool, to_tool
 from models.resnet import fused_for_inference
 
+DEFAULT_THREADS = torch.get_num_threads()  # torch's own choice (the physical cores), before any tuning
+SMALL_CALL = 4  # goals: a call of at most this many is a control-loop call, timed for the thread tuning
+
 
 @dataclass(frozen=True)
 class Prediction:
     d: NDArray[np.float64]  # (N, 3) tip → goal in the tool frame [mm]
     spread: NDArray[np.float64]  # (N, 3) per-axis standard deviation of the binned distribution [mm]
+
+
+class ThreadTuner:
+    """Chooses torch's intra-op thread count by measuring, and keeps measuring, because the best count
+    depends on what else the machine runs. Measured with ``retinav bench-predict`` (2026-12-16, 2 cores):
+    free, two threads predict in 29 ms and one in 43; with another process busy on one core, two threads
+    take 205 ms (p95 320: OpenMP's spinning workers wait on the stolen core, and the loop's perception
+    stalls fault tasks) while one keeps 44 ms. Each count's time is the median of its last ``window``
+    calls; every ``explore_every``-th call tries another count, so a change of state is seen within
+    seconds at the loop's 10 Hz."""
+
+    def __init__(self, options: tuple[int, ...], explore_every: int = 25, window: int = 9) -> None:
+        if not options or min(options) < 1 or explore_every < 2 or window < 1:
+            raise ValueError(f"bad thread tuning: {options}, {explore_every}, {window}")
+        self.options = options
+        self.explore_every = explore_every
+        self.times: dict[int, collections.deque[float]] = {
+            n: collections.deque(maxlen=window) for n in options
+        }
+        self.calls = 0
+
+    def best(self) -> int:
+        """The count with the lowest median time (untried counts first)."""
+        untried = [n for n in self.options if not self.times[n]]
+        if untried:
+            return untried[0]
+        return min(self.options, key=lambda n: float(np.median(self.times[n])))
+
+    def choose(self) -> int:
+        """The count for the next measured call: the best, or every ``explore_every``-th call another."""
+        self.calls += 1
+        best = self.best()
+        others = [n for n in self.options if n != best]
+        if others and self.calls % self.explore_every == 0:
+            return others[(self.calls // self.explore_every) % len(others)]
+        return best
+
+    def record(self, n: int, seconds: float) -> None:
+        self.times[n].append(seconds)
 
 
 class GoalPredictor:
@@ -27,14 +71,19 @@ class GoalPredictor:
     def __init__(
         self, checkpoint: Path | str | None = None, threads: int | None = None, fold_bn: bool = True
     ) -> None:
-        if threads is not None:
-            torch.set_num_threads(threads)
+        # threads None: tuned as the machine's load changes (ThreadTuner), between all cores and one
+        options = (threads,) if threads is not None else tuple(sorted({DEFAULT_THREADS, 1}, reverse=True))
+        self.tuner = ThreadTuner(options)
         self.net, self.meta = load_goalnet(checkpoint)
         # the network is most of the loop's time; fold_bn False: the module as trained (a reference)
         self.memory_format = torch.channels_last if fold_bn else torch.contiguous_format
         if fold_bn:
             self.net.trunk = fused_for_inference(self.net.trunk)
         self.render = checkpoint_render(self.meta)  # show it frames made as its checkpoint records
+        blank = np.zeros((480, 640, 3), np.uint8)
+        for n in options:  # each count's first call pays one-off costs: not counted in the tuning
+            torch.set_num_threads(n)
+            self._run(blank, np.array([[320.0, 240.0]]), 32)
 
     @torch.inference_mode()
     def predict(
@@ -49,6 +98,23 @@ class GoalPredictor:
         goals = np.atleast_2d(np.asarray(goals_uv, float))
         if goals.shape[1] != 2 or not np.all(np.isfinite(goals)):
             raise ValueError("goal pixels must be finite (N, 2)")
+        # the loop's calls (a few goals) are timed to tune the thread count; a batch uses the best so far
+        timed = len(goals) <= SMALL_CALL
+        n = self.tuner.choose() if timed else self.tuner.best()
+        if torch.get_num_threads() != n:
+            torch.set_num_threads(n)
+        t0 = time.perf_counter()
+        d, s = self._run(frame, goals, batch_size)
+        if timed:
+            self.tuner.record(n, time.perf_counter() - t0)
+        lf = self.net.label_frame
+        R = None if tip_R is None else np.asarray(tip_R, np.float64)
+        return Prediction(to_tool(d, R, lf), spread_to_tool(s, R, lf))
+
+    def _run(
+        self, frame: NDArray[np.uint8], goals: NDArray[np.float64], batch_size: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The network's label-frame vectors and spreads (N, 3) for the goal pixels, in batches."""
         ds, ss = [], []
         for i in range(0, len(goals), batch_size):
             xs = [make_inputs(frame, g, self.net.inputs) for g in goals[i : i + batch_size]]
@@ -59,6 +125,4 @@ class GoalPredictor:
             d, s = self.net.predict(batch)
             ds.append(d.double().numpy())
             ss.append(s.double().numpy())
-        lf = self.net.label_frame
-        R = None if tip_R is None else np.asarray(tip_R, np.float64)
-        return Prediction(to_tool(np.concatenate(ds), R, lf), spread_to_tool(np.concatenate(ss), R, lf))
+        return np.concatenate(ds), np.concatenate(ss)
