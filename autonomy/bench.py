@@ -169,6 +169,20 @@ class Bench:
                 return
         raise RuntimeError(f"no start near {uv}")
 
+    def _start_before(self, uv: Array) -> None:
+        """The tip 2 mm up, 36 px short of the first waypoint: toward the port's image if the shaft then
+        hides none of the waypoints, else the first of eight directions round it that hides none."""
+        to_port = self.sim.project(self.sim.port[None])[0] - uv[0]
+        a0 = math.atan2(to_port[1], to_port[0])
+        for a in a0 + np.pi / 4 * np.array([0, 1, -1, 2, -2, 3, -3, 4]):
+            self.sim.place_tip_above(uv[0] + 36.0 * np.array([math.cos(a), math.sin(a)]), 2.0)
+            try:
+                self.runner.check_off_the_needle(uv)
+            except TaskRefused:
+                continue
+            return
+        raise RuntimeError(f"every start near {uv[0]} has the shaft over a waypoint")
+
     # ---------------------------------------------------------------- navigation
     def navigate(self, distractor: bool) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         a = self.args
@@ -283,7 +297,7 @@ class Bench:
             if eye not in self.images:
                 self.images[eye] = self.sim.render_without_tool()
             uv = vessel_pixels(w, h, 5, phase=0.7 * j)
-            self.sim.place_tip_short_of(uv[0], 36.0, 2.0)  # the shaft trails away from the waypoints
+            self._start_before(uv)
             # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
             g = self.sim.pixel_to_retina(uv)
             n = np.array([self.sim.inward_normal(p) for p in g])

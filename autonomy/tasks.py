@@ -301,20 +301,27 @@ class TaskRunner:
                 f"{self.cfg.max_goal_off_retina_mm} mm): paused, confirm the goal or localize again"
             )
 
+    def _insertion(self) -> tuple[Array, Array, float]:
+        """The tip, the shaft's axis (from the port toward the tip) and the tip's depth past the port [mm]."""
+        p, R, _, _ = unpack_state(self.robot.state())
+        axis = R[:, 0]
+        return p, axis, float(axis @ (p - self.robot.sclera_point()))
+
     def check_off_the_needle(self, uv: Array) -> None:
-        """Property: no pixel of a task lies on the needle's own image (``TaskConfig.tool_clear_px``)."""
+        """Property: no pixel of a task lies on the needle's own image (``TaskConfig.tool_clear_px``): the
+        shaft from ``tip_free_mm`` behind the tip to the port; a pixel on the tip itself is allowed."""
         cfg = self.cfg
         if cfg.tool_clear_px == 0:
             return
-        p, R, _, _ = unpack_state(self.robot.state())
-        axis = R[:, 0]  # from the port toward the tip
-        length = float(axis @ (p - self.robot.sclera_point()))
+        p, axis, length = self._insertion()
         s = np.arange(cfg.tip_free_mm, max(length, cfg.tip_free_mm) + 0.05, 0.05)  # ~1 px apart
         shaft = self.robot.project(p - s[:, None] * axis)
+        tip = self.robot.project(p[None])[0]
         uv = np.atleast_2d(uv)
         d = np.min(np.linalg.norm(uv[:, None, :] - shaft[None, :, :], axis=2), axis=1)
-        if np.any(d < cfg.tool_clear_px):
-            k = int(np.argmin(d))
+        on = (d < cfg.tool_clear_px) & (np.linalg.norm(uv - tip, axis=1) >= cfg.tool_clear_px)
+        if np.any(on):
+            k = int(np.argmax(on))
             raise TaskRefused(
                 f"pixel ({uv[k, 0]:.0f}, {uv[k, 1]:.0f}) is on the needle ({d[k]:.1f} px from its shaft): "
                 "the retina there is hidden; click beside the needle"
@@ -611,9 +618,7 @@ class TaskRunner:
         cfg, robot = self.cfg, self.robot
         if not (math.isfinite(mm) and 0 < mm <= cfg.max_retract_mm):
             raise TaskRefused(f"retract by {mm} mm: must be above 0 and at most {cfg.max_retract_mm} mm")
-        p, R, _, _ = unpack_state(robot.state())
-        axis = R[:, 0]  # from the port toward the tip
-        inside = float(axis @ (p - robot.sclera_point()))
+        p, axis, inside = self._insertion()
         if inside - mm < cfg.min_insertion_mm:
             raise TaskRefused(
                 f"retracting {mm} mm would leave the tip {inside - mm:.1f} mm past the port "
@@ -753,12 +758,12 @@ class TaskRunner:
         cfg, robot = self.cfg, self.robot
         if uv.ndim != 2 or uv.shape[1] != 2 or len(uv) < 1:
             raise TaskRefused("waypoints must be a (K, 2) list of pixels")
+        self.check_off_the_needle(uv)
         eye = self.current_eye()
         if eye is None:
             self._localize(rec)  # the hover height needs the retina: localize from the current frame
             eye = self.current_eye()
             assert eye is not None
-        self.check_off_the_needle(uv)
         tracker = self._tracker(uv)
         est = self.perceive(rec, uv)
         self.check_fresh(est)

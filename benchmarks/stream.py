@@ -70,17 +70,21 @@ def running_rate(arrivals: Array, states: list[tuple[float, bool]], end: float) 
     return {"running_s": span, "running_frames": n}
 
 
-def next_target(k: int, tip_uv: list[float] | None, near: bool, size: tuple[int, int]) -> tuple[float, float]:
+def next_target(
+    k: int, tool: dict[str, Any] | None, near: bool, size: tuple[int, int]
+) -> tuple[float, float]:
     """The k-th goal pixel: far (``TARGETS`` in turn, each flight a second or two) or, for a network, near
-    the tip (``NEAR_PX`` to its right, below it, to its left in turn, kept on the image; the needle enters
-    from the top of the frame, and a click on it is refused): the network is too unsure of far goals to fly
-    to them (issue #5), and the bar is about a task running."""
-    if not near or tip_uv is None:
+    the tip (``NEAR_PX`` from it, away from the port's image, to one side and then the other: the needle
+    hides what lies toward the port, and a click on it is refused; kept on the image). The network is too
+    unsure of far goals to fly to them (issue #5), and the bar is about a task running."""
+    if not near or tool is None or tool.get("tip_uv") is None:
         return TARGETS[k % len(TARGETS)]
-    a = 0.5 * math.pi * (k % 3)
+    tip, port = np.asarray(tool["tip_uv"], float), np.asarray(tool["port_uv"], float)
+    away = math.atan2(*(tip - port)[::-1])  # the direction from the port's image through the tip
+    a = away + (-0.5, 0.0, 0.5)[k % 3] * math.pi
     w, h = size
-    u = float(np.clip(tip_uv[0] + NEAR_PX * math.cos(a), 0.15 * w, 0.85 * w))
-    v = float(np.clip(tip_uv[1] + NEAR_PX * math.sin(a), 0.15 * h, 0.85 * h))
+    u = float(np.clip(tip[0] + NEAR_PX * math.cos(a), 0.15 * w, 0.85 * w))
+    v = float(np.clip(tip[1] + NEAR_PX * math.sin(a), 0.15 * h, 0.85 * h))
     return u, v
 
 
@@ -94,7 +98,7 @@ async def _keep_busy(base: str, token: str, until: float, near: bool, log: list[
         if state["active_task"] is None:
             if near and k > 0:
                 state = await asyncio.to_thread(post_json, base + "/api/v1/reset", {}, token)
-            u, v = next_target(k, state["tool"]["tip_uv"], near, FRAME_SIZE)
+            u, v = next_target(k, state["tool"], near, FRAME_SIZE)
             k += 1
             try:
                 task = await asyncio.to_thread(
@@ -129,14 +133,16 @@ async def _round(
     m = get_json(base + "/api/v1/metrics")
     render = m["control_loop"].get("render_p50_ms")
     fps = [r["fps"] for r in res]
-    running = [r["running_frames"] / r["running_s"] if r["running_s"] > 0 else math.nan for r in res]
+    running = [r["running_frames"] / r["running_s"] for r in res if r["running_s"] > 0]
     lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
     return {
         "viewers": viewers,
         "fps_per_viewer": {"median": float(np.median(fps)), "min": float(np.min(fps))},
         "latency_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95))},
         # the bar's condition: the frame rate while a task was running, and for how long one ran
-        "fps_while_running": {"median": float(np.median(running)), "min": float(np.min(running))},
+        "fps_while_running": {"median": float(np.median(running)), "min": float(np.min(running))}
+        if running
+        else None,  # no task ran
         "running_s": float(np.median([r["running_s"] for r in res])),
         "tasks_during": statuses,
         "failures": sorted({v["reason"] for v in views if v["status"] == "failed"}),

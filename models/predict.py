@@ -17,7 +17,6 @@ from models.labels import spread_to_tool, to_tool
 from models.resnet import fused_for_inference
 
 DEFAULT_THREADS = torch.get_num_threads()  # torch's own choice (the physical cores), before any tuning
-SMALL_CALL = 4  # goals: a call of at most this many is a control-loop call, timed for the thread tuning
 
 
 @dataclass(frozen=True)
@@ -29,40 +28,53 @@ class Prediction:
 class ThreadTuner:
     """Chooses torch's intra-op thread count by measuring, and keeps measuring, because the best count
     depends on what else the machine runs. Measured with ``retinav bench-predict`` (2026-12-16, 2 cores):
-    free, two threads predict in 29 ms and one in 43; with another process busy on one core, two threads
-    take 205 ms (p95 320: OpenMP's spinning workers wait on the stolen core, and the loop's perception
-    stalls fault tasks) while one keeps 44 ms. Each count's time is the median of its last ``window``
-    calls; every ``explore_every``-th call tries another count, so a change of state is seen within
-    seconds at the loop's 10 Hz."""
+    free, two threads predict in 27–29 ms and one in 42–43; with another process busy on one core, two
+    threads take 70–205 ms (p95 320, single calls over 1 s: OpenMP's workers wait on the stolen core, and
+    a perception stall faults the task) while one keeps 44–47 ms. Each count's time is the median of its
+    last ``window`` calls; every ``explore_every``-th call tries another count (a count twice as slow as
+    the best only every ``4 × explore_every``-th); see ``record`` for how a change is taken up at once."""
 
-    def __init__(self, options: tuple[int, ...], explore_every: int = 25, window: int = 9) -> None:
-        if not options or min(options) < 1 or explore_every < 2 or window < 1:
-            raise ValueError(f"bad thread tuning: {options}, {explore_every}, {window}")
+    def __init__(
+        self, options: tuple[int, ...], explore_every: int = 25, window: int = 9, spike: float = 3.0
+    ) -> None:
+        if not options or min(options) < 1 or explore_every < 2 or window < 1 or spike <= 1:
+            raise ValueError(f"bad thread tuning: {options}, {explore_every}, {window}, {spike}")
         self.options = options
         self.explore_every = explore_every
+        self.spike = spike
         self.times: dict[int, collections.deque[float]] = {
             n: collections.deque(maxlen=window) for n in options
         }
         self.calls = 0
 
+    def _median(self, n: int) -> float:
+        return float(np.median(self.times[n])) if self.times[n] else 0.0  # untried: first
+
     def best(self) -> int:
         """The count with the lowest median time (untried counts first)."""
-        untried = [n for n in self.options if not self.times[n]]
-        if untried:
-            return untried[0]
-        return min(self.options, key=lambda n: float(np.median(self.times[n])))
+        return min(self.options, key=self._median)
 
     def choose(self) -> int:
-        """The count for the next measured call: the best, or every ``explore_every``-th call another."""
+        """The count for the next measured call: the best, or now and then another."""
         self.calls += 1
         best = self.best()
-        others = [n for n in self.options if n != best]
-        if others and self.calls % self.explore_every == 0:
-            return others[(self.calls // self.explore_every) % len(others)]
+        for n in self.options:
+            slow = self._median(n) > 2.0 * self._median(best)
+            if n != best and self.calls % (self.explore_every * (4 if slow else 1)) == 0:
+                return n
         return best
 
     def record(self, n: int, seconds: float) -> None:
-        self.times[n].append(seconds)
+        """One call's time. The machine changed if it is ``spike`` times slower than the best other count
+        (the count is condemned at once) or if a count that was slower now beats it (it is best at once)."""
+        times = self.times[n]
+        others = [self._median(m) for m in self.options if m != n and self.times[m]]
+        if others and seconds > self.spike * min(others):
+            times.extend([seconds] * (times.maxlen or 1))
+            return
+        if others and times and seconds < min(others) < self._median(n):
+            times.clear()
+        times.append(seconds)
 
 
 class GoalPredictor:
@@ -81,9 +93,11 @@ class GoalPredictor:
             self.net.trunk = fused_for_inference(self.net.trunk)
         self.render = checkpoint_render(self.meta)  # show it frames made as its checkpoint records
         blank = np.zeros((480, 640, 3), np.uint8)
+        before = torch.get_num_threads()
         for n in options:  # each count's first call pays one-off costs: not counted in the tuning
             torch.set_num_threads(n)
             self._run(blank, np.array([[320.0, 240.0]]), 32)
+        torch.set_num_threads(before)
 
     @torch.inference_mode()
     def predict(
@@ -98,15 +112,18 @@ class GoalPredictor:
         goals = np.atleast_2d(np.asarray(goals_uv, float))
         if goals.shape[1] != 2 or not np.all(np.isfinite(goals)):
             raise ValueError("goal pixels must be finite (N, 2)")
-        # the loop's calls (a few goals) are timed to tune the thread count; a batch uses the best so far
-        timed = len(goals) <= SMALL_CALL
+        # the loop's calls (one goal) are timed to tune the thread count; others use the best so far
+        timed = len(goals) == 1
         n = self.tuner.choose() if timed else self.tuner.best()
-        if torch.get_num_threads() != n:
-            torch.set_num_threads(n)
-        t0 = time.perf_counter()
-        d, s = self._run(frame, goals, batch_size)
-        if timed:
-            self.tuner.record(n, time.perf_counter() - t0)
+        before = torch.get_num_threads()
+        torch.set_num_threads(n)
+        try:
+            t0 = time.perf_counter()
+            d, s = self._run(frame, goals, batch_size)
+            if timed:
+                self.tuner.record(n, time.perf_counter() - t0)
+        finally:
+            torch.set_num_threads(before)  # the count is the process's: leave it as found
         lf = self.net.label_frame
         R = None if tip_R is None else np.asarray(tip_R, np.float64)
         return Prediction(to_tool(d, R, lf), spread_to_tool(s, R, lf))

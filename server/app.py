@@ -23,6 +23,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
 
+from autonomy.tasks import TaskConfig
 from server.engine import Conflict, Engine, Invalid, Published
 from server.settings import Settings
 from sim.config import CameraConfig
@@ -32,6 +33,7 @@ WIDTH, HEIGHT = CameraConfig().width, CameraConfig().height
 FRAME_HEADER = struct.Struct("<Qdd")  # frame id, simulator time [s], publish wall time [s]; then the JPEG
 MAX_WAYPOINTS = 32
 MAX_BODY = 64 * 1024
+MAX_RETRACT_MM = TaskConfig().max_retract_mm
 BEARER = HTTPBearer(auto_error=False)
 
 # Strict scalars: "1" is not a number and true is not 1; JSON's NaN/Infinity are refused.
@@ -76,7 +78,7 @@ class RetractTask(Strict):
     """Back the tip out along the shaft (no click: the robot knows its axis)."""
 
     type: Literal["retract"]
-    mm: Annotated[float, Field(gt=0, le=5.0, allow_inf_nan=False, strict=True)] = 1.0
+    mm: Annotated[float, Field(gt=0, le=MAX_RETRACT_MM, allow_inf_nan=False, strict=True)] = 1.0
 
 
 TaskRequest = Annotated[NavigateTask | LocalizeTask | VesselTask | RetractTask, Field(discriminator="type")]

@@ -67,6 +67,7 @@ class Engine:
         self._pace: tuple[float, float] | None = None  # (wall, sim time) when pacing started
         self._last_pub = -1.0
         self._tip_uv: list[float] | None = None  # the tip's pixel in the latest frame
+        self._port_uv: list[float] | None = None  # the sclera port's (often off the image)
         self._steps = 0  # control steps of tasks, for the snapshot's cadence
         self._last_persist = 0
         self._last_scene = 0.0
@@ -149,6 +150,7 @@ class Engine:
         # where the tip is in this frame: the robot's kinematics through the camera model (its lens inverse
         # is iterative: once a frame, not at every control step)
         self._tip_uv = self.sim.tip_pixel().tolist()
+        self._port_uv = self.sim.project(self.sim.port[None])[0].tolist()  # where the shaft comes from
         self.latest = pub
         self._ring.append(pub)
         self._last_pub = frame.time
@@ -379,20 +381,13 @@ class Engine:
                 "R": st.R.tolist(),
                 "speed_mm_s": float(np.linalg.norm(st.v)),
                 "tip_uv": self._tip_uv,
+                "port_uv": self._port_uv,
             },
             "tip_to_retina_mm": self.sim.tip_clearance(),  # the simulator's truth
             "tip_to_estimate_mm": (eye.radius - float(np.linalg.norm(st.p - eye.centre))) if eye else None,
             "sclera_error_mm": self.sim.sclera_error(),
             "sclera_port": self.sim.port.tolist(),
-            "active_task": None
-            if active is None
-            else {
-                "id": active[0],
-                "kind": active[1].kind,
-                "progress": progress,
-                # where the task last looked for its points (tracked as the eye moves)
-                "targets_uv": active[1].predictions[-1]["uv"] if active[1].predictions else None,
-            },
+            "active_task": None if active is None else _task_view(*active, progress),
             "eye_estimate": None if eye is None else {"centre": eye.centre.tolist(), "radius": eye.radius},
             "frame_id": None if latest is None else latest.frame_id,
             "stopped": self.stopped,
@@ -406,8 +401,7 @@ class Engine:
         snap = dict(self._snapshot, stopped=self.stopped)
         active = self.active
         if active is not None and snap.get("active_task") is None:  # submitted since the last snapshot
-            task = {"id": active[0], "kind": active[1].kind, "progress": None, "targets_uv": None}
-            snap["active_task"] = task
+            snap["active_task"] = _task_view(*active, None)
         return snap
 
     def loop_stats(self) -> dict[str, float | int | None]:
@@ -448,6 +442,16 @@ class Engine:
         if self.scene is not None:
             self.scene.close()
         self.store.close()
+
+
+def _task_view(task_id: str, rec: TaskRecord, progress: float | None) -> dict[str, Any]:
+    return {
+        "id": task_id,
+        "kind": rec.kind,
+        "progress": progress,
+        # where the task last looked for its points (tracked as the eye moves)
+        "targets_uv": rec.predictions[-1]["uv"] if rec.predictions else None,
+    }
 
 
 def _last_spread(rec: TaskRecord) -> float | None:

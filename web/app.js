@@ -171,7 +171,10 @@ $("clear-waypoints").onclick = () => { waypoints = []; $("run-vessel").disabled 
 $("localize").onclick = () => send({ type: "localize" });
 // 4 mm along the inclined shaft lifts the tip ~1.6 mm: from there the network flew 14 of 15 clicks 40 px
 // off the tip (2026-12-16), from a landing hardly any
-$("retract").onclick = () => send({ type: "retract", mm: 4.0 });
+const RETRACT_MM = 4;
+$("retract").textContent = `Retract ${RETRACT_MM} mm`;
+$("retract").title = `Back the needle out ${RETRACT_MM} mm along its shaft (no perception needed)`;
+$("retract").onclick = () => send({ type: "retract", mm: RETRACT_MM });
 function stopNow() {
   send({ type: "stop" });
   fetch("/api/v1/stop", { method: "POST" });  // a second path, in case the socket is down

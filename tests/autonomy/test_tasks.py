@@ -187,7 +187,8 @@ def test_retract_out_of_range_is_refused_and_nothing_moves(sim: EyeSim, mm: floa
     run.robot.reset(3002, 12, False)  # type: ignore[attr-defined]
     p0 = sim.state.p.copy()
     rec = run.retract(mm)
-    assert rec.status == "refused" and np.array_equal(sim.state.p, p0)
+    assert rec.status == "refused" and "must be above 0" in (rec.reason or "")
+    assert np.array_equal(sim.state.p, p0)
 
 
 def test_retract_never_backs_the_tip_out_of_the_port(sim: EyeSim) -> None:
@@ -214,4 +215,7 @@ def test_a_click_on_the_needle_is_refused_and_nothing_moves(sim: EyeSim) -> None
         assert rec.status == "refused" and "on the needle" in (rec.reason or ""), rec.reason
         assert np.array_equal(sim.state.p, p) and not rec.path
     rec = run.navigate(*beside)
+    assert rec.status == "done", rec.reason
+    sim.place_tip_above(np.array([300.0, 250.0]), 1.0)
+    rec = run.navigate(*sim.tip_pixel())  # on the tip itself: the point the tip covers, allowed
     assert rec.status == "done", rec.reason

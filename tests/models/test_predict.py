@@ -21,11 +21,17 @@ def test_the_tuner_settles_on_the_faster_count_and_still_explores() -> None:
     used = _drive(t, {2: 0.029, 1: 0.043}, 200)  # a free 2-core machine (bench-predict, 2026-12-16)
     assert t.best() == 2
     assert used[50:].count(1) == len(used[50:]) // 25  # only the exploring calls use one thread
-    # another process takes a core: two threads now spin and wait; one thread is soon the choice
-    used = _drive(t, {2: 0.205, 1: 0.044}, 10)
-    assert t.best() == 1 and used[-1] == 1
-    used = _drive(t, {2: 0.029, 1: 0.043}, 300)  # the core comes back: found again by exploring
-    assert t.best() == 2 and used[-1] == 2
+    # another process takes a core: two threads now wait on it; the first such call switches to one
+    used = _drive(t, {2: 0.205, 1: 0.044}, 3)
+    assert t.best() == 1 and used[1:] == [1, 1]
+    used = _drive(t, {2: 0.205, 1: 0.044}, 400)  # two is tried only every 100th call now
+    assert used.count(2) == 4
+    used = _drive(t, {2: 0.029, 1: 0.043}, 100)  # the core comes back: the next try of two wins at once
+    k = used.index(2)
+    assert t.best() == 2 and used[k:] == [2] * (len(used) - k)
+    # a one-off slow call of the best count (noise) is not taken for a change of state
+    _drive(t, {2: 0.080, 1: 0.043}, 1)
+    assert t.best() == 2
 
 
 def test_a_pinned_count_is_never_changed() -> None:

@@ -36,6 +36,8 @@ def _frame(client: TestClient) -> int:
 def test_health_state_frame_and_schema(client: TestClient) -> None:
     h = client.get("/api/v1/health").json()
     assert h["status"] == "ok" and h["perception"] == "oracle"
+    s = client.post("/api/v1/reset", json={}, headers=AUTH).json()
+    assert abs(s["tip_to_retina_mm"] - 2.0) < 1e-6  # Settings.start_height_mm: where the network can act
     s = client.get("/api/v1/state").json()
     for k in (
         "tool",
