@@ -33,7 +33,7 @@ def test_shipped_checkpoint_loads_and_predicts() -> None:
         sim.close()
 
 
-def test_the_frozen_trunk_predicts_as_the_module() -> None:
+def test_the_folded_trunk_predicts_as_the_module() -> None:
     """GoalPredictor runs the trunk with its batch norms folded (speed): its answers equal the network's."""
     import torch
 
