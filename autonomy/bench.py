@@ -4,11 +4,10 @@ Navigation: ``--points`` targets on a pixel grid over the visible retina, spread
 seeds; each target is a fresh episode (its own randomization) with the tip started 1.5–3 mm above a pixel
 near it, its shaft not over the target, as a surgeon would bring it. Errors are the landed tip minus the
 ray cast of the clicked pixel (world axes: z is the microscope's optical axis, i.e. depth), in mm and in
-displayed pixels. The same
-with the forceps in view (distractor). Localization: one frame per eye, the grid of predictions fitted
-with RANSAC. Vessel: waypoints along a curve on each eye, flown at ``hover_mm`` above the localized
-retina; hover error against the true retina along the flight. Writes DIR/bench.json, DIR/BENCH.md and
-PNG figures.
+displayed pixels. The same with the forceps in view (distractor). Localization: one frame per eye, the
+grid of predictions fitted with RANSAC. Vessel: waypoints along a curve on each eye, flown at
+``hover_mm`` above the localized retina; hover error against the true retina along the flight. Writes
+DIR/bench.json, DIR/BENCH.md and PNG figures.
 """
 
 from __future__ import annotations

@@ -28,9 +28,9 @@ class Prediction:
 class ThreadTuner:
     """Chooses torch's intra-op thread count by measuring, and keeps measuring, because the best count
     depends on what else the machine runs. Measured with ``retinav bench-predict`` (2026-12-16, 2 cores):
-    free, two threads predict in 27–29 ms and one in 42–43; with another process busy on one core, two
-    threads take 70–205 ms (p95 320, single calls over 1 s: OpenMP's workers wait on the stolen core, and
-    a perception stall faults the task) while one keeps 44–47 ms. Each count's time is the median of its
+    free, two threads predict in 26–29 ms and one in 42–46; with another process busy on one core, two
+    threads take 70–236 ms (p95 320, single calls over 1 s: OpenMP's workers wait on the stolen core, and
+    a perception stall faults the task) while one keeps 44–50 ms. Each count's time is the median of its
     last ``window`` calls; every ``explore_every``-th call tries another count (a count twice as slow as
     the best only every ``4 × explore_every``-th); see ``record`` for how a change is taken up at once."""
 

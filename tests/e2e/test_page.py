@@ -3,69 +3,36 @@ frames arrive, a click lands the needle on the retina, a three-waypoint vessel f
 
 from __future__ import annotations
 
-import os
-import shutil
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-from server.launch import free_port, get_json, start_server
+from server.launch import free_port, get_json
+from tests.e2e.conftest import E2E_MARKS, SHOTS, page_of, serving, wait_task
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-SHOTS = Path(os.environ.get("RETINAV_E2E_SHOTS", "out/e2e"))
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(
-        not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)"
-    ),
-]
+pytestmark = E2E_MARKS
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     db = tmp_path_factory.mktemp("e2e") / "tasks.db"
-    args = ["--perception", "oracle", "--viser-port", str(free_port()), "--db", str(db),
-            "--token", "e2e-token", "--eye-seed", "3005"]  # fmt: skip
-    proc, base = start_server(free_port(), args)
-    try:
+    with serving(
+        db, "--perception", "oracle", "--viser-port", str(free_port()), "--eye-seed", "3005"
+    ) as base:
         yield base
-    finally:
-        proc.terminate()
-        proc.wait(20)
 
 
 @pytest.fixture(scope="module")
 def page(server: str) -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
-        )
-        pg = browser.new_page(viewport={"width": 1400, "height": 900})
-        pg.goto(f"{server}/?token=e2e-token")
+    with page_of(server) as pg:
         yield pg
-        browser.close()
 
 
 def _frame_id(page: Any) -> int:
     t = page.text_content("#frame-id")
     return int(t) if t and t.isdigit() else -1
-
-
-def _wait_task(server: str, kind: str, timeout: float = 60.0) -> dict[str, Any]:
-    t0 = time.time()
-    while time.time() - t0 < timeout:
-        tasks = [t for t in get_json(server + "/api/v1/tasks") if t["kind"] == kind]
-        if tasks and tasks[0]["status"] not in ("pending", "running"):
-            return dict(tasks[0])
-        time.sleep(0.2)
-    raise TimeoutError(f"{kind} did not finish")
 
 
 def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -> None:
@@ -76,7 +43,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     )
     page.screenshot(path=str(SHOTS / "1-live.png"))
     page.click("#frame", position={"x": 380, "y": 280})
-    task = _wait_task(server, "navigate")
+    task = wait_task(server, "navigate")
     assert task["status"] == "done", task["reason"]
     state = get_json(server + "/api/v1/state")
     assert abs(state["tip_to_retina_mm"]) < 0.02  # the tip is at the retina
@@ -85,7 +52,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     )
     page.screenshot(path=str(SHOTS / "2-navigated.png"))
     page.click("#retract")  # back off the retina along the shaft
-    task = _wait_task(server, "retract")
+    task = wait_task(server, "retract")
     assert task["status"] == "done", task["reason"]
     assert get_json(server + "/api/v1/state")["tip_to_retina_mm"] > 0.2
 
@@ -96,7 +63,7 @@ def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
         page.click("#frame", position={"x": x, "y": y})
     page.screenshot(path=str(SHOTS / "3-waypoints.png"))
     page.click("#run-vessel")
-    task = _wait_task(server, "vessel", 90.0)
+    task = wait_task(server, "vessel", 90.0)
     assert task["status"] == "done", task["reason"]
     page.wait_for_function(
         "() => document.querySelector('#task-status').textContent.includes('vessel')", timeout=10000
@@ -113,7 +80,7 @@ def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
         time.sleep(0.05)
     time.sleep(0.3)
     page.keyboard.press("Escape")
-    task = _wait_task(server, "navigate")
+    task = wait_task(server, "navigate")
     assert task["status"] == "stopped"
     s1 = get_json(server + "/api/v1/state")
     time.sleep(1.0)

@@ -10,39 +10,24 @@ from typing import Any
 import pytest
 
 from models.checkpoint import SHIPPED
-from server.launch import free_port, get_json, start_server
-from tests.e2e.test_page import CHROMIUM, SHOTS, _wait_task, pytestmark  # noqa: F401  (the same marks)
+from server.launch import get_json
+from tests.e2e.conftest import E2E_MARKS, SHOTS, page_of, serving, wait_task
 
-pytestmark = [*pytestmark, pytest.mark.skipif(not SHIPPED.exists(), reason="no checkpoint ships")]
+pytestmark = [*E2E_MARKS, pytest.mark.skipif(not SHIPPED.exists(), reason="no checkpoint ships")]
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     db = tmp_path_factory.mktemp("e2e-net") / "tasks.db"
-    args = ["--viser-port", "0", "--db", str(db), "--token", "e2e-token", "--eye-seed", "3006"]
-    proc, base = start_server(free_port(), args)
-    try:
+    with serving(db, "--viser-port", "0", "--eye-seed", "3006") as base:  # the default perception: net
         yield base
-    finally:
-        proc.terminate()
-        proc.wait(20)
 
 
 @pytest.fixture(scope="module")
 def page(server: str) -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
-        )
-        pg = browser.new_page(viewport={"width": 1400, "height": 900})
-        pg.goto(f"{server}/?token=e2e-token")
+    with page_of(server) as pg:
         pg.wait_for_function("() => Number(document.querySelector('#frame-id').textContent) > 0")
         yield pg
-        browser.close()
 
 
 def _click_beside_the_tip(server: str, page: Any, turn: float) -> None:
@@ -67,14 +52,14 @@ def test_the_network_flies_a_click_near_the_tip_then_retract_and_again(server: s
     state = get_json(server + "/api/v1/state")
     assert state["perception"] == "net" and abs(state["tip_to_retina_mm"] - 2.0) < 1e-6
     _click_beside_the_tip(server, page, 0.0)
-    task = _wait_task(server, "navigate", 90.0)
+    task = wait_task(server, "navigate", 90.0)
     assert task["status"] == "done", task["reason"]
     # the network's landing: within the depth error it shows near contact (mean 0.05 mm, worst 0.18)
     assert abs(get_json(server + "/api/v1/state")["tip_to_retina_mm"]) < 0.3
     _shown_done(page)
     page.screenshot(path=str(SHOTS / "6-net-landed.png"))
     page.click("#retract")
-    assert _wait_task(server, "retract")["status"] == "done"
+    assert wait_task(server, "retract")["status"] == "done"
     assert get_json(server + "/api/v1/state")["tip_to_retina_mm"] > 1.0
     n_done = len([t for t in get_json(server + "/api/v1/tasks") if t["kind"] == "navigate"])
     _click_beside_the_tip(server, page, 0.6)
@@ -82,7 +67,7 @@ def test_the_network_flies_a_click_near_the_tip_then_retract_and_again(server: s
     page.wait_for_function(
         f"async () => {tasks}.filter(t => t.kind == 'navigate').length > {n_done}", timeout=10000
     )
-    task = _wait_task(server, "navigate", 90.0)
+    task = wait_task(server, "navigate", 90.0)
     assert task["status"] == "done", task["reason"]
     assert abs(get_json(server + "/api/v1/state")["tip_to_retina_mm"]) < 0.3
     _shown_done(page)

@@ -1,0 +1,64 @@
+"""Shared by the e2e modules: a real ``retinav serve`` on loopback and Debian's chromium on its page."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from server.launch import free_port, get_json, start_server
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+SHOTS = Path(os.environ.get("RETINAV_E2E_SHOTS", "out/e2e"))
+TOKEN = "e2e-token"
+E2E_MARKS = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (.ci/run installs it)"
+    ),
+]
+
+
+def wait_task(server: str, kind: str, timeout: float = 60.0) -> dict[str, Any]:
+    """The newest task of ``kind`` once it has finished."""
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        tasks = [t for t in get_json(server + "/api/v1/tasks") if t["kind"] == kind]
+        if tasks and tasks[0]["status"] not in ("pending", "running"):
+            return dict(tasks[0])
+        time.sleep(0.2)
+    raise TimeoutError(f"{kind} did not finish")
+
+
+@contextlib.contextmanager
+def serving(db: Path, *args: str) -> Iterator[str]:
+    """``retinav serve`` with the control token and its own database; yields the base URL."""
+    proc, base = start_server(free_port(), ["--db", str(db), "--token", TOKEN, *args])
+    try:
+        yield base
+    finally:
+        proc.terminate()
+        proc.wait(20)
+
+
+@contextlib.contextmanager
+def page_of(server: str) -> Iterator[Any]:
+    """The page, opened with the token (headless chromium, the flags this machine needs)."""
+    from playwright.sync_api import sync_playwright
+
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"],
+        )
+        pg = browser.new_page(viewport={"width": 1400, "height": 900})
+        pg.goto(f"{server}/?token={TOKEN}")
+        yield pg
+        browser.close()
