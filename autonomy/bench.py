@@ -171,10 +171,8 @@ class Bench:
     def _start_before(self, uv: Array) -> None:
         """The tip 2 mm up, 36 px short of the first waypoint: toward the port's image if the shaft then
         hides none of the waypoints, else the first of eight directions round it that hides none."""
-        to_port = self.sim.project(self.sim.port[None])[0] - uv[0]
-        a0 = math.atan2(to_port[1], to_port[0])
-        for a in a0 + np.pi / 4 * np.array([0, 1, -1, 2, -2, 3, -3, 4]):
-            self.sim.place_tip_above(uv[0] + 36.0 * np.array([math.cos(a), math.sin(a)]), 2.0)
+        for turn in np.pi / 4 * np.array([0, 1, -1, 2, -2, 3, -3, 4]):
+            self.sim.place_tip_short_of(uv[0], 36.0, 2.0, float(turn))
             try:
                 self.runner.check_off_the_needle(uv)
             except TaskRefused:

@@ -315,10 +315,9 @@ class TaskRunner:
             return
         p, axis, length = self._insertion()
         s = np.arange(cfg.tip_free_mm, max(length, cfg.tip_free_mm) + 0.05, 0.05)  # ~1 px apart
-        shaft = self.robot.project(p - s[:, None] * axis)
-        tip = self.robot.project(p[None])[0]
+        tip, *shaft = self.robot.project(p - np.r_[0.0, s][:, None] * axis)  # the tip, then the shaft
         uv = np.atleast_2d(uv)
-        d = np.min(np.linalg.norm(uv[:, None, :] - shaft[None, :, :], axis=2), axis=1)
+        d = np.min(np.linalg.norm(uv[:, None, :] - np.array(shaft)[None, :, :], axis=2), axis=1)
         on = (d < cfg.tool_clear_px) & (np.linalg.norm(uv - tip, axis=1) >= cfg.tool_clear_px)
         if np.any(on):
             k = int(np.argmax(on))

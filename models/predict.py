@@ -116,14 +116,16 @@ class GoalPredictor:
         timed = len(goals) == 1
         n = self.tuner.choose() if timed else self.tuner.best()
         before = torch.get_num_threads()
-        torch.set_num_threads(n)
+        if n != before:
+            torch.set_num_threads(n)
         try:
             t0 = time.perf_counter()
             d, s = self._run(frame, goals, batch_size)
             if timed:
                 self.tuner.record(n, time.perf_counter() - t0)
         finally:
-            torch.set_num_threads(before)  # the count is the process's: leave it as found
+            if n != before:
+                torch.set_num_threads(before)  # the count is the process's: leave it as found
         lf = self.net.label_frame
         R = None if tip_R is None else np.asarray(tip_R, np.float64)
         return Prediction(to_tool(d, R, lf), spread_to_tool(s, R, lf))

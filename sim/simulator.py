@@ -250,13 +250,14 @@ class EyeSim:
         self.insert_tool(g + height_mm * self.inward_normal(g))
         return g
 
-    def place_tip_short_of(self, uv: Array, px: float, height_mm: float) -> Array:
-        """Tip ``height_mm`` above the retina seen ``px`` pixels from ``uv`` toward the port's image: the
-        needle then points at uv with its shaft trailing away, hiding nothing ahead of it. Returns the retina
-        point under the tip."""
+    def place_tip_short_of(self, uv: Array, px: float, height_mm: float, turn: float = 0.0) -> Array:
+        """Tip ``height_mm`` above the retina seen ``px`` pixels from ``uv`` toward the port's image (turned
+        by ``turn`` rad about uv): the needle then points at uv with its shaft trailing away, hiding nothing
+        ahead of it. Returns the retina point under the tip."""
         uv = np.asarray(uv, float)
         to_port = self.project(self.port[None])[0] - uv
-        return self.place_tip_above(uv + px * to_port / np.linalg.norm(to_port), height_mm)
+        a = math.atan2(to_port[1], to_port[0]) + turn
+        return self.place_tip_above(uv + px * np.array([math.cos(a), math.sin(a)]), height_mm)
 
     def inward_normal(self, point: Array) -> Array:
         """Unit normal of the retina at a surface point (world), pointing into the eye."""
