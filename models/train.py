@@ -57,6 +57,10 @@ class TrainConfig:
     # (AMX); "auto": on where the CPU or GPU supports bf16
     bf16: str = "auto"
     cache_inputs: bool = True  # decode the frames once into memory (~65 kB each) instead of every epoch
+    # fine-tuning: keep the batch norms' running statistics as the init checkpoint learnt them (their
+    # scales and shifts still learn), so that new eyes alone do not pull them toward their own frames.
+    # The seventh checkpoint was trained so (models/MODEL_CARD.md)
+    freeze_bn_stats: bool = False
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or not (0 < self.lr_final_frac <= 1):
@@ -213,6 +217,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
             persistent_workers=False,
         )
         model.train()
+        if cfg.freeze_bn_stats:
+            freeze_batchnorm_stats(net)
         from tqdm import tqdm
 
         bar = tqdm(
@@ -299,6 +305,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     return row
 
 
+def freeze_batchnorm_stats(net: torch.nn.Module) -> None:
+    """Batch norms normalize with their running statistics and stop updating them (eval mode); their
+    affine parameters still train. Call after ``net.train()``, which sets them back."""
+    for m in net.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.eval()
+
+
 def _warm_start(net: GoalNet, weights: dict[str, torch.Tensor], heads: bool) -> None:
     """Load the trunk of ``weights`` (and the heads when ``heads``: same label frame, so same bins);
     otherwise the heads keep their fresh initialization. Heads over more input streams than the source's
@@ -353,6 +367,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--max-val-episodes", type=int, default=None)
     ap.add_argument("--device", default=d.device)
     ap.add_argument("--bf16", choices=["auto", "on", "off"], default=d.bf16)
+    ap.add_argument(
+        "--freeze-bn-stats", action="store_true", help="keep the init's batch-norm running statistics"
+    )
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     cfg = TrainConfig(
@@ -381,6 +398,7 @@ def main(argv: list[str]) -> int:
         max_val_episodes=a.max_val_episodes,
         device=a.device,
         bf16=a.bf16,
+        freeze_bn_stats=a.freeze_bn_stats,
     )
     train(cfg, progress=not a.quiet)
     return 0

@@ -92,6 +92,23 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
         assert np.isclose(np.mean(err), summary["overall"][a]["mean"])
 
 
+def test_a_fine_tune_with_frozen_batchnorm_statistics_keeps_the_init_s_and_trains_the_rest(
+    tiny_data: Path, tmp_path: Path
+) -> None:
+    base, tuned = tmp_path / "base", tmp_path / "tuned"
+    assert main(["train", *_args(tiny_data, base), "--epochs", "1"]) == 0
+    init = str(base / "last.pt")
+    tune = ["--epochs", "1", "--init", init, "--freeze-bn-stats"]
+    assert main(["train", *_args(tiny_data, tuned), *tune]) == 0
+    before = torch.load(init, map_location="cpu", weights_only=False)["model"]
+    after = torch.load(tuned / "last.pt", map_location="cpu", weights_only=False)["model"]
+    stats = [k for k in before if k.endswith(("running_mean", "running_var"))]
+    affine = [k[: -len("running_mean")] + "weight" for k in stats if k.endswith("running_mean")]
+    assert stats and all(torch.equal(before[k], after[k]) for k in stats)
+    assert any(not torch.equal(before[k], after[k]) for k in affine)  # their scales still learn
+    assert not torch.equal(before["trunk.conv1.weight"], after["trunk.conv1.weight"])
+
+
 @pytest.mark.slow
 def test_distributed_training_on_two_cpu_processes_with_gloo(tiny_data: Path, tmp_path: Path) -> None:
     out = tmp_path / "ddp"
