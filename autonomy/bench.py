@@ -6,7 +6,9 @@ near it, its shaft not over the target, as a surgeon would bring it. Errors are 
 ray cast of the clicked pixel (world axes: z is the microscope's optical axis, i.e. depth), in mm and in
 displayed pixels. The same with the forceps in view (distractor). Localization: one frame per eye, the
 grid of predictions fitted with RANSAC. Vessel: waypoints along a curve on each eye, flown at
-``hover_mm`` above the localized retina; hover error against the true retina along the flight. Writes
+``hover_mm`` above the localized retina; hover error against the true retina along the flight. Near:
+what a surgeon at the service does, ``--points`` fresh episodes with the tip at the service's start
+(``NEAR_START_MM`` above the retina) and a click ``NEAR_PX`` from it, away from the port. Writes
 DIR/bench.json, DIR/BENCH.md and PNG figures.
 """
 
@@ -32,7 +34,9 @@ from planning.lie import Array
 from sim.config import EyeConfig, RenderConfig, SimConfig
 
 DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)
-TASKS = ("navigate", "distractor", "localize", "vessel")
+TASKS = ("navigate", "distractor", "localize", "vessel", "near")
+NEAR_PX = 40.0  # a click near the tip: this far from it (1.6 mm on the retina at 0.04 mm/px)
+NEAR_START_MM = 2.0  # … from the service's start height (server.settings.Settings.start_height_mm)
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
     "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},
@@ -118,6 +122,21 @@ def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:
     return np.array([(u, v) for v in vs for u in us])[:n]
 
 
+def near_target(
+    k: int, tip_uv: Array, port_uv: Array, size: tuple[int, int], px: float = NEAR_PX
+) -> tuple[float, float]:
+    """The k-th click near the tip: ``px`` from it, away from the port's image, straight on and then to
+    one side and the other (the needle hides what lies toward the port, and a click on it is refused),
+    kept inside the image's middle 70 %."""
+    tip, port = np.asarray(tip_uv, float), np.asarray(port_uv, float)
+    away = math.atan2(*(tip - port)[::-1])  # the direction from the port's image through the tip
+    a = away + (-0.5, 0.0, 0.5)[k % 3] * math.pi
+    w, h = size
+    u = float(np.clip(tip[0] + px * math.cos(a), 0.15 * w, 0.85 * w))
+    v = float(np.clip(tip[1] + px * math.sin(a), 0.15 * h, 0.85 * h))
+    return u, v
+
+
 def vessel_pixels(width: int, height: int, k: int = 5, phase: float = 0.0) -> Array:
     """k waypoints (k, 2) along a gentle S-curve through the middle of the image (a vessel's course)."""
     s = np.linspace(-1.0, 1.0, k)
@@ -181,17 +200,25 @@ class Bench:
         raise RuntimeError(f"every start near {uv[0]} has the shaft over a waypoint")
 
     # ---------------------------------------------------------------- navigation
-    def navigate(self, distractor: bool) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    def navigate(self, distractor: bool, near: bool = False) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """The grid's targets, each from a start near it; ``near``: clicks near the tip from the service's
+        start."""
         a = self.args
         w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
         rows = []
-        for i, uv in enumerate(target_grid(a.points, w, h)):
+        grid = target_grid(a.points, w, h)
+        for i in range(a.points):
             eye = a.eye_seeds[i % len(a.eye_seeds)]
-            self.robot.reset(eye, 10_000 * int(distractor) + i, distractor)
+            self.robot.reset(eye, 20_000 * int(near) + 10_000 * int(distractor) + i, distractor)
             if eye not in self.images:
                 self.images[eye] = self.sim.render_without_tool()
-            rng = np.random.default_rng([eye, i, int(distractor)])
-            self._start_near(uv, rng)
+            if near:
+                self.sim.place_tip_at_start(NEAR_START_MM)
+                tip_uv, port_uv = self.sim.project(np.array([self.sim.state.p, self.sim.port]))
+                uv = np.array(near_target(i, tip_uv, port_uv, (w, h)))
+            else:
+                uv = grid[i]
+                self._start_near(uv, np.random.default_rng([eye, i, int(distractor)]))
             g_eye = (
                 self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
             )  # the target moves with the eye
@@ -356,8 +383,8 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     rows: dict[str, Any] = {}
     t0 = time.time()
     for task in args.tasks:
-        if task in ("navigate", "distractor"):
-            out[task], rows[task] = b.navigate(task == "distractor")
+        if task in ("navigate", "distractor", "near"):
+            out[task], rows[task] = b.navigate(task == "distractor", near=task == "near")
         elif task == "localize":
             out[task], rows[task] = b.localize()
         elif task == "vessel":
@@ -428,7 +455,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
         "| ours localize | paper vessel | ours vessel |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    nav, dis = b.get("navigate", {}), b.get("distractor", {})
+    nav, dis, near = b.get("navigate", {}), b.get("distractor", {}), b.get("near", {})
     loc, ves = b.get("localize", {}), b.get("vessel", {})
 
     def nav_cell(s: dict[str, Any], ax: str) -> str:
@@ -468,6 +495,11 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
         f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
         f"{f(dis.get('success_rate'), 2)}",
+        f"- near the tip ({NEAR_PX:g} px from it, the tip {NEAR_START_MM:g} mm up, as at the service): flown "
+        f"{near.get('done', '—')} of {near.get('n', '—')}; x / y / z mean "
+        + " / ".join(f(near.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")
+        + f" mm; max penetration {f(near.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
+        f"{f(near.get('success_rate'), 2)}",
         "- navigate's goal estimates within the uncertainty bound, depth error by the tip's distance to the "
         "goal, mean abs / mean signed (negative: inside the retina): "
         + "; ".join(

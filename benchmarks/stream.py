@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import math
 import struct
 import time
 import urllib.error
@@ -18,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from autonomy.bench import near_target
 from planning.lie import Array
 from server.launch import free_port, get_json, post_json, start_server
 from sim.config import CameraConfig
 
 TARGETS = [(150.0, 130.0), (490.0, 350.0)]  # far apart: each flight lasts a second or two
-NEAR_PX = 40.0  # a network's goals: this far from the tip (1.6 mm on the retina at 0.04 mm/px)
 FRAME_SIZE = (CameraConfig().width, CameraConfig().height)
 HEADER = struct.Struct("<Qdd")  # frame id, sim time, publish wall time (same clock on loopback)
 
@@ -74,18 +73,11 @@ def next_target(
     k: int, tool: dict[str, Any] | None, near: bool, size: tuple[int, int]
 ) -> tuple[float, float]:
     """The k-th goal pixel: far (``TARGETS`` in turn, each flight a second or two) or, for a network, near
-    the tip (``NEAR_PX`` from it, away from the port's image, to one side and then the other: the needle
-    hides what lies toward the port, and a click on it is refused; kept on the image). The network is too
+    the tip (``autonomy.bench.near_target``, as the benchmark's near task clicks). The network is too
     unsure of far goals to fly to them (issue #5), and the bar is about a task running."""
     if not near or tool is None or tool.get("tip_uv") is None:
         return TARGETS[k % len(TARGETS)]
-    tip, port = np.asarray(tool["tip_uv"], float), np.asarray(tool["port_uv"], float)
-    away = math.atan2(*(tip - port)[::-1])  # the direction from the port's image through the tip
-    a = away + (-0.5, 0.0, 0.5)[k % 3] * math.pi
-    w, h = size
-    u = float(np.clip(tip[0] + NEAR_PX * math.cos(a), 0.15 * w, 0.85 * w))
-    v = float(np.clip(tip[1] + NEAR_PX * math.sin(a), 0.15 * h, 0.85 * h))
-    return u, v
+    return near_target(k, tool["tip_uv"], tool["port_uv"], size)
 
 
 async def _keep_busy(base: str, token: str, until: float, near: bool, log: list[dict[str, Any]]) -> None:

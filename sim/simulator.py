@@ -185,10 +185,7 @@ class EyeSim:
             fq = _quat(geometry.look_rotation(np.asarray(ep.forceps_axis)))
         self.data.mocap_pos[self._mocap["forceps"]] = fp
         self.data.mocap_quat[self._mocap["forceps"]] = fq
-        # Tool at rest, inserted through the port, tip above the retina point below the eye centre.
-        height = self.cfg.tool.start_height_mm
-        start = self.eye_center + np.array([0.0, 0.0, -self.cfg.eye.semi_axes[2] + height])
-        self.insert_tool(start)
+        self.place_tip_at_start()
         return ep
 
     def _set_texture(self, eye_seed: int, tex: NDArray[np.uint8], layout: FundusLayout) -> None:
@@ -240,6 +237,12 @@ class EyeSim:
         """Put the tip at ``tip`` (world) with the shaft through the sclera port, at rest."""
         axis = np.asarray(tip, float) - self.port
         self.set_tool_pose(np.asarray(tip, float), geometry.look_rotation(axis))
+
+    def place_tip_at_start(self, height_mm: float | None = None) -> None:
+        """The episode's start: the tool at rest through the port, its tip ``height_mm`` (default: the tool
+        config's start height) above the retina point below the eye centre."""
+        height = self.cfg.tool.start_height_mm if height_mm is None else float(height_mm)
+        self.insert_tool(self.eye_center + np.array([0.0, 0.0, -self.cfg.eye.semi_axes[2] + height]))
 
     def place_tip_above(self, uv: Array, height_mm: float) -> Array:
         """Tip ``height_mm`` above the retina point seen at displayed pixel ``uv``, along the inward

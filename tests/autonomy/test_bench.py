@@ -25,7 +25,7 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     b = json.loads((tmp_path / "bench.json").read_text())
     for task, keys in KEYS.items():
         assert all(k in b[task] for k in keys), (task, set(keys) - set(b[task]))
-    for task in ("navigate", "distractor"):
+    for task in ("navigate", "distractor", "near"):  # near: from the service's start, a click beside the tip
         assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
         assert set(b[task]["xy_px"]) == {"x", "y"} and b[task]["n"] == 2
         assert b[task]["success_rate"] == 1.0 and b[task]["penetration_mm"]["max"] <= 0.0
@@ -41,7 +41,9 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
         assert all(x[f"{ax}_abs_mm"] < 1e-3 for x in bins if x["n"] for ax in "xyz")
     for name in ("BENCH.md", "navigate.png", "distractor.png", "estimates.png", "localize.png", "vessel.png"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "0.072" in (tmp_path / "BENCH.md").read_text()  # the paper's numbers beside ours
+    md = (tmp_path / "BENCH.md").read_text()
+    assert "0.072" in md  # the paper's numbers beside ours
+    assert "near the tip (40 px from it, the tip 2 mm up" in md
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from benchmarks.stream import NEAR_PX, next_target, running_rate
+from autonomy.bench import NEAR_PX
+from benchmarks.stream import next_target, running_rate
 
 
 def test_running_rate_counts_the_frames_of_the_running_spans_only() -> None:
