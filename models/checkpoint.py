@@ -27,7 +27,7 @@ def build(meta: dict[str, Any]) -> GoalNet:
 def checkpoint_render(meta: dict[str, Any]) -> RenderConfig:
     """The render a checkpoint is to be shown: its record (``render``), which training writes as its
     data's, or which a test of the checkpoint on other frames changed (``render_validated`` says how; the
-    shipped sixth checkpoint); before the record, sim.config.FIRST_RENDER, as its data was made."""
+    sixth checkpoint); before the record, sim.config.FIRST_RENDER, as its data was made."""
     return RenderConfig.from_dict(meta.get("render", {}))
 
 
