@@ -214,8 +214,7 @@ class Bench:
                 self.images[eye] = self.sim.render_without_tool()
             if near:
                 self.sim.place_tip_at_start(NEAR_START_MM)
-                tip_uv, port_uv = self.sim.project(np.array([self.sim.state.p, self.sim.port]))
-                uv = np.array(near_target(i, tip_uv, port_uv, (w, h)))
+                uv = np.array(near_target(i, *self.sim.tip_and_port_pixels(), (w, h)))
             else:
                 uv = grid[i]
                 self._start_near(uv, np.random.default_rng([eye, i, int(distractor)]))

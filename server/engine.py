@@ -149,8 +149,8 @@ class Engine:
         pub = Published(frame.frame_id, frame.time, time.time(), frame.episode, buf.tobytes())
         # where the tip is in this frame: the robot's kinematics through the camera model (its lens inverse
         # is iterative: once a frame, not at every control step)
-        tip_uv, port_uv = self.sim.project(np.array([self.sim.state.p, self.sim.port])).tolist()
-        self._tip_uv, self._port_uv = tip_uv, port_uv  # the port: where the shaft comes from
+        tip_uv, port_uv = self.sim.tip_and_port_pixels()
+        self._tip_uv, self._port_uv = tip_uv.tolist(), port_uv.tolist()
         self.latest = pub
         self._ring.append(pub)
         self._last_pub = frame.time

@@ -411,6 +411,12 @@ class EyeSim:
     def tip_pixel(self) -> Array:
         return self.project(self.state.p[None])[0]
 
+    def tip_and_port_pixels(self) -> tuple[Array, Array]:
+        """The tip's and the sclera port's displayed pixels (the port often off the image: where the shaft
+        comes from), in one call (the lens inverse is iterative)."""
+        tip, port = self.project(np.array([self.state.p, self.port]))
+        return tip, port
+
     def shadow_tip_pixel(self) -> Array:
         return self.project(self.shadow_point(self.state.p)[None])[0]
 
