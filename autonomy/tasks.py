@@ -62,6 +62,11 @@ class TaskConfig:
     # travel counts too (up to 0.6 mm peak to peak for the benchmark's): such a stop is safe, not silent
     max_goal_shift_mm: float = 1.0
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
+    # fusing, an estimate's spread is widened by this fraction of its own distance |d|: the network errs more
+    # the further the tip is, more than its spread says (the seventh's bench depth error: 0.03 mm within
+    # 0.25 mm of the goal, 0.25–0.3 mm beyond 1 mm), so an early, deep-biased estimate with a modest spread
+    # no longer holds a landing's goal down after the nearer ones have corrected it. 0: spreads alone
+    fuse_distance_spread: float = 0.5
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
     # navigate from afar, opt-in: a first estimate too uncertain to land on still says roughly where the
     # goal is, and the network is sharper near the retina (its spread and error fall with distance). With
@@ -113,6 +118,7 @@ class TaskConfig:
         if not (self.speed_mm_s > 0 and self.vessel_speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes):
             raise ValueError(f"bad task speeds/horizons: {self}")
         replanning = self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0
+        replanning = replanning and self.fuse_distance_spread >= 0
         if not (replanning and self.max_goal_shift_mm > 0):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
@@ -444,7 +450,8 @@ class TaskRunner:
         recent = ests[-self.cfg.fuse_window :]
         G = np.array([e.world[0] for e in recent])
         S = np.array([max(float(np.max(e.spread[0])), self.cfg.spread_floor_mm) for e in recent])
-        w = 1.0 / S**2
+        D = np.array([float(np.linalg.norm(e.d[0])) for e in recent])
+        w = 1.0 / (S**2 + (self.cfg.fuse_distance_spread * D) ** 2)
         return (w[:, None] * G).sum(0) / w.sum(), float(1.0 / math.sqrt(w.sum()))
 
     def _good(self, est: Estimate) -> bool:

@@ -163,6 +163,43 @@ def test_closing_in_on_an_estimate_too_deep_stays_off_the_retina(sim: EyeSim) ->
     assert [p["label"] for p in rec.plans] == ["stage", "stage"]
 
 
+def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
+    """Estimates that err deep in proportion to the tip's distance (as the network's do) with a spread that
+    does not show it: fused as they are, the early ones keep the goal too deep until the landing; widened by
+    ``fuse_distance_spread`` × distance, the near ones, nearly exact, decide it. Fusion's weights are
+    checked against the formula, and the landing against plain inverse-variance fusion."""
+    deep = np.array([0.0, 0.0, -0.15])  # per mm of distance; world z is up, towards the microscope
+
+    def deep_far(e: Estimate) -> Estimate:
+        dist = np.linalg.norm(e.d, axis=1, keepdims=True)
+        return dataclasses.replace(e, world=e.world + dist * deep, spread=np.full_like(e.d, 0.1))
+
+    cfg = TaskConfig()
+    assert cfg.fuse_distance_spread > 0
+    run = make_runner(sim, cfg=cfg)
+    ests = [
+        Estimate(np.array([[0.0, 0.0, D]]), np.array([[s, s, s]]), np.array([[0.0, 0.0, z]]), 0, 0.0, 0)
+        for D, s, z in ((2.0, 0.2, -0.3), (1.0, 0.1, -0.15), (0.2, 0.1, -0.03))
+    ]
+    w = np.array([1.0 / (s**2 + (cfg.fuse_distance_spread * D) ** 2) for D, s in ((2.0, 0.2), (1.0, 0.1), (0.2, 0.1))])
+    goal, sigma = run._fuse(ests)
+    assert goal[2] == pytest.approx(float(w @ [-0.3, -0.15, -0.03]) / w.sum(), abs=1e-12)
+    assert sigma == pytest.approx(1.0 / np.sqrt(w.sum()), abs=1e-12)
+
+    depth_err = {}
+    for c in (0.0, cfg.fuse_distance_spread):
+        run = make_runner(sim, cfg=dataclasses.replace(cfg, fuse_distance_spread=c))
+        run.robot.reset(3001, 17, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
+        goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
+        run.perception = Tampered(run.perception, deep_far)
+        rec = run.navigate(320.0, 260.0)
+        assert rec.status == "done", rec.reason
+        depth_err[c] = float(sim.state.p[2] - goal[2])
+    assert depth_err[0.0] < -0.1  # plain fusion lands too deep (measured −0.136 mm) …
+    assert abs(depth_err[cfg.fuse_distance_spread]) < 0.6 * abs(depth_err[0.0])  # … the widened one less (−0.063)
+
+
 def test_retract_backs_out_along_the_shaft_without_perception(sim: EyeSim) -> None:
     run = make_runner(sim)
     run.robot.reset(3002, 11, False)  # type: ignore[attr-defined]
