@@ -177,13 +177,14 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
     cfg = TaskConfig()
     assert cfg.fuse_distance_spread > 0
     run = make_runner(sim, cfg=cfg)
+    table = ((2.0, 0.2, -0.3), (1.0, 0.1, -0.15), (0.2, 0.1, -0.03))  # distance, spread, goal depth
     ests = [
         Estimate(np.array([[0.0, 0.0, D]]), np.array([[s, s, s]]), np.array([[0.0, 0.0, z]]), 0, 0.0, 0)
-        for D, s, z in ((2.0, 0.2, -0.3), (1.0, 0.1, -0.15), (0.2, 0.1, -0.03))
+        for D, s, z in table
     ]
-    w = np.array([1.0 / (s**2 + (cfg.fuse_distance_spread * D) ** 2) for D, s in ((2.0, 0.2), (1.0, 0.1), (0.2, 0.1))])
+    w = np.array([1.0 / (s**2 + (cfg.fuse_distance_spread * D) ** 2) for D, s, _ in table])
     goal, sigma = run._fuse(ests)
-    assert goal[2] == pytest.approx(float(w @ [-0.3, -0.15, -0.03]) / w.sum(), abs=1e-12)
+    assert goal[2] == pytest.approx(float(w @ [z for *_, z in table]) / w.sum(), abs=1e-12)
     assert sigma == pytest.approx(1.0 / np.sqrt(w.sum()), abs=1e-12)
 
     depth_err = {}
@@ -197,7 +198,7 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
         assert rec.status == "done", rec.reason
         depth_err[c] = float(sim.state.p[2] - goal[2])
     assert depth_err[0.0] < -0.1  # plain fusion lands too deep (measured −0.136 mm) …
-    assert abs(depth_err[cfg.fuse_distance_spread]) < 0.6 * abs(depth_err[0.0])  # … the widened one less (−0.063)
+    assert abs(depth_err[cfg.fuse_distance_spread]) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
 
 
 def test_retract_backs_out_along_the_shaft_without_perception(sim: EyeSim) -> None:
