@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Sequence
@@ -36,6 +37,14 @@ def data_render(roots: Sequence[Path | str]) -> dict[str, Any]:
     return first
 
 
+def decode_frame(blob: NDArray[np.uint8], offsets: NDArray[np.int64], i: int) -> NDArray[np.uint8]:
+    """Frame i (RGB) of a shard's concatenated JPEG bytes."""
+    bgr = cv2.imdecode(blob[offsets[i] : offsets[i + 1]], cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"corrupt JPEG: frame {i}")
+    return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
+
+
 class ShardDataset(Dataset[dict[str, Any]]):
     """All frames of the shards in ``root`` — one directory or several, in order (labels in memory; JPEG
     bytes decoded per sample).
@@ -43,7 +52,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
     ``d`` is the label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the
     paper's tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
     only the network's small uint8 views (~65 kB a frame), so training no longer decodes a 640×480 JPEG
-    per sample (a fifth of a training step on this CPU)."""
+    per sample (a fifth of a training step on this CPU). It reads one shard's JPEG bytes at a time, so
+    memory holds the views and never every shard's bytes beside them (7,200 episodes: 13 GB of views,
+    15.7 GB of bytes; both at once did not fit this machine's 24 GB)."""
 
     def __init__(
         self,
@@ -71,9 +82,10 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.offsets: list[NDArray[np.int64]] = []
         index, d, goal, seeds, clear, rot = [], [], [], [], [], []
         for si, p in enumerate(shards):
-            with np.load(p) as z:
-                self.blobs.append(z["jpeg"])
-                self.offsets.append(z["offsets"])
+            with np.load(p) as z:  # an npz reads each array on access: the labels only, when caching
+                if not cache:
+                    self.blobs.append(z["jpeg"])
+                    self.offsets.append(z["offsets"])
                 n = len(z["offsets"]) - 1
                 index += [(si, i) for i in range(n)]
                 d.append(z["d"])
@@ -91,25 +103,40 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.seeds = np.concatenate(seeds)  # (N, 3): eye, episode, index
         self.epoch = 0
         self.views: dict[str, NDArray[np.uint8]] | None = None
-        h, w = self.frame(0).shape[:2]
-        self.frame_size = (w, h)
-        if cache:  # the JPEG bytes are as large again as the views: let them go once decoded
-            self.views = self._decode_all()
-            self.blobs, self.offsets = [], []
+        if cache:
+            self.views, self.frame_size = self._decode_all(shards)
+        else:
+            h, w = self.frame(0).shape[:2]
+            self.frame_size = (w, h)
 
-    def _decode_all(self) -> dict[str, NDArray[np.uint8]]:
+    def _decode_all(self, shards: list[Path]) -> tuple[dict[str, NDArray[np.uint8]], tuple[int, int]]:
+        """Every frame's views, shard by shard (in ``index`` order), and the frames' (width, height)."""
         from concurrent.futures import ThreadPoolExecutor
 
-        def one(i: int) -> dict[str, NDArray[np.uint8]]:
-            return crop_views(self.frame(i), self.goal_uv[i], self.inputs)
-
-        first = one(0)
-        out = {k: np.empty((len(self), *v.shape), np.uint8) for k, v in first.items()}
+        out: dict[str, NDArray[np.uint8]] = {}
+        size = (0, 0)
+        i0 = 0
         with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as ex:  # cv2 frees the GIL
-            for i, v in enumerate(ex.map(one, range(len(self)), chunksize=64)):
-                for k, a in v.items():
-                    out[k][i] = a
-        return out
+            for p in shards:
+                with np.load(p) as z:
+                    blob, offsets = z["jpeg"], z["offsets"]
+                n = len(offsets) - 1
+                if i0 == 0:
+                    h, w = decode_frame(blob, offsets, 0).shape[:2]
+                    size = (w, h)
+                one = functools.partial(self._views, blob, offsets, i0)
+                for fi, v in enumerate(ex.map(one, range(n))):
+                    if not out:
+                        out = {k: np.empty((len(self), *a.shape), np.uint8) for k, a in v.items()}
+                    for k, a in v.items():
+                        out[k][i0 + fi] = a
+                i0 += n
+        return out, size
+
+    def _views(
+        self, blob: NDArray[np.uint8], offsets: NDArray[np.int64], i0: int, fi: int
+    ) -> dict[str, NDArray[np.uint8]]:
+        return crop_views(decode_frame(blob, offsets, fi), self.goal_uv[i0 + fi], self.inputs)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -118,11 +145,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         if self.views is not None:
             raise RuntimeError("a cached ShardDataset keeps only the network's views, not the frames")
         si, fi = self.index[i]
-        o = self.offsets[si]
-        bgr = cv2.imdecode(self.blobs[si][o[fi] : o[fi + 1]], cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise ValueError(f"corrupt JPEG: sample {i}")
-        return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
+        return decode_frame(self.blobs[si], self.offsets[si], fi)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         if self.views is not None:
