@@ -31,12 +31,12 @@ from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, SimRobot
 from autonomy.tasks import TaskConfig, TaskRecord, TaskRefused, TaskRunner
 from planning.lie import Array
-from sim.config import EyeConfig, RenderConfig, SimConfig
+from sim.config import SERVICE_START_HEIGHT_MM, EyeConfig, RenderConfig, SimConfig
 
 DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)
 TASKS = ("navigate", "distractor", "localize", "vessel", "near")
 NEAR_PX = 40.0  # a click near the tip: this far from it (1.6 mm on the retina at 0.04 mm/px)
-NEAR_START_MM = 2.0  # … from the service's start height (server.settings.Settings.start_height_mm)
+NEAR_START_MM = SERVICE_START_HEIGHT_MM  # … from the service's start height
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
     "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},

@@ -56,10 +56,10 @@ class TrainConfig:
     # bf16 autocast for the trunk (heads stay fp32) and channels-last tensors: 1.9× faster on this CPU
     # (AMX); "auto": on where the CPU or GPU supports bf16
     bf16: str = "auto"
-    cache_inputs: bool = True  # decode the frames once into memory (~65 kB each) instead of every epoch
+    cache_inputs: bool = True  # decode the frames once into memory (~92 kB each) instead of every epoch
     # fine-tuning: keep the batch norms' running statistics as the init checkpoint learnt them (their
     # scales and shifts still learn), so that new eyes alone do not pull them toward their own frames.
-    # The seventh checkpoint was trained so (models/MODEL_CARD.md)
+    # The seventh and eighth checkpoints were trained so (models/MODEL_CARD.md)
     freeze_bn_stats: bool = False
 
     def __post_init__(self) -> None:

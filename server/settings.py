@@ -10,6 +10,8 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from sim.config import SERVICE_START_HEIGHT_MM
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="RETINAV_", extra="forbid")
@@ -33,7 +35,7 @@ class Settings(BaseSettings):
     control_lease_s: float = Field(5.0, gt=0)  # a controller's claim lapses after this long unheard
     max_click_age_s: float = Field(5.0, gt=0)  # a click names a frame at most this old (sim time)
     moving_eye: bool = False
-    # the tip's rest height at start and at each reset: from 2 mm the network flies 19 of 20 clicks 1.6 mm
-    # off the tip (z error 0.05 mm); from the simulator's 4 mm it is too unsure of any (issue #5)
-    start_height_mm: float = Field(2.0, gt=0, lt=10)
+    # the tip's rest height at start and at each reset: from 2 mm the network flies the bench's 50 near
+    # clicks (its near task); from the simulator's 4 mm it is too unsure of any (issue #5)
+    start_height_mm: float = Field(SERVICE_START_HEIGHT_MM, gt=0, lt=10)
     approach_stages: int = Field(0, ge=0, le=5)  # navigate: close in on an uncertain first estimate (opt-in)

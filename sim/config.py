@@ -104,6 +104,11 @@ class LightConfig:
             raise ValueError(f"bad light: {self}")
 
 
+# where the service rests the tip (at start and each reset), and the bench's near task starts it: the network
+# is sure of itself only near the retina, and from the simulator's own 4 mm it is too unsure of any click
+SERVICE_START_HEIGHT_MM = 2.0
+
+
 @dataclass(frozen=True)
 class ToolConfig:
     """The needle: 0.32 mm shaft ending in a short cone whose apex is the tool-frame origin."""
