@@ -89,6 +89,26 @@ class TaskConfig:
     grid: tuple[int, int] = (8, 6)  # localize: pixels across the image (columns, rows)
     radius_range_mm: tuple[float, float] = (8.0, 16.0)  # a fitted eye outside this is refused (adult eyes)
     grid_margin: float = 0.12  # fraction of the image kept clear of the grid at each border
+    # Localizing from one frame needs ``survey_min_points`` of the grid certain enough. From where tasks
+    # start, the network's are not: the grid lies 4–11 mm from a tip 4 mm up, beyond the 0.8–6.4 mm its
+    # training approaches start from, and 0–2 of 48 pass the bound. Then the tool surveys the retina, as
+    # the paper's localization takes "multiple surgical images": it hovers ``survey_hover_mm`` over each
+    # station pixel in turn, flown as navigate is (each station's estimate remade from ever nearer) in
+    # short hops, nearest station next, so that each is first seen from about as near as a click beside the
+    # tip; it predicts the station and ``survey_patch_px`` round it from there, where the network is sharp,
+    # and flies back to where it began; the sphere is fit to those points. Only the descent from where it
+    # began may close in on a vague estimate in stages (up to ``survey_first_stages``); hops between
+    # stations never are: a stage runs along the line to the estimate, there level with the retina
+    # (measured: 4.5 mm into the wall on a 5 mm hop). A station refused is retried once from another rest.
+    # The stations: a (columns, rows) grid inside ``survey_margin`` of the image (the periphery's steep
+    # retina is where the network is least sure), and a vessel's waypoints. (0, 0): one frame only
+    # (refused when it is not enough)
+    survey_min_points: int = 24
+    survey_grid: tuple[int, int] = (6, 5)
+    survey_margin: float = 0.3
+    survey_hover_mm: float = 1.0
+    survey_patch_px: float = 15.0
+    survey_first_stages: int = 3
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
@@ -128,6 +148,11 @@ class TaskConfig:
         staging = self.approach_stages >= 0 and self.standoff_spreads > 0 and self.min_stage_mm > 0
         if not (staging and 0 < self.stage_fraction < 1):
             raise ValueError(f"bad approach staging: {self}")
+        surveying = self.survey_min_points >= 1 and min(self.survey_grid) >= 0
+        surveying = surveying and self.survey_hover_mm > 0 and self.survey_patch_px >= 0
+        surveying = surveying and self.survey_first_stages >= 0
+        if not (surveying and 0 <= self.survey_margin < 0.5):
+            raise ValueError(f"bad survey settings: {self}")
 
 
 class TaskRefused(Exception):
@@ -316,21 +341,25 @@ class TaskRunner:
     def check_off_the_needle(self, uv: Array) -> None:
         """Property: no pixel of a task lies on the needle's own image (``TaskConfig.tool_clear_px``): the
         shaft from ``tip_free_mm`` behind the tip to the port; a pixel on the tip itself is allowed."""
-        cfg = self.cfg
-        if cfg.tool_clear_px == 0:
-            return
-        p, axis, length = self._insertion()
-        s = np.arange(cfg.tip_free_mm, max(length, cfg.tip_free_mm) + 0.05, 0.05)  # ~1 px apart
-        tip, *shaft = self.robot.project(p - np.r_[0.0, s][:, None] * axis)  # the tip, then the shaft
         uv = np.atleast_2d(uv)
-        d = np.min(np.linalg.norm(uv[:, None, :] - np.array(shaft)[None, :, :], axis=2), axis=1)
-        on = (d < cfg.tool_clear_px) & (np.linalg.norm(uv - tip, axis=1) >= cfg.tool_clear_px)
+        on, d = self._on_the_needle(uv)
         if np.any(on):
             k = int(np.argmax(on))
             raise TaskRefused(
                 f"pixel ({uv[k, 0]:.0f}, {uv[k, 1]:.0f}) is on the needle ({d[k]:.1f} px from its shaft): "
                 "the retina there is hidden; click beside the needle"
             )
+
+    def _on_the_needle(self, uv: Array) -> tuple[NDArray[np.bool_], Array]:
+        """Which pixels uv (K, 2) lie on the needle's shaft, and each one's distance from it [px]."""
+        cfg = self.cfg
+        if cfg.tool_clear_px == 0:
+            return np.zeros(len(uv), bool), np.full(len(uv), np.inf)
+        p, axis, length = self._insertion()
+        s = np.arange(cfg.tip_free_mm, max(length, cfg.tip_free_mm) + 0.05, 0.05)  # ~1 px apart
+        tip, *shaft = self.robot.project(p - np.r_[0.0, s][:, None] * axis)  # the tip, then the shaft
+        d = np.min(np.linalg.norm(uv[:, None, :] - np.array(shaft)[None, :, :], axis=2), axis=1)
+        return (d < cfg.tool_clear_px) & (np.linalg.norm(uv - tip, axis=1) >= cfg.tool_clear_px), d
 
     def horizon(self, length_mm: float, speed: float) -> int:
         n = math.ceil(length_mm / speed / self.robot.config.dt)
@@ -524,14 +553,14 @@ class TaskRunner:
         return uv
 
     def _first_estimate(
-        self, rec: TaskRecord, uv: Array, tracker: PixelTracker | None
+        self, rec: TaskRecord, uv: Array, tracker: PixelTracker | None, max_stages: int
     ) -> tuple[Estimate, Array, int]:
-        """The first estimate of the clicked point certain enough to fly on, closing in on it in stages
-        while it is not; with the pixel where it was seen and the number of stages flown."""
+        """The first estimate of the clicked point certain enough to fly on, closing in on it in up to
+        ``max_stages`` stages while it is not; with the pixel where it was seen and the stages flown."""
         self.check_off_the_needle(uv)
         est = self.perceive(rec, uv)
         stages = 0
-        while stages < self.cfg.approach_stages and np.all(np.isfinite(est.world)) and not self._good(est):
+        while stages < max_stages and np.all(np.isfinite(est.world)) and not self._good(est):
             self.check_fresh(est)
             point = self._stage_point(est, self.robot.state()[0:3])
             if point is None:
@@ -544,20 +573,26 @@ class TaskRunner:
         self._require_usable(est, "the clicked pixel" + (f" after closing in {stages}×" if stages else ""))
         return est, uv, stages
 
-    def _navigate(self, rec: TaskRecord, uv: Array) -> dict[str, Any]:
+    def _navigate(
+        self, rec: TaskRecord, uv: Array, hover_mm: float = 0.0, max_stages: int | None = None
+    ) -> dict[str, Any]:
+        """Land on the retina point at pixel uv (1, 2), or with ``hover_mm`` > 0 come to rest that far
+        above it (world z is up, towards the microscope): the survey's stations."""
         cfg, robot = self.cfg, self.robot
+        lift = np.array([0.0, 0.0, hover_mm])
         tracker = self._tracker(uv)
-        est, uv, stages = self._first_estimate(rec, uv, tracker)
+        stages_max = cfg.approach_stages if max_stages is None else max_stages
+        est, uv, stages = self._first_estimate(rec, uv, tracker, stages_max)
         self.check_fresh(est)
         self.check_on_retina(est.world)
         fused = [(est, uv[0].copy())]  # the estimates fused, each with where the point was in its frame
         goal, sigma = self._fuse([est])
         goal0 = goal.copy()
         x = robot.state()
-        N = self.horizon(float(np.linalg.norm(goal - x[0:3])), cfg.speed_mm_s)
+        N = self.horizon(float(np.linalg.norm(goal + lift - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
         eye = self.current_eye()
-        plan = self.plan_reach(rec, N, goal, x, None, "reach", limits, eye)
+        plan = self.plan_reach(rec, N, goal + lift, x, None, "reach", limits, eye)
         k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -594,13 +629,15 @@ class TaskRunner:
                     "confirm the goal"
                 )
             x = robot.state()
-            if abs(goal[2] - x[2]) < cfg.freeze_depth_mm:
+            # a landing freezes on depth; a hover may start at its height, so it freezes on distance
+            gap = float(np.linalg.norm(goal + lift - x[0:3])) if hover_mm > 0 else abs(goal[2] - x[2])
+            if gap < cfg.freeze_depth_mm:
                 frozen = True
             if remaining < cfg.min_replan_nodes:
                 continue
-            n = self._receding_horizon(goal, x) if cfg.receding else remaining
+            n = self._receding_horizon(goal + lift, x) if cfg.receding else remaining
             warm = shift_warm_start(plan, k, n)
-            plan, k = self.plan_reach(rec, n, goal, x, warm, "replan", limits, eye), 0
+            plan, k = self.plan_reach(rec, n, goal + lift, x, warm, "replan", limits, eye), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
         p = robot.state()[0:3]
@@ -639,31 +676,115 @@ class TaskRunner:
         rec = record or TaskRecord("localize", {})
         return self.run(rec, self._localize)
 
+    def _image_grid(self, counts: tuple[int, int], margin: float) -> Array:
+        """(K, 2) pixels of a (columns, rows) grid inside ``margin`` of the camera's frame, row by row."""
+        h, w = self.robot.camera().image.shape[:2]
+        us = np.linspace(margin * w, (1 - margin) * w, counts[0])
+        vs = np.linspace(margin * h, (1 - margin) * h, counts[1])
+        return np.array([(u, v) for v in vs for u in us]).reshape(-1, 2)
+
     def grid_pixels(self) -> Array:
         """(K, 2) pixels of the localization grid, on the camera's frame."""
-        frame = self.robot.camera()
-        h, w = frame.image.shape[:2]
-        nu, nv = self.cfg.grid
-        m = self.cfg.grid_margin
-        us = np.linspace(m * w, (1 - m) * w, nu)
-        vs = np.linspace(m * h, (1 - m) * h, nv)
-        return np.array([(u, v) for v in vs for u in us])
+        return self._image_grid(self.cfg.grid, self.cfg.grid_margin)
 
-    def _localize(self, rec: TaskRecord) -> dict[str, Any]:
+    def _certain(self, est: Estimate) -> NDArray[np.bool_]:
+        """Per pixel: it sees the retina and its prediction is within the uncertainty bound."""
+        finite = np.all(np.isfinite(est.world), axis=1)
+        return finite & (np.max(est.spread, axis=1) <= self.cfg.max_spread_mm)
+
+    def _survey(self, rec: TaskRecord, stations: Array) -> dict[str, Any]:
+        """Hover over each station pixel in turn, the nearest to the tip's image next, and predict it and
+        a patch round it from there; then fly back to where the survey began (the flights join points
+        inside the eye, whose ball is convex: none passes nearer the retina than the stations' hover). A
+        station refused (its estimate too uncertain even close in, the goal drifting, a plan over a limit)
+        is skipped with the tool at rest; a fault ends the task. Returns the certain points and pixels, and
+        each station's retina estimate (None where refused)."""
+        cfg, robot = self.cfg, self.robot
+        start = robot.state()[0:3].copy()
+        h, w = robot.camera().image.shape[:2]
+        r = cfg.survey_patch_px
+        patch = np.array([[0.0, 0.0], [r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
+        retina: list[list[float] | None] = [None] * len(stations)
+        pts, pix, visits = [np.zeros((0, 3))], [np.zeros((0, 2))], []
+        todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
+        been: list[tuple[Array, Array]] = []  # (pixel, tip) of each station's rest
+        at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
+        while todo or again:
+            retry = not todo
+            if retry:
+                todo, again = again, []
+            here = robot.project(robot.state()[None, 0:3])[0]
+            i = min(todo, key=lambda j: float(np.linalg.norm(stations[j] - here)))
+            todo.remove(i)
+            self._check_stop()
+            # set out from the station's rest nearest this one (a hop from far off would be too uncertain
+            # to fly), flying there between rests already made, inside the eye; a retry, from another
+            # rest (the shaft lies elsewhere, the view differs)
+            rests = [k for k in range(len(been)) if not (retry and k == tried[i])]
+            if retry and not rests:
+                continue
+            if rests:
+                k = min(rests, key=lambda k: float(np.linalg.norm(stations[i] - been[k][0])))
+                nearer = np.linalg.norm(stations[i] - been[k][0]) < np.linalg.norm(stations[i] - here) - 1.0
+                if k != at and (retry or nearer):
+                    self._close_in(rec, been[k][1], None, np.zeros((0, 2)))
+                    at = k
+            tried.setdefault(i, at)
+            visit: dict[str, Any] = {"station": i, "uv": stations[i].tolist(), "retry": retry}
+            visits.append(visit)
+            try:
+                stages = 0 if been else cfg.survey_first_stages  # from the start: a descent
+                out = self._navigate(rec, stations[i][None], cfg.survey_hover_mm, max_stages=stages)
+            except TaskRefused as e:
+                robot.hold()
+                visit.update(status="refused", reason=str(e))
+                if at >= 0 and np.linalg.norm(robot.state()[0:3] - been[at][1]) > 1e-6:
+                    at = -1  # stopped in flight, between rests
+                if not retry:
+                    again.append(i)
+                continue
+            at = len(been)
+            been.append((stations[i], robot.state()[0:3].copy()))
+            uv = np.asarray(out["goal_uv"]) + patch
+            uv = uv[(uv >= 0).all(1) & (uv[:, 0] < w) & (uv[:, 1] < h)]
+            uv = uv[~self._on_the_needle(uv)[0]]
+            est = self.perceive(rec, uv)
+            self.check_fresh(est)
+            ok = self._certain(est)
+            pts.append(est.world[ok])
+            pix.append(uv[ok])
+            retina[i] = out["goal"]
+            visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=out["goal"])
+        self._close_in(rec, start, None, np.zeros((0, 2)))
+        return {"points": np.vstack(pts), "pixels": np.vstack(pix), "retina": retina, "visits": visits}
+
+    def _localize(self, rec: TaskRecord, extra: Array | None = None) -> dict[str, Any]:
+        """Fit the retina's sphere to the grid's predictions from this frame, or, too few of them certain,
+        survey the ``survey_grid`` stations and fit to the survey's points. ``extra`` pixels (a vessel's
+        waypoints) are surveyed too, after the grid's: their retina estimates come last in the result's
+        ``survey.retina``."""
+        cfg = self.cfg
         uv = self.grid_pixels()
         est = self.perceive(rec, uv)
         self.check_fresh(est)
         # points the network is unsure of are left out of the fit (the oracle's spread is 0)
-        ok = np.all(np.isfinite(est.world), axis=1) & (np.max(est.spread, axis=1) <= self.cfg.max_spread_mm)
-        pts = est.world[ok]
+        ok = self._certain(est)
+        pts, pix = est.world[ok], uv[ok]
+        survey: dict[str, Any] | None = None
+        what = f"{int(ok.sum())} of {len(uv)} grid pixels predicted within a spread of {cfg.max_spread_mm} mm"
+        if ok.sum() < cfg.survey_min_points and min(cfg.survey_grid) > 0:
+            stations = self._image_grid(cfg.survey_grid, cfg.survey_margin)
+            if extra is not None:
+                stations = np.vstack([stations, extra])
+            survey = self._survey(rec, stations)
+            pts, pix = survey["points"], survey["pixels"]
+            flown = sum(v["status"] == "done" for v in survey["visits"])
+            what = f"surveyed {flown} of {len(stations)} stations: {len(pts)} points certain"
         t0 = time.perf_counter()
         try:
-            sphere = fit_sphere_ransac(pts, self.cfg.ransac)
+            sphere = fit_sphere_ransac(pts, cfg.ransac)
         except ValueError as e:
-            raise TaskRefused(
-                f"no sphere fits the predicted retina points ({int(ok.sum())} of {len(uv)} grid pixels "
-                f"predicted with a spread within {self.cfg.max_spread_mm} mm): {e}"
-            ) from e
+            raise TaskRefused(f"no sphere fits the predicted retina points ({what}): {e}") from e
         try:
             ell: EllipsoidFit | None = fit_ellipsoid(pts, self.cfg.ransac)
         except ValueError:
@@ -679,10 +800,12 @@ class TaskRunner:
             "rms_mm": sphere.rms_mm,
             "inliers": int(sphere.inliers.sum()),
             "points": pts.tolist(),
-            "pixels": uv[ok].tolist(),
+            "pixels": pix.tolist(),
             "inlier_mask": sphere.inliers.tolist(),
             "frame_id": est.frame_id,
         }
+        if survey is not None:
+            out["survey"] = {"retina": survey["retina"], "visits": survey["visits"]}
         if ell is not None:
             out["ellipsoid"] = {
                 "centre": ell.centre.tolist(),
@@ -766,17 +889,32 @@ class TaskRunner:
             raise TaskRefused("waypoints must be a (K, 2) list of pixels")
         self.check_off_the_needle(uv)
         eye = self.current_eye()
-        if eye is None:
-            self._localize(rec)  # the hover height needs the retina: localize from the current frame
+        survey: dict[str, Any] | None = None  # a survey's retina estimates and visits, the waypoints' last
+        if eye is None:  # the hover height needs the retina: localize, surveying the waypoints if need be
+            survey = self._localize(rec, extra=uv).get("survey")
             eye = self.current_eye()
             assert eye is not None
-        tracker = self._tracker(uv)
-        est = self.perceive(rec, uv)
-        self.check_fresh(est)
-        self._require_usable(est, "a waypoint pixel")
-        self.check_on_retina(est.world)
+        if survey is None:
+            est = self.perceive(rec, uv)
+            self.check_fresh(est)
+            if self._good(est) or min(cfg.survey_grid) == 0:
+                self._require_usable(est, "a waypoint pixel")
+                world = est.world
+            else:  # too far to see them sharply from here: hover over each and look from there
+                survey = self._survey(rec, uv)
+        if survey is not None:
+            first = len(survey["retina"]) - len(uv)
+            got = survey["retina"][first:]
+            missing = [k for k, q in enumerate(got) if q is None]
+            if missing:
+                why = {v["station"] - first: v["reason"] for v in survey["visits"] if v["status"] != "done"}
+                listed = "; ".join(f"{k}: {why.get(k, 'not reached')}" for k in missing)
+                raise TaskRefused(f"waypoints not surveyed: {listed}")
+            world = np.array(got, float)
+        self.check_on_retina(world)
+        tracker = self._tracker(uv)  # from the frame the flight starts from
         c, rho = eye.centre, eye.radius
-        W = _hover_points(est.world, c, rho, hover_mm)  # each waypoint at hover height
+        W = _hover_points(world, c, rho, hover_mm)  # each waypoint at hover height
         clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
         # the flight never lands: hover clearance all along, no landing or leaving ramps
         limits = dataclasses.replace(
@@ -801,7 +939,7 @@ class TaskRunner:
             problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
             flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
             self.validate(rec, flight, limits, eye)
-        f = _Follow(uv.copy(), est.world.copy(), c, robot.sclera_point().copy(), nodes, eye, rho, hover_mm)
+        f = _Follow(uv.copy(), world.copy(), c, robot.sclera_point().copy(), nodes, eye, rho, hover_mm)
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
         if flight is not None:

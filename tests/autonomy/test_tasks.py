@@ -46,6 +46,57 @@ def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
     assert run.current_eye() is None  # an eye fit from before a reset is never used
 
 
+def _vaguer_far(e: Estimate) -> Estimate:
+    """The network's habit, exaggerated: its spread grows with the tip's distance (0.15 × |d|), so from a
+    tip 4 mm up no pixel of the localization grid is certain (spread ≥ 0.6 mm)."""
+    return dataclasses.replace(e, spread=0.15 * np.linalg.norm(e.d, axis=1, keepdims=True) * np.ones(3))
+
+
+SURVEY = TaskConfig(survey_grid=(4, 3), survey_margin=0.35)  # 12 stations, ~2.6 mm apart: a short survey
+
+
+def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim) -> None:
+    """No grid pixel certain from where the tool is: it hovers over each station in short hops (each seen
+    from about as near as a click beside the tip), predicts there, flies back and fits the sphere; with
+    exact estimates the fit is exact, and the tool keeps its hover height above the retina throughout."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
+    run.perception = Tampered(run.perception, _vaguer_far)
+    p0 = sim.state.p.copy()
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
+    assert np.all(np.abs(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02)
+    assert abs(rec.result["radius"] - sim.radius) <= 0.02
+    visits = rec.result["survey"]["visits"]
+    assert len(visits) == 12 and sum(v["status"] == "done" for v in visits) >= 10
+    assert len(rec.predictions[0]["uv"]) == 48 and max(map(np.max, rec.predictions[0]["spread"])) > 0.5
+    clear = np.array(rec.truth)[:, 1]
+    assert clear.min() >= 0.9 * SURVEY.survey_hover_mm  # never nearer the retina than the stations' hover
+    for v in visits:  # each station's retina estimate is the retina point under its pixel
+        if v["status"] == "done":
+            assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
+    assert np.linalg.norm(sim.state.p - p0) < 0.01 and np.linalg.norm(sim.state.v) == 0.0  # back, at rest
+
+
+def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_keeps_its_height(
+    sim: EyeSim,
+) -> None:
+    """With the retina not localized and the waypoints too far to see sharply, the vessel task surveys the
+    grid's stations and then its waypoints (their retina points are those seen from above each), fits the
+    sphere and flies at hover height."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
+    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
+    sim.place_tip_short_of(W[0], 36.0, 2.0)
+    run.perception = Tampered(run.perception, _vaguer_far)
+    rec = run.follow_vessel(W, 0.2)
+    assert rec.status == "done", rec.reason
+    flight = np.array(rec.truth)[rec.result["path_start"] :]
+    assert np.max(np.abs(flight[:, 1] - 0.2)) <= 0.01
+    assert np.array(rec.truth)[:, 1].min() > 0.1
+    assert sum(p["label"] == "replan" for p in rec.plans) > 0  # the survey flew (replanned hops)
+
+
 def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:
     run = make_runner(sim)
     run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
