@@ -126,12 +126,15 @@ def _vessel(
     if not done:
         return
     r = done[0]
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axs = plt.subplots(1, 3, figsize=(15, 4.2))
     if r["eye_seed"] in images:
         axs[0].imshow(images[r["eye_seed"]])
     P = np.array(r["path_px"])
     W = np.array(r["uv"])
-    axs[0].plot(P[:, 0], P[:, 1], "c-", lw=1, label="executed tip path")
+    k = r["path_start"]  # before it: a survey (when the eye was not localized) and the approach
+    if k > 1:
+        axs[0].plot(P[:k, 0], P[:k, 1], "w-", lw=0.5, alpha=0.6, label="survey and approach")
+    axs[0].plot(P[k - 1 :, 0], P[k - 1 :, 1], "c-", lw=1.5, label="vessel flight")
     axs[0].scatter(
         W[:, 0], W[:, 1], s=40, marker="o", facecolors="none", edgecolors="yellow", label="waypoints"
     )
@@ -140,12 +143,15 @@ def _vessel(
     axs[0].set_title(f"eye {r['eye_seed']}: vessel waypoints and the flown path", fontsize=9)
     c = np.array(r["clearance"])
     t = np.arange(len(c)) * 0.01
-    axs[1].plot(t, c, "b-", label="true clearance to the retina")
-    axs[1].axhline(hover, color="g", ls="--", label=f"hover {hover} mm")
-    axs[1].axvline(r["path_start"] * 0.01, color="k", ls=":", label="flight starts")
+    for ax, sl, title in ((axs[1], slice(None), "the whole task"), (axs[2], slice(k, None), "the flight")):
+        ax.plot(t[sl], c[sl], "b-", label="true clearance to the retina")
+        ax.axhline(hover, color="g", ls="--", label=f"hover {hover} mm")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("mm")
+        ax.set_title(title, fontsize=9)
+    axs[1].axvline(k * 0.01, color="k", ls=":", label="flight starts")
     axs[1].set_ylim(0, max(1.0, hover * 3))
-    axs[1].set_xlabel("time [s]")
-    axs[1].set_ylabel("mm")
+    axs[2].set_ylim(0, hover * 2)
     axs[1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -107,6 +107,7 @@ class TaskConfig:
     survey_grid: tuple[int, int] = (6, 5)
     survey_margin: float = 0.3
     survey_hover_mm: float = 1.0
+    survey_look_mm: float = 0.5
     survey_patch_px: float = 15.0
     survey_first_stages: int = 3
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
@@ -151,6 +152,7 @@ class TaskConfig:
         surveying = self.survey_min_points >= 1 and min(self.survey_grid) >= 0
         surveying = surveying and self.survey_hover_mm > 0 and self.survey_patch_px >= 0
         surveying = surveying and self.survey_first_stages >= 0
+        surveying = surveying and 0 < self.survey_look_mm <= self.survey_hover_mm
         if not (surveying and 0 <= self.survey_margin < 0.5):
             raise ValueError(f"bad survey settings: {self}")
 
@@ -743,18 +745,26 @@ class TaskRunner:
                 if not retry:
                     again.append(i)
                 continue
-            at = len(been)
-            been.append((stations[i], robot.state()[0:3].copy()))
+            at, rest = len(been), robot.state()[0:3].copy()
+            been.append((stations[i], rest))
+            # look from nearer: straight down to ``survey_look_mm`` above the estimate made from the hover
+            # (near the goal the network errs ~0.1 mm, well inside the drop), and back up before the next hop
+            look = np.asarray(out["goal"]) + np.array([0.0, 0.0, cfg.survey_look_mm])
+            if look[2] < rest[2]:
+                self._close_in(rec, look, None, np.zeros((0, 2)))
             uv = np.asarray(out["goal_uv"]) + patch
             uv = uv[(uv >= 0).all(1) & (uv[:, 0] < w) & (uv[:, 1] < h)]
             uv = uv[~self._on_the_needle(uv)[0]]
             est = self.perceive(rec, uv)
             self.check_fresh(est)
             ok = self._certain(est)
+            if look[2] < rest[2]:
+                self._close_in(rec, rest, None, np.zeros((0, 2)))
             pts.append(est.world[ok])
             pix.append(uv[ok])
-            retina[i] = out["goal"]
-            visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=out["goal"])
+            seen = est.world[0].tolist() if ok[0] else out["goal"]  # the station itself, from nearest
+            retina[i] = seen
+            visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=seen)
         self._close_in(rec, start, None, np.zeros((0, 2)))
         return {"points": np.vstack(pts), "pixels": np.vstack(pix), "retina": retina, "visits": visits}
 

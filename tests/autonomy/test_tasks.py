@@ -57,8 +57,8 @@ SURVEY = TaskConfig(survey_grid=(4, 3), survey_margin=0.35)  # 12 stations, ~2.6
 
 def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim) -> None:
     """No grid pixel certain from where the tool is: it hovers over each station in short hops (each seen
-    from about as near as a click beside the tip), predicts there, flies back and fits the sphere; with
-    exact estimates the fit is exact, and the tool keeps its hover height above the retina throughout."""
+    from about as near as a click beside the tip), drops to look from nearer, flies back and fits the
+    sphere; with exact estimates the fit is exact, and the tool stays above the retina throughout."""
     run = make_runner(sim, cfg=SURVEY)
     run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
     run.perception = Tampered(run.perception, _vaguer_far)
@@ -71,7 +71,9 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
     assert len(visits) == 12 and sum(v["status"] == "done" for v in visits) >= 10
     assert len(rec.predictions[0]["uv"]) == 48 and max(map(np.max, rec.predictions[0]["spread"])) > 0.5
     clear = np.array(rec.truth)[:, 1]
-    assert clear.min() >= 0.9 * SURVEY.survey_hover_mm  # never nearer the retina than the stations' hover
+    # never nearer the retina than the look from each station (vertically above it; the normal is shorter
+    # where the retina slopes) and it did look from there, below the hover
+    assert 0.85 * SURVEY.survey_look_mm <= clear.min() < 0.7 * SURVEY.survey_hover_mm
     for v in visits:  # each station's retina estimate is the retina point under its pixel
         if v["status"] == "done":
             assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
