@@ -112,12 +112,15 @@ def test_gauss_newton_expansion_is_the_gradient_of_the_cost() -> None:
             Xm[k] = state_retract(X[k], -e)
             g[i] = (pb.cost(Xp, U) - pb.cost(Xm, U)) / (2 * h)
         assert np.linalg.norm(lx[k] - g) / np.linalg.norm(g) < 1e-6, k
+    # u enters only the quadratic effort, for which a central difference is exact at any step; its gradient
+    # (~0.02) is small beside J, so h = 1e-5 left round-off of ~1e-6 relative (failed on one CPU): a wide step
+    hu = 1e-2
     gu = np.zeros(6)
     for i in range(6):
         Up, Um = U.copy(), U.copy()
-        Up[1, i] += h
-        Um[1, i] -= h
-        gu[i] = (pb.cost(X, Up) - pb.cost(X, Um)) / (2 * h)
+        Up[1, i] += hu
+        Um[1, i] -= hu
+        gu[i] = (pb.cost(X, Up) - pb.cost(X, Um)) / (2 * hu)
     assert np.linalg.norm(lu[1] - gu) / np.linalg.norm(gu) < 1e-6
     assert np.all(lxx[N] == lxx[N].T) and np.all(np.linalg.eigvalsh(lxx[2]) > -1e-9)  # JᵀJ is PSD
     assert np.all(lux == 0) and np.allclose(luu[:N], 1e-1 * dyn.dt * np.eye(6))
