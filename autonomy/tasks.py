@@ -95,8 +95,9 @@ class TaskConfig:
     # the paper's localization takes "multiple surgical images": it hovers ``survey_hover_mm`` over each
     # station pixel in turn, flown as navigate is (each station's estimate remade from ever nearer) in
     # short hops, nearest station next, so that each is first seen from about as near as a click beside the
-    # tip; it predicts the station and ``survey_patch_px`` round it from there, where the network is sharp,
-    # and flies back to where it began; the sphere is fit to those points. Only the descent from where it
+    # tip; it drops straight down to ``survey_look_mm`` above the estimate made there and predicts the
+    # station and ``survey_patch_px`` round it, where the network is sharp, and rises back; at the end it
+    # flies back to where it began, and the sphere is fit to those points. Only the descent from where it
     # began may close in on a vague estimate in stages (up to ``survey_first_stages``); hops between
     # stations never are: a stage runs along the line to the estimate, there level with the retina
     # (measured: 4.5 mm into the wall on a 5 mm hop). A station refused is retried once from another rest.
@@ -695,12 +696,12 @@ class TaskRunner:
         return finite & (np.max(est.spread, axis=1) <= self.cfg.max_spread_mm)
 
     def _survey(self, rec: TaskRecord, stations: Array) -> dict[str, Any]:
-        """Hover over each station pixel in turn, the nearest to the tip's image next, and predict it and
-        a patch round it from there; then fly back to where the survey began (the flights join points
-        inside the eye, whose ball is convex: none passes nearer the retina than the stations' hover). A
-        station refused (its estimate too uncertain even close in, the goal drifting, a plan over a limit)
-        is skipped with the tool at rest; a fault ends the task. Returns the certain points and pixels, and
-        each station's retina estimate (None where refused)."""
+        """Hover over each station pixel in turn, the nearest to the tip's image next, drop to look at it
+        and a patch round it from nearer, rise back; then fly back to where the survey began. The hops join
+        rests inside the eye, whose ball is convex: none passes nearer the retina than the rests at its
+        ends. A station refused (its estimate too uncertain even close in, the goal drifting, a plan over a
+        limit) is skipped with the tool at rest, and retried once from another rest; a fault ends the task.
+        Returns the certain points and pixels, and each station's retina estimate (None where refused)."""
         cfg, robot = self.cfg, self.robot
         start = robot.state()[0:3].copy()
         h, w = robot.camera().image.shape[:2]
