@@ -291,6 +291,9 @@ class Bench:
             rec = self.runner.localize()
             self.records.append(rec)
             row: dict[str, Any] = {"eye_seed": eye, "status": rec.status, "reason": rec.reason}
+            if rec.truth:  # a survey flew (none: closest_mm None): how near the retina it came
+                clear = float(np.array(rec.truth)[:, 1].min())
+                row.update(closest_mm=clear, penetration=max(0.0, -clear))
             if rec.status == "done":
                 c = np.array(rec.result["centre"])
                 row.update(
@@ -307,6 +310,8 @@ class Bench:
             "done": len(done),
             "center_error_mm": _axis_means(np.abs([r["centre_err"] for r in done])),
             "radius_error_mm": _stats(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
+            "penetration_mm": {"max": max([r.get("penetration", 0.0) for r in rows], default=0.0)},
+            "closest_mm": min([r["closest_mm"] for r in rows if "closest_mm" in r], default=None),
         }
         return summary, rows
 

@@ -704,13 +704,18 @@ class TaskRunner:
         Returns the certain points and pixels, and each station's retina estimate (None where refused)."""
         cfg, robot = self.cfg, self.robot
         start = robot.state()[0:3].copy()
+        port0 = robot.sclera_point().copy()
+
+        def moved() -> Array:  # how far the eye has moved since the survey began: the port rides on it
+            return robot.sclera_point() - port0
+
         h, w = robot.camera().image.shape[:2]
         r = cfg.survey_patch_px
         patch = np.array([[0.0, 0.0], [r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
         retina: list[list[float] | None] = [None] * len(stations)
         pts, pix, visits = [np.zeros((0, 3))], [np.zeros((0, 2))], []
         todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
-        been: list[tuple[Array, Array]] = []  # (pixel, tip) of each station's rest
+        been: list[tuple[Array, Array]] = []  # (pixel, tip in the eye's frame at the start) of each rest
         at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
         while todo or again:
             retry = not todo
@@ -730,7 +735,7 @@ class TaskRunner:
                 k = min(rests, key=lambda k: float(np.linalg.norm(stations[i] - been[k][0])))
                 nearer = np.linalg.norm(stations[i] - been[k][0]) < np.linalg.norm(stations[i] - here) - 1.0
                 if k != at and (retry or nearer):
-                    self._close_in(rec, been[k][1], None, np.zeros((0, 2)))
+                    self._close_in(rec, been[k][1] + moved(), None, np.zeros((0, 2)))
                     at = k
             tried.setdefault(i, at)
             visit: dict[str, Any] = {"station": i, "uv": stations[i].tolist(), "retry": retry}
@@ -741,13 +746,13 @@ class TaskRunner:
             except TaskRefused as e:
                 robot.hold()
                 visit.update(status="refused", reason=str(e))
-                if at >= 0 and np.linalg.norm(robot.state()[0:3] - been[at][1]) > 1e-6:
+                if at >= 0 and np.linalg.norm(robot.state()[0:3] - moved() - been[at][1]) > 1e-6:
                     at = -1  # stopped in flight, between rests
                 if not retry:
                     again.append(i)
                 continue
             at, rest = len(been), robot.state()[0:3].copy()
-            been.append((stations[i], rest))
+            been.append((stations[i], rest - moved()))
             # look from nearer: straight down to ``survey_look_mm`` above the estimate made from the hover
             # (near the goal the network errs ~0.1 mm, well inside the drop), and back up before the next hop
             look = np.asarray(out["goal"]) + np.array([0.0, 0.0, cfg.survey_look_mm])
@@ -758,16 +763,18 @@ class TaskRunner:
             uv = uv[~self._on_the_needle(uv)[0]]
             est = self.perceive(rec, uv)
             self.check_fresh(est)
-            ok = self._certain(est)
+            ok, back = self._certain(est), moved()  # on a moving eye: all in the eye's frame at the start
+            pts.append(est.world[ok] - back)
+            pix.append(uv[ok])
+            seen = (est.world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
+            retina[i] = seen.tolist()
             if look[2] < rest[2]:
                 self._close_in(rec, rest, None, np.zeros((0, 2)))
-            pts.append(est.world[ok])
-            pix.append(uv[ok])
-            seen = est.world[0].tolist() if ok[0] else out["goal"]  # the station itself, from nearest
-            retina[i] = seen
-            visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=seen)
-        self._close_in(rec, start, None, np.zeros((0, 2)))
-        return {"points": np.vstack(pts), "pixels": np.vstack(pix), "retina": retina, "visits": visits}
+            visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=retina[i])
+        self._close_in(rec, start + moved(), None, np.zeros((0, 2)))
+        now = moved()  # … and back to where the eye is now
+        retina = [None if q is None else (np.asarray(q) + now).tolist() for q in retina]
+        return {"points": np.vstack(pts) + now, "pixels": np.vstack(pix), "retina": retina, "visits": visits}
 
     def _localize(self, rec: TaskRecord, extra: Array | None = None) -> dict[str, Any]:
         """Fit the retina's sphere to the grid's predictions from this frame, or, too few of them certain,
@@ -881,11 +888,17 @@ class TaskRunner:
             return None
         est = self.perceive(rec, uvs[ahead])
         self.check_fresh(est)
-        self._require_usable(est, "a waypoint pixel")
-        # the eye translates: the sphere moves as the waypoints ahead did since they were first seen
-        f.centre = f.eye.centre + np.median(est.world - f.world[ahead], axis=0)  # the median: robust to one
+        # the eye translates: the sphere moves as the waypoints ahead did since they were first seen (the
+        # median: robust to one); where they are too far to see sharply (the network from afar), as the port
+        # did, which rides on the eye
+        if self._good(est):
+            world = est.world
+            f.centre = f.eye.centre + np.median(est.world - f.world[ahead], axis=0)
+        else:
+            world = f.world[ahead] + (port - f.port0)
+            f.centre = f.eye.centre + (port - f.port0)
         f.uv[ahead], f.port = uvs[ahead], port.copy()
-        return _hover_points(est.world, f.centre, f.radius, f.hover_mm)
+        return _hover_points(world, f.centre, f.radius, f.hover_mm)
 
     def follow_vessel(
         self, waypoints_uv: Array, hover_mm: float = 0.2, record: TaskRecord | None = None
@@ -950,7 +963,8 @@ class TaskRunner:
             problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
             flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
             self.validate(rec, flight, limits, eye)
-        f = _Follow(uv.copy(), world.copy(), c, robot.sclera_point().copy(), nodes, eye, rho, hover_mm)
+        port = robot.sclera_point().copy()
+        f = _Follow(uv.copy(), world.copy(), c, port, port.copy(), nodes, eye, rho, hover_mm)
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
         if flight is not None:
@@ -970,13 +984,15 @@ class TaskRunner:
 @dataclass
 class _Follow:
     """What a vessel flight was last planned on: every waypoint's pixel, its world point when first seen,
-    the sphere's centre (moved with the eye since), the port, and the nodes of waypoints 1… counted from
-    the flight's start; the localized sphere and the hover height."""
+    the sphere's centre (moved with the eye since), the port (now, and when the waypoints were first seen),
+    and the nodes of waypoints 1… counted from the flight's start; the localized sphere and the hover
+    height."""
 
     uv: Array
     world: Array
     centre: Array
     port: Array
+    port0: Array  # the port when the waypoints were first seen
     nodes: NDArray[np.intp]
     eye: SphereFit
     radius: float

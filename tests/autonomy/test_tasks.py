@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
+from autonomy.robot import EyeMotion
 from autonomy.tasks import TaskConfig, TaskRunner
 from planning.validation import PlanLimits
 from sim.simulator import EyeSim
@@ -78,6 +79,23 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
         if v["status"] == "done":
             assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
     assert np.linalg.norm(sim.state.p - p0) < 0.01 and np.linalg.norm(sim.state.v) == 0.0  # back, at rest
+
+
+def test_a_survey_on_a_moving_eye_fits_the_eye_where_it_is_now(sim: EyeSim) -> None:
+    """The eye oscillates 0.3 mm while the survey flies (~10 s here): each point is taken back into the eye's
+    frame by the port's travel since the survey began (the port rides on the eye), so the fit is exact
+    where the eye is at the end; fitted as seen, the points would smear the sphere by the eye's travel."""
+    run = make_runner(sim, EyeMotion(), cfg=SURVEY)
+    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
+    run.perception = Tampered(run.perception, _vaguer_far)
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
+    now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
+    travel = np.ptp([run.robot.eye_centre_at(t) for t, *_ in rec.path], axis=0)  # type: ignore[attr-defined]
+    assert np.linalg.norm(travel) > 0.3  # the eye did move during the survey
+    assert np.all(np.abs(np.array(rec.result["centre"]) - now) <= 0.02)
+    assert abs(rec.result["radius"] - sim.radius) <= 0.02
+    assert np.array(rec.truth)[:, 1].min() > 0.0
 
 
 def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_keeps_its_height(
