@@ -511,6 +511,13 @@ def bench_markdown(b: dict[str, Any]) -> str:
             f"{f(x['z_abs_mm'], 3)} / {f(x['z_signed_mm'], 3)} (n {x['n']})"
             for x in nav.get("estimates_by_distance", [])
         ),
+        f"- localization: {loc.get('done', 0)} of {loc.get('n', 0)} done; "
+        + (
+            "each from one frame (no survey)"
+            if loc.get("closest_mm") is None
+            else f"the surveys came within {f(loc['closest_mm'], 3)} mm of the retina, max penetration "
+            f"{f(loc.get('penetration_mm', {}).get('max'), 4)} mm"
+        ),
         f"- vessel: hover error vs the true retina mean "
         f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "
         "max "

@@ -105,7 +105,7 @@ class TaskConfig:
     # retina is where the network is least sure), and a vessel's waypoints. (0, 0): one frame only
     # (refused when it is not enough)
     survey_min_points: int = 24
-    survey_grid: tuple[int, int] = (6, 5)
+    survey_grid: tuple[int, int] = (7, 6)
     survey_margin: float = 0.3
     survey_hover_mm: float = 1.0
     survey_look_mm: float = 0.5
