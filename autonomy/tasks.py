@@ -487,7 +487,7 @@ class TaskRunner:
         return (w[:, None] * G).sum(0) / w.sum(), float(1.0 / math.sqrt(w.sum()))
 
     def _good(self, est: Estimate) -> bool:
-        return bool(np.all(np.isfinite(est.world)) and np.max(est.spread) <= self.cfg.max_spread_mm)
+        return bool(np.all(self._certain(est)))
 
     def _require_usable(self, est: Estimate, what: str) -> None:
         """Before moving: every pixel sees the retina and the prediction is certain enough."""
@@ -554,6 +554,10 @@ class TaskRunner:
                 k = 0
         robot.hold()
         return uv
+
+    def _fly_to(self, rec: TaskRecord, point: Array) -> None:
+        """Fly to rest at ``point``, validated, with no pixel to track (retract; the survey's moves)."""
+        self._close_in(rec, point, None, np.zeros((0, 2)))
 
     def _first_estimate(
         self, rec: TaskRecord, uv: Array, tracker: PixelTracker | None, max_stages: int
@@ -631,16 +635,16 @@ class TaskRunner:
                     f"{cfg.max_goal_shift_mm} mm): perception is not following the retina; stopped, "
                     "confirm the goal"
                 )
-            x = robot.state()
+            x, aim = robot.state(), goal + lift
             # a landing freezes on depth; a hover may start at its height, so it freezes on distance
-            gap = float(np.linalg.norm(goal + lift - x[0:3])) if hover_mm > 0 else abs(goal[2] - x[2])
+            gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(goal[2] - x[2])
             if gap < cfg.freeze_depth_mm:
                 frozen = True
             if remaining < cfg.min_replan_nodes:
                 continue
-            n = self._receding_horizon(goal + lift, x) if cfg.receding else remaining
+            n = self._receding_horizon(aim, x) if cfg.receding else remaining
             warm = shift_warm_start(plan, k, n)
-            plan, k = self.plan_reach(rec, n, goal + lift, x, warm, "replan", limits, eye), 0
+            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, eye), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
         p = robot.state()[0:3]
@@ -670,7 +674,7 @@ class TaskRunner:
                 f"retracting {mm} mm would leave the tip {inside - mm:.1f} mm past the port "
                 f"(at least {cfg.min_insertion_mm} mm)"
             )
-        self._close_in(rec, p - mm * axis, None, np.zeros((0, 2)))
+        self._fly_to(rec, p - mm * axis)
         self._check_stop()
         tip = robot.state()[0:3]
         return {"tip": tip.tolist(), "retracted_mm": float(axis @ (p - tip))}
@@ -735,7 +739,7 @@ class TaskRunner:
                 k = min(rests, key=lambda k: float(np.linalg.norm(stations[i] - been[k][0])))
                 nearer = np.linalg.norm(stations[i] - been[k][0]) < np.linalg.norm(stations[i] - here) - 1.0
                 if k != at and (retry or nearer):
-                    self._close_in(rec, been[k][1] + moved(), None, np.zeros((0, 2)))
+                    self._fly_to(rec, been[k][1] + moved())
                     at = k
             tried.setdefault(i, at)
             visit: dict[str, Any] = {"station": i, "uv": stations[i].tolist(), "retry": retry}
@@ -757,7 +761,7 @@ class TaskRunner:
             # (near the goal the network errs ~0.1 mm, well inside the drop), and back up before the next hop
             look = np.asarray(out["goal"]) + np.array([0.0, 0.0, cfg.survey_look_mm])
             if look[2] < rest[2]:
-                self._close_in(rec, look, None, np.zeros((0, 2)))
+                self._fly_to(rec, look)
             uv = np.asarray(out["goal_uv"]) + patch
             uv = uv[(uv >= 0).all(1) & (uv[:, 0] < w) & (uv[:, 1] < h)]
             uv = uv[~self._on_the_needle(uv)[0]]
@@ -769,9 +773,9 @@ class TaskRunner:
             seen = (est.world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
             retina[i] = seen.tolist()
             if look[2] < rest[2]:
-                self._close_in(rec, rest, None, np.zeros((0, 2)))
+                self._fly_to(rec, rest)
             visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=retina[i])
-        self._close_in(rec, start + moved(), None, np.zeros((0, 2)))
+        self._fly_to(rec, start + moved())
         now = moved()  # … and back to where the eye is now
         retina = [None if q is None else (np.asarray(q) + now).tolist() for q in retina]
         return {"points": np.vstack(pts) + now, "pixels": np.vstack(pix), "retina": retina, "visits": visits}
