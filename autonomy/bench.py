@@ -8,8 +8,10 @@ displayed pixels. The same with the forceps in view (distractor). Localization: 
 grid of predictions fitted with RANSAC. Vessel: waypoints along a curve on each eye, flown at
 ``hover_mm`` above the localized retina; hover error against the true retina along the flight. Near:
 what a surgeon at the service does, ``--points`` fresh episodes with the tip at the service's start
-(``NEAR_START_MM`` above the retina) and a click ``NEAR_PX`` from it, away from the port. Writes
-DIR/bench.json, DIR/BENCH.md and PNG figures.
+(``NEAR_START_MM`` above the retina) and a click ``NEAR_PX`` from it, away from the port. Localized:
+navigation's targets and starts on an eye localized first, as at the service (one episode per eye, the
+localization's; the tool brought to each start in turn). Writes DIR/bench.json, DIR/BENCH.md and PNG
+figures.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from planning.lie import Array
 from sim.config import SERVICE_START_HEIGHT_MM, EyeConfig, RenderConfig, SimConfig
 
 DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)
-TASKS = ("navigate", "distractor", "localize", "vessel", "near")
+TASKS = ("navigate", "distractor", "localize", "vessel", "near", "localized")
 NEAR_PX = 40.0  # a click near the tip: this far from it (1.6 mm on the retina at 0.04 mm/px)
 NEAR_START_MM = SERVICE_START_HEIGHT_MM  # … from the service's start height
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
@@ -200,16 +202,27 @@ class Bench:
         raise RuntimeError(f"every start near {uv[0]} has the shaft over a waypoint")
 
     # ---------------------------------------------------------------- navigation
-    def navigate(self, distractor: bool, near: bool = False) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    def navigate(
+        self, distractor: bool, near: bool = False, localized: bool = False
+    ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         """The grid's targets, each from a start near it; ``near``: clicks near the tip from the service's
-        start."""
+        start; ``localized``: the grid's targets and starts on each eye localized first (the localize
+        task's episode), the eye's targets one after another in that episode."""
         a = self.args
         w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
         rows = []
         grid = target_grid(a.points, w, h)
-        for i in range(a.points):
-            eye = a.eye_seeds[i % len(a.eye_seeds)]
-            self.robot.reset(eye, 20_000 * int(near) + 10_000 * int(distractor) + i, distractor)
+        n_eyes = len(a.eye_seeds)
+        order = sorted(range(a.points), key=lambda i: i % n_eyes) if localized else range(a.points)
+        fitted: dict[int, str] = {}  # each localized eye: "" or why its localization failed
+        for i in order:
+            eye = a.eye_seeds[i % n_eyes]
+            if localized and eye not in fitted:
+                self.robot.reset(eye, 20_000 + i % n_eyes, False)
+                loc = self.runner.localize()
+                fitted[eye] = "" if loc.status == "done" else f"localization {loc.status}: {loc.reason}"
+            elif not localized:
+                self.robot.reset(eye, 20_000 * int(near) + 10_000 * int(distractor) + i, distractor)
             if eye not in self.images:
                 self.images[eye] = self.sim.render_without_tool()
             if near:
@@ -222,7 +235,10 @@ class Bench:
                 self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
             )  # the target moves with the eye
             p0 = self.sim.state.p.copy()
-            rec = self.runner.navigate(float(uv[0]), float(uv[1]))
+            if fitted.get(eye):  # no eye to navigate on: recorded as refused, nothing flown
+                rec = TaskRecord("navigate", {"u": float(uv[0]), "v": float(uv[1])}, "refused", fitted[eye])
+            else:
+                rec = self.runner.navigate(float(uv[0]), float(uv[1]))
             self.records.append(rec)
             g = g_eye + self.sim.eye_center
             p = self.sim.state.p
@@ -248,6 +264,7 @@ class Bench:
                     ),
                 }
             )
+        rows.sort(key=lambda r: r["i"])
         done = [r for r in rows if r["status"] == "done"]
         E = np.array([r["err"] for r in done]).reshape(-1, 3)
         P = np.array([r["err_px"] for r in done]).reshape(-1, 2)
@@ -303,8 +320,11 @@ class Bench:
                     true_radius=self.sim.radius,
                     result=rec.result,
                 )
+                if "survey" in rec.result:
+                    row["look_bias_mm"] = self._look_bias(rec.result)
             rows.append(row)
         done = [r for r in rows if r["status"] == "done"]
+        looked = [r["look_bias_mm"] for r in done if "look_bias_mm" in r]
         summary = {
             "n": len(rows),
             "done": len(done),
@@ -312,8 +332,24 @@ class Bench:
             "radius_error_mm": _stats(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
             "penetration_mm": {"max": max([r.get("penetration", 0.0) for r in rows], default=0.0)},
             "closest_mm": min([r["closest_mm"] for r in rows if "closest_mm" in r], default=None),
+            # the surveys' points' depth error left after the perception's look bias was taken off (the
+            # station under the tip; the pixels round it): the mean over eyes of each eye's median; the
+            # perception's own bias is this plus the one applied
+            "look_bias_mm": {
+                "applied": list(self.perception.look_bias_mm),
+                "residual": np.mean(looked, axis=0).tolist() if looked else None,
+            },
         }
         return summary, rows
+
+    def _look_bias(self, result: dict[str, Any]) -> list[float]:
+        """A survey's points' median depth error (world z, + too shallow) against the ray cast of their
+        pixels, for its stations' own pixels and for the pixels round them (a still eye's frame)."""
+        P, U = np.array(result["points"]), np.array(result["pixels"])
+        dz = P[:, 2] - self.sim.pixel_to_retina(U)[:, 2]
+        stations = {tuple(v["uv"]) for v in result["survey"]["visits"] if v["status"] == "done"}
+        at = np.array([tuple(u) in stations for u in U.tolist()])
+        return [float(np.median(dz[m])) if m.any() else float("nan") for m in (at, ~at)]
 
     # ---------------------------------------------------------------- vessel following
     def vessel(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -387,8 +423,10 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     rows: dict[str, Any] = {}
     t0 = time.time()
     for task in args.tasks:
-        if task in ("navigate", "distractor", "near"):
-            out[task], rows[task] = b.navigate(task == "distractor", near=task == "near")
+        if task in ("navigate", "distractor", "near", "localized"):
+            out[task], rows[task] = b.navigate(
+                task == "distractor", near=task == "near", localized=task == "localized"
+            )
         elif task == "localize":
             out[task], rows[task] = b.localize()
         elif task == "vessel":
@@ -460,6 +498,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     nav, dis, near = b.get("navigate", {}), b.get("distractor", {}), b.get("near", {})
+    lzd = b.get("localized", {})
     loc, ves = b.get("localize", {}), b.get("vessel", {})
 
     def nav_cell(s: dict[str, Any], ax: str) -> str:
@@ -504,6 +543,11 @@ def bench_markdown(b: dict[str, Any]) -> str:
         + " / ".join(f(near.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")
         + f" mm; max penetration {f(near.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
         f"{f(near.get('success_rate'), 2)}",
+        f"- navigation on an eye localized first (the service's flow; the grid's targets and starts): flown "
+        f"{lzd.get('done', '—')} of {lzd.get('n', '—')}; x / y / z mean "
+        + " / ".join(f(lzd.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")
+        + f" mm; max penetration {f(lzd.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
+        f"{f(lzd.get('success_rate'), 2)}",
         "- navigate's goal estimates within the uncertainty bound, depth error by the tip's distance to the "
         "goal, mean abs / mean signed (negative: inside the retina): "
         + "; ".join(
@@ -516,7 +560,12 @@ def bench_markdown(b: dict[str, Any]) -> str:
             "each from one frame (no survey)"
             if loc.get("closest_mm") is None
             else f"the surveys came within {f(loc['closest_mm'], 3)} mm of the retina, max penetration "
-            f"{f(loc.get('penetration_mm', {}).get('max'), 4)} mm"
+            f"{f(loc.get('penetration_mm', {}).get('max'), 4)} mm; their points' depth bias (station / "
+            "round it) after the perception's look bias "
+            + " / ".join(f(v, 3) for v in loc.get("look_bias_mm", {}).get("applied", []))
+            + " mm was taken off: "
+            + " / ".join(f(v, 3) for v in (loc.get("look_bias_mm", {}).get("residual") or []))
+            + " mm"
         ),
         f"- vessel: hover error vs the true retina mean "
         f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "

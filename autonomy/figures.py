@@ -19,7 +19,7 @@ from numpy.typing import NDArray  # noqa: E402
 def bench_figures(
     args: argparse.Namespace, rows: dict[str, Any], images: dict[int, NDArray[np.uint8]], out: Path
 ) -> None:
-    for task in ("navigate", "distractor"):
+    for task in ("navigate", "distractor", "localized"):
         if task in rows:
             _landings(rows[task], images, out / f"{task}.png", task)
     if any(task in rows for task in ("navigate", "distractor")):

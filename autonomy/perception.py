@@ -33,6 +33,9 @@ class Estimate:
 
 class Perception(Protocol):
     name: str
+    # the depth bias (world z, mm; positive: too shallow) of its estimates from a survey's look, 0.5 mm
+    # straight above a station: of the station's pixel under the tip, and of the pixels round it
+    look_bias_mm: tuple[float, float]
 
     def predict(self, frame: Frame, goals_uv: Array, x: Array) -> Estimate: ...
 
@@ -42,14 +45,25 @@ def _estimate(d: Array, spread: Array, frame: Frame, x: Array) -> Estimate:
     return Estimate(d, spread, p + d @ R.T, frame.frame_id, frame.time, frame.episode)
 
 
+# The shipped checkpoint's look bias: the median depth error of the survey's points on the validation eyes
+# 2000–2004 (`retinav bench --tasks localize --eye-seeds 2000,2001,2002,2003,2004`, 2026-12-17: the station
+# +0.014 mm, the pixels 15 px round it +0.046; the test eyes show the same, +0.013 and +0.050)
+SHIPPED_LOOK_BIAS_MM = (0.014, 0.046)
+
+
 class NetPerception:
     name = "net"
 
     def __init__(self, checkpoint: Path | str | None = None, threads: int | None = None) -> None:
+        from models.checkpoint import SHIPPED
         from models.predict import GoalPredictor  # torch only where the network is used
 
         self.predictor = GoalPredictor(checkpoint, threads)
         self.render = self.predictor.render  # the simulator must render as its checkpoint records
+        # a checkpoint may record its own; another checkpoint's is unknown: none is assumed
+        shipped = checkpoint is None or Path(checkpoint).resolve() == SHIPPED.resolve()
+        bias = self.predictor.meta.get("look_bias_mm", SHIPPED_LOOK_BIAS_MM if shipped else (0.0, 0.0))
+        self.look_bias_mm: tuple[float, float] = (float(bias[0]), float(bias[1]))
 
     def predict(self, frame: Frame, goals_uv: Array, x: Array) -> Estimate:
         _, R, _, _ = unpack_state(x)
@@ -61,6 +75,7 @@ class OraclePerception:
     """Ground truth at the frame's time (the frame must be the simulator's current one)."""
 
     name = "oracle"
+    look_bias_mm = (0.0, 0.0)
 
     def __init__(self, sim: EyeSim) -> None:
         self.sim = sim

@@ -111,6 +111,18 @@ class TaskConfig:
     survey_look_mm: float = 0.5
     survey_patch_px: float = 15.0
     survey_first_stages: int = 3
+    # Navigating on a localized eye (the service's flow: localize once, then click), the fitted sphere is
+    # one more estimate of the clicked point: the sphere's point seen at the pixel, with spread
+    # ``eye_prior_mm`` (the survey's sphere lay 0.01–0.05 mm shallow of the true retina over the surveyed
+    # cap on the test eyes, 0.12 at worst), fused with the network's. A first estimate too uncertain is
+    # then not refused: the tool closes in on the sphere's point, aiming ``eye_standoff_mm`` short of it on
+    # the line from the start, and lands only once a network estimate vouches for it, certain enough and
+    # within ``eye_outlier_mm`` of the sphere; those that are not are left out. Coming to rest with none:
+    # refused; a first estimate certain of a goal ``max_goal_off_retina_mm`` off the sphere: refused before
+    # moving. 0: the sphere only validates (plans' clearance, the first estimate's distance from it)
+    eye_prior_mm: float = 0.05
+    eye_standoff_mm: float = 0.3
+    eye_outlier_mm: float = 0.15
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
@@ -156,6 +168,8 @@ class TaskConfig:
         surveying = surveying and 0 < self.survey_look_mm <= self.survey_hover_mm
         if not (surveying and 0 <= self.survey_margin < 0.5):
             raise ValueError(f"bad survey settings: {self}")
+        if not (self.eye_prior_mm >= 0 and self.eye_standoff_mm >= 0 and self.eye_outlier_mm > 0):
+            raise ValueError(f"bad eye-prior settings: {self}")
 
 
 class TaskRefused(Exception):
@@ -231,6 +245,7 @@ class TaskRunner:
         self.dynamics = RigidBodyDynamics(mass=rc.mass, inertia=rc.inertia, dt=rc.dt)
         self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
         self.eye_episode = -1
+        self.eye_port = np.zeros(3)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -280,7 +295,38 @@ class TaskRunner:
             pass
 
     def current_eye(self) -> SphereFit | None:
-        return self.eye if self.eye_episode == self.robot.episode else None
+        """This episode's latest localization where the eye is now: moved as the port has since, which
+        rides on the eye (a still eye's port does not move)."""
+        if self.eye is None or self.eye_episode != self.robot.episode:
+            return None
+        shift = self.robot.sclera_point() - self.eye_port
+        return dataclasses.replace(self.eye, centre=self.eye.centre + shift) if np.any(shift) else self.eye
+
+    def sphere_point(self, eye: SphereFit, uv: Array, start: Array | None = None) -> Array | None:
+        """The point of the sphere's retina side seen at pixel uv (2,), or None where none is: Gauss–Newton
+        on the sphere's tangent plane with the camera's calibration (``Robot.project``), from ``start`` (a
+        rough estimate of it) or the sphere's bottom, below the microscope."""
+        c, r = eye.centre, eye.radius
+        n = np.array([0.0, 0.0, -1.0]) if start is None or not np.all(np.isfinite(start)) else start - c
+        n = n / np.linalg.norm(n)
+        h = 1e-4  # rad: a step along the sphere for the Jacobian (~1 µm)
+        for _ in range(30):
+            t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n, t1)
+            uvs = self.robot.project(c + r * np.array([n, n + h * t1, n + h * t2]))
+            e = uvs[0] - uv
+            if float(np.linalg.norm(e)) < 1e-3:  # px
+                return c + r * n if n[2] < 0 else None  # the far side, below the centre
+            J = (uvs[1:] - uvs[0]).T / h
+            try:
+                step = np.linalg.solve(J, -e)
+            except np.linalg.LinAlgError:
+                return None
+            step *= min(1.0, 0.2 / max(float(np.linalg.norm(step)), 1e-12))  # at most ~2.5 mm a step
+            n = n + step[0] * t1 + step[1] * t2
+            n /= np.linalg.norm(n)
+        return None
 
     # ------------------------------------------------------------------ building blocks
     def _check_stop(self) -> None:
@@ -328,7 +374,7 @@ class TaskRunner:
         eye = self.current_eye()
         if eye is None:
             return
-        off = np.abs(np.linalg.norm(np.atleast_2d(points) - eye.centre, axis=1) - eye.radius)
+        off = _off_sphere(np.atleast_2d(points), eye)
         if off.max() > self.cfg.max_goal_off_retina_mm:
             raise TaskRefused(
                 f"predicted goal {off.max():.3f} mm off the localized retina (limit "
@@ -478,13 +524,30 @@ class TaskRunner:
         cfg = self.cfg.tracker
         return None if cfg is None else PixelTracker(self.robot.camera().image, uv, cfg)
 
-    def _fuse(self, ests: list[Estimate]) -> tuple[Array, float]:
+    def _fuse(self, ests: list[Estimate], prior: tuple[Array, float] | None = None) -> tuple[Array, float]:
+        """The newest ``fuse_window`` estimates of the goal, and a prior (point, spread) if given, fused by
+        inverse variance; with the fused spread."""
         recent = ests[-self.cfg.fuse_window :]
-        G = np.array([e.world[0] for e in recent])
+        G = np.array([e.world[0] for e in recent]).reshape(-1, 3)
         S = np.array([max(float(np.max(e.spread[0])), self.cfg.spread_floor_mm) for e in recent])
         D = np.array([float(np.linalg.norm(e.d[0])) for e in recent])
         w = 1.0 / (S**2 + (self.cfg.fuse_distance_spread * D) ** 2)
+        if prior is not None:
+            G, w = np.vstack([G, prior[0]]), np.r_[w, 1.0 / prior[1] ** 2]
         return (w[:, None] * G).sum(0) / w.sum(), float(1.0 / math.sqrt(w.sum()))
+
+    def _vouches(self, est: Estimate, eye: SphereFit | None) -> bool:
+        """An estimate is fused: certain enough and, on a localized eye, within ``eye_outlier_mm`` of it."""
+        if not self._good(est):
+            return False
+        return eye is None or _off_sphere(est.world[0:1], eye)[0] <= self.cfg.eye_outlier_mm
+
+    def _eye_prior(self, eye: SphereFit, uv: Array, est: Estimate) -> tuple[Array, float]:
+        """The localized sphere's point seen at pixel uv (2,), as an estimate of the goal with its spread."""
+        q = self.sphere_point(eye, uv, est.world[0])
+        if q is None:
+            raise TaskRefused(f"pixel ({uv[0]:.0f}, {uv[1]:.0f}) does not see the localized retina")
+        return q, self.cfg.eye_prior_mm
 
     def _good(self, est: Estimate) -> bool:
         return bool(np.all(self._certain(est)))
@@ -496,7 +559,8 @@ class TaskRunner:
         if not self._good(est):
             raise TaskRefused(
                 f"{what}: prediction uncertainty {float(np.max(est.spread)):.3f} mm is above "
-                f"{self.cfg.max_spread_mm} mm: click nearer the tip, or retract the tool and click again"
+                f"{self.cfg.max_spread_mm} mm: click nearer the tip, localize the eye first (a click on a "
+                "localized eye may be flown from afar), or retract the tool and click again"
             )
 
     def _receding_horizon(self, goal: Array, x: Array) -> int:
@@ -586,20 +650,53 @@ class TaskRunner:
         """Land on the retina point at pixel uv (1, 2), or with ``hover_mm`` > 0 come to rest that far
         above it (world z is up, towards the microscope): the survey's stations."""
         cfg, robot = self.cfg, self.robot
-        lift = np.array([0.0, 0.0, hover_mm])
         tracker = self._tracker(uv)
-        stages_max = cfg.approach_stages if max_stages is None else max_stages
-        est, uv, stages = self._first_estimate(rec, uv, tracker, stages_max)
-        self.check_fresh(est)
-        self.check_on_retina(est.world)
-        fused = [(est, uv[0].copy())]  # the estimates fused, each with where the point was in its frame
-        goal, sigma = self._fuse([est])
-        goal0 = goal.copy()
-        x = robot.state()
-        N = self.horizon(float(np.linalg.norm(goal + lift - x[0:3])), cfg.speed_mm_s)
-        limits = cfg.limits
         eye = self.current_eye()
-        plan = self.plan_reach(rec, N, goal + lift, x, None, "reach", limits, eye)
+        # a landing on a localized eye: the sphere is an estimate too, and uncertain ones are left out
+        on_eye = eye is not None and cfg.eye_prior_mm > 0 and hover_mm == 0
+        if on_eye:
+            assert eye is not None
+            self.check_off_the_needle(uv)
+            est, stages = self.perceive(rec, uv), 0
+            self.check_fresh(est)
+            if self._good(est):  # sure of a goal far off the sphere: one of the two is wrong, ask
+                self.check_on_retina(est.world)
+        else:
+            stages_max = cfg.approach_stages if max_stages is None else max_stages
+            est, uv, stages = self._first_estimate(rec, uv, tracker, stages_max)
+            self.check_fresh(est)
+            self.check_on_retina(est.world)
+        fused: list[tuple[Estimate, Array]] = []  # the estimates fused, each with where the point was then
+        if not on_eye or self._vouches(est, eye):
+            fused.append((est, uv[0].copy()))
+        vouched, skipped = bool(fused), 1 - len(fused)  # a network estimate was fused; those left out
+        prior = self._eye_prior(eye, uv[0], est) if on_eye and eye is not None else None
+        goal, sigma = self._fuse([e for e, _ in fused], prior)
+        goal0 = goal.copy()
+
+        start = robot.state()[0:3].copy()
+
+        def aim_at(goal: Array) -> Array:
+            """Where to fly: the goal, or ``hover_mm`` above it; on the sphere alone, ``eye_standoff_mm``
+            short of it on the line from the start, as the network's training approaches come in (a standoff
+            straight above, tried, left its estimates there 0.04–0.07 mm too shallow; this, 0.02–0.03)."""
+            if vouched:
+                return goal + np.array([0.0, 0.0, hover_mm])
+            back = start - goal
+            return goal + cfg.eye_standoff_mm * back / max(float(np.linalg.norm(back)), 1e-9)
+
+        def wall(goal: Array) -> SphereFit | None:
+            """The retina a plan is validated on: on the localized eye a landing may go as deep as its goal
+            (fused from estimates within ``eye_outlier_mm`` of the sphere, and the sphere's point)."""
+            now = self.current_eye()
+            if now is None or not on_eye:
+                return eye
+            return dataclasses.replace(now, radius=max(now.radius, float(np.linalg.norm(goal - now.centre))))
+
+        x = robot.state()
+        N = self.horizon(float(np.linalg.norm(aim_at(goal) - x[0:3])), cfg.speed_mm_s)
+        limits = cfg.limits
+        plan = self.plan_reach(rec, N, aim_at(goal), x, None, "reach", limits, wall(goal))
         k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -615,8 +712,8 @@ class TaskRunner:
             if tracker is not None:  # the clicked point where the moving eye has taken it
                 uv, _ = tracker.update(robot.camera().image)
             est = self.perceive(rec, uv)
-            if not self._good(est):  # flying on would aim at a goal the newest frame no longer vouches for
-                robot.hold()
+            if not on_eye and not self._good(est):  # flying on would aim at a goal the newest frame no
+                robot.hold()  # longer vouches for
                 raise TaskRefused(
                     f"prediction uncertainty {float(np.max(est.spread)):.3f} mm above {cfg.max_spread_mm} mm "
                     "in flight: stopped, confirm the goal"
@@ -624,9 +721,16 @@ class TaskRunner:
             self.check_fresh(est)
             # fusing assumes one target: estimates from before the eye moved it are of a stale position
             fused = [f for f in fused if np.linalg.norm(f[1] - uv[0]) <= cfg.fuse_max_shift_px]
-            fused.append((est, uv[0].copy()))
+            now = self.current_eye() if on_eye else None  # the sphere where the eye is now
+            if now is None or self._vouches(est, now):
+                fused.append((est, uv[0].copy()))
+                vouched = True
+            else:
+                skipped += 1
+            if now is not None:
+                prior = self._eye_prior(now, uv[0], est)
             n_est += 1
-            goal, sigma = self._fuse([e for e, _ in fused])
+            goal, sigma = self._fuse([e for e, _ in fused], prior)
             shift = float(np.linalg.norm(goal - goal0))
             if shift > cfg.max_goal_shift_mm:
                 robot.hold()
@@ -635,18 +739,24 @@ class TaskRunner:
                     f"{cfg.max_goal_shift_mm} mm): perception is not following the retina; stopped, "
                     "confirm the goal"
                 )
-            x, aim = robot.state(), goal + lift
+            x, aim = robot.state(), aim_at(goal)
             # a landing freezes on depth; a hover may start at its height, so it freezes on distance
-            gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(goal[2] - x[2])
+            gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
             if gap < cfg.freeze_depth_mm:
                 frozen = True
             if remaining < cfg.min_replan_nodes:
                 continue
             n = self._receding_horizon(aim, x) if cfg.receding else remaining
             warm = shift_warm_start(plan, k, n)
-            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, eye), 0
+            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(goal)), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
+        if not vouched:  # at rest above the sphere's point: no network estimate agreed with it
+            raise TaskRefused(
+                f"closed in to {cfg.eye_standoff_mm} mm of the localized retina's point, and no prediction "
+                f"was within {cfg.max_spread_mm} mm and {cfg.eye_outlier_mm} mm of the sphere: stopped, "
+                "confirm the goal or localize again"
+            )
         p = robot.state()[0:3]
         return {
             "goal": goal.tolist(),
@@ -655,6 +765,8 @@ class TaskRunner:
             "frames": n_est,
             "approach_stages": stages,
             "goal_uv": uv[0].tolist(),  # where the clicked point was last seen
+            "eye_prior": prior is not None,  # the localized sphere was fused in
+            "skipped": skipped,  # estimates left out (too uncertain, or too far off the sphere)
         }
 
     def retract(self, mm: float, record: TaskRecord | None = None) -> TaskRecord:
@@ -767,10 +879,16 @@ class TaskRunner:
             uv = uv[~self._on_the_needle(uv)[0]]
             est = self.perceive(rec, uv)
             self.check_fresh(est)
+            # the perception's look is biased in depth (the network's: too shallow), the station under the
+            # tip otherwise than the pixels beside it
+            beside = np.any(uv != np.asarray(out["goal_uv"]), axis=1)
+            world = est.world - np.outer(
+                np.asarray(self.perception.look_bias_mm)[beside.astype(int)], [0, 0, 1]
+            )
             ok, back = self._certain(est), moved()  # on a moving eye: all in the eye's frame at the start
-            pts.append(est.world[ok] - back)
+            pts.append(world[ok] - back)
             pix.append(uv[ok])
-            seen = (est.world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
+            seen = (world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
             retina[i] = seen.tolist()
             if look[2] < rest[2]:
                 self._fly_to(rec, rest)
@@ -816,6 +934,7 @@ class TaskRunner:
         if not lo <= sphere.radius <= hi:
             raise TaskRefused(f"fitted eye radius {sphere.radius:.2f} mm is outside {lo}–{hi} mm: not used")
         self.eye, self.eye_episode = sphere, self.robot.episode
+        self.eye_port = self.robot.sclera_point().copy()  # where the port was when the eye was fitted
         out: dict[str, Any] = {
             "centre": sphere.centre.tolist(),
             "radius": sphere.radius,
@@ -1001,6 +1120,11 @@ class _Follow:
     eye: SphereFit
     radius: float
     hover_mm: float
+
+
+def _off_sphere(points: Array, eye: SphereFit) -> Array:
+    """Each point's (K, 3) distance from the sphere's surface [mm]."""
+    return np.abs(np.linalg.norm(points - eye.centre, axis=1) - eye.radius)
 
 
 def _hover_points(world: Array, centre: Array, rho: float, hover_mm: float) -> Array:

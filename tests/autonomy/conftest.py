@@ -34,5 +34,8 @@ class Tampered:
     def __init__(self, inner: Any, edit: Any) -> None:
         self.inner, self.edit = inner, edit
 
+    def __getattr__(self, name: str) -> Any:  # the rest (e.g. look_bias_mm) is the inner perception's
+        return getattr(self.inner, name)
+
     def predict(self, frame: Any, goals_uv: Any, x: Any) -> Estimate:
         return self.edit(self.inner.predict(frame, goals_uv, x))  # type: ignore[no-any-return]

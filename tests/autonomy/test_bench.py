@@ -25,7 +25,8 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     b = json.loads((tmp_path / "bench.json").read_text())
     for task, keys in KEYS.items():
         assert all(k in b[task] for k in keys), (task, set(keys) - set(b[task]))
-    for task in ("navigate", "distractor", "near"):  # near: from the service's start, a click beside the tip
+    # near: from the service's start, a click beside the tip; localized: the targets on an eye localized first
+    for task in ("navigate", "distractor", "near", "localized"):
         assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
         assert set(b[task]["xy_px"]) == {"x", "y"} and b[task]["n"] == 2
         assert b[task]["success_rate"] == 1.0 and b[task]["penetration_mm"]["max"] <= 0.0
@@ -39,11 +40,20 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
         assert sum(x["n"] for x in bins) >= 2 * b[task]["n"] and bins[0]["n"] > 0  # a replan at least
         # (to within where the tracker puts the clicked point: ~1e-4 mm on some targets of other eyes)
         assert all(x[f"{ax}_abs_mm"] < 1e-3 for x in bins if x["n"] for ax in "xyz")
-    for name in ("BENCH.md", "navigate.png", "distractor.png", "estimates.png", "localize.png", "vessel.png"):
+    figures = (
+        "navigate.png",
+        "distractor.png",
+        "localized.png",
+        "estimates.png",
+        "localize.png",
+        "vessel.png",
+    )
+    for name in ("BENCH.md", *figures):
         assert (tmp_path / name).stat().st_size > 0
     md = (tmp_path / "BENCH.md").read_text()
     assert "0.072" in md  # the paper's numbers beside ours
     assert "near the tip (40 px from it, the tip 2 mm up" in md
+    assert "navigation on an eye localized first" in md
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
@@ -55,6 +65,17 @@ def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
     assert b["config"]["task_config"]["approach_stages"] == 1
     assert b["navigate"]["success_rate"] == 1.0
     assert b["localize"]["radius_error_mm"] <= 0.02 and "vessel" not in b
+
+
+def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> None:
+    """Forced to survey (more certain points asked for than the grid has), the oracle's points are exact:
+    none of its look bias (0) is left."""
+    main(["--perception", "oracle", "--tasks", "localize", "--eye-seeds", "3003", "--set",
+          "survey_min_points=49", "--out", str(tmp_path)])  # fmt: skip
+    loc = json.loads((tmp_path / "bench.json").read_text())["localize"]
+    assert loc["done"] == 1 and loc["closest_mm"] is not None  # it surveyed
+    assert loc["look_bias_mm"]["applied"] == [0.0, 0.0]
+    assert np.allclose(loc["look_bias_mm"]["residual"], 0.0, atol=1e-3)
 
 
 def test_estimate_bins_split_by_distance_and_keep_the_sign() -> None:

@@ -81,6 +81,22 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
     assert np.linalg.norm(sim.state.p - p0) < 0.01 and np.linalg.norm(sim.state.v) == 0.0  # back, at rest
 
 
+def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) -> None:
+    """A perception that says its looks see 0.05 mm too shallow (exact here): every point the survey keeps
+    lies 0.05 mm deeper than the retina under its pixel, so the fitted sphere is the eye's moved 0.05 mm
+    down (a shift along the optical axis moves the centre, not the radius)."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
+    run.perception = Tampered(run.perception, _vaguer_far)
+    run.perception.look_bias_mm = (0.05, 0.05)  # type: ignore[attr-defined]
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
+    P, U = np.array(rec.result["points"]), np.array(rec.result["pixels"])
+    assert np.allclose(P[:, 2] - sim.pixel_to_retina(U)[:, 2], -0.05, atol=1e-3)
+    assert np.allclose(np.array(rec.result["centre"]) - sim.eye_center, [0.0, 0.0, -0.05], atol=1e-3)
+    assert abs(rec.result["radius"] - sim.radius) < 1e-3
+
+
 def test_a_survey_on_a_moving_eye_fits_the_eye_where_it_is_now(sim: EyeSim) -> None:
     """The eye oscillates 0.3 mm while the survey flies (~10 s here): each point is taken back into the eye's
     frame by the port's travel since the survey began (the port rides on the eye), so the fit is exact
@@ -115,6 +131,79 @@ def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_k
     assert np.max(np.abs(flight[:, 1] - 0.2)) <= 0.01
     assert np.array(rec.truth)[:, 1].min() > 0.1
     assert sum(p["label"] == "replan" for p in rec.plans) > 0  # the survey flew (replanned hops)
+
+
+def _localized(sim: EyeSim, episode: int, motion: EyeMotion | None = None) -> TaskRunner:
+    """A runner on eye 3000 localized from one frame (exact perception), the tip then 2.5 mm up."""
+    run = make_runner(sim, motion)
+    run.robot.reset(3000, episode, False)  # type: ignore[attr-defined]
+    assert run.localize().status == "done"
+    sim.place_tip_above(np.array([370.0, 220.0]), 2.5)
+    return run
+
+
+def test_the_sphere_point_of_a_pixel_is_the_retina_seen_there(sim: EyeSim) -> None:
+    run = _localized(sim, 20)
+    eye = run.current_eye()
+    assert eye is not None
+    for uv in ([320.0, 240.0], [120.0, 90.0], [520.0, 400.0]):
+        q = run.sphere_point(eye, np.array(uv))
+        assert q is not None
+        assert np.linalg.norm(run.robot.project(q[None])[0] - uv) < 1e-3
+        assert np.linalg.norm(q - sim.pixel_to_retina(np.array([uv]))[0]) < 0.02
+    assert run.sphere_point(eye, np.array([-4000.0, 240.0])) is None  # beyond the eye's rim
+
+
+def test_on_a_localized_eye_a_click_too_uncertain_to_land_on_is_flown_on_the_sphere(sim: EyeSim) -> None:
+    """Estimates whose spread grows with distance (0.25 × |d|: refused from 2.5 mm up on an eye not
+    localized) are left out until they are sharp; meanwhile the tool closes in on the sphere's point of
+    the pixel, aiming ``eye_standoff_mm`` short of it on the line from the start, and lands once they vouch
+    for it."""
+    run = _localized(sim, 21)
+    goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
+    run.perception = Tampered(
+        run.perception,
+        lambda e: dataclasses.replace(e, spread=0.25 * np.linalg.norm(e.d, axis=1) * np.ones((1, 3))),
+    )
+    start = sim.state.p.copy()
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "done", rec.reason
+    assert rec.result["eye_prior"] and rec.result["skipped"] >= 1
+    assert np.linalg.norm(sim.state.p - goal) <= 0.02 and np.linalg.norm(sim.state.v) == 0.0
+    assert np.array(rec.truth)[:, 1].min() >= 0.0
+    first_aim = np.array(rec.plans[0]["tip"][-1])
+    back = (start - goal) / np.linalg.norm(start - goal)
+    assert np.linalg.norm(first_aim - (goal + run.cfg.eye_standoff_mm * back)) < 0.02
+    unlocalized = make_runner(sim)
+    unlocalized.perception = run.perception
+    sim.place_tip_above(np.array([370.0, 220.0]), 2.5)
+    assert unlocalized.navigate(320.0, 260.0).status == "refused"  # the issue's rule without an eye
+
+
+def test_on_a_localized_eye_estimates_off_it_are_left_out_and_it_stops_above_the_sphere(sim: EyeSim) -> None:
+    """Estimates certain but 0.3 mm too deep, further off the sphere than ``eye_outlier_mm`` (and nearer
+    than ``max_goal_off_retina_mm``, which would refuse before moving): none is fused, the tool comes to rest
+    ``eye_standoff_mm`` short of the sphere's point and the task is refused there, off the retina."""
+    run = _localized(sim, 22)
+    goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
+    deeper = np.array([0.0, 0.0, -0.3])
+    run.perception = Tampered(run.perception, lambda e: dataclasses.replace(e, world=e.world + deeper))
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "refused" and "of the localized retina's point" in rec.reason, rec.reason
+    assert np.array(rec.truth)[:, 1].min() > 0.05
+    assert np.linalg.norm(sim.state.p - goal) == pytest.approx(run.cfg.eye_standoff_mm, abs=0.02)
+    assert np.linalg.norm(sim.state.v) == 0.0
+
+
+def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
+    """On a moving eye the localization is kept where the eye is now: the fit moved by the port's travel."""
+    run = _localized(sim, 23, EyeMotion())
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "done", rec.reason
+    now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
+    assert np.linalg.norm(now - run.robot.eye_centre_at(0.0)) > 0.05  # type: ignore[attr-defined]
+    eye = run.current_eye()
+    assert eye is not None and np.linalg.norm(eye.centre - now) < 0.02
 
 
 def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:

@@ -61,3 +61,12 @@ def test_the_folded_trunk_predicts_as_the_module() -> None:
     lf = net.label_frame
     np.testing.assert_allclose(out.d, to_tool(d.double().numpy(), R, lf), atol=1e-4)  # mm
     np.testing.assert_allclose(out.spread, spread_to_tool(s.double().numpy(), R, lf), atol=1e-4)
+
+
+def test_the_shipped_checkpoint_s_look_bias_is_taken_off_and_no_other_s() -> None:
+    """The survey's look bias measured on validation eyes belongs to the shipped file only."""
+    from autonomy.perception import SHIPPED_LOOK_BIAS_MM, NetPerception
+    from models.checkpoint import SHIPPED
+
+    assert NetPerception().look_bias_mm == SHIPPED_LOOK_BIAS_MM == NetPerception(SHIPPED).look_bias_mm
+    assert all(0.0 < b < 0.1 for b in SHIPPED_LOOK_BIAS_MM)

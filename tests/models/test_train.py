@@ -71,6 +71,7 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
     for f in ("best.pt", "last.pt"):
         assert torch.load(out / f, map_location="cpu", weights_only=False)["render"] == render
     assert NetPerception(out / "best.pt").render == RenderConfig.from_dict(render)
+    assert NetPerception(out / "best.pt").look_bias_mm == (0.0, 0.0)  # the shipped file's bias is not its
     lean = tmp_path / "shells"  # the same shards, carded as rendered with the retina's shadow: not a resume
     for split in ("train", "val"):
         shutil.copytree(tiny_data / split, lean / split)
