@@ -542,9 +542,10 @@ class TaskRunner:
             return False
         return eye is None or _off_sphere(est.world[0:1], eye)[0] <= self.cfg.eye_outlier_mm
 
-    def _eye_prior(self, eye: SphereFit, uv: Array, est: Estimate) -> tuple[Array, float]:
-        """The localized sphere's point seen at pixel uv (2,), as an estimate of the goal with its spread."""
-        q = self.sphere_point(eye, uv, est.world[0])
+    def _eye_prior(self, eye: SphereFit, uv: Array, near: Array) -> tuple[Array, float]:
+        """The localized sphere's point seen at pixel uv (2,), searched for from ``near`` (the last one, or
+        an estimate), as an estimate of the goal with its spread."""
+        q = self.sphere_point(eye, uv, near)
         if q is None:
             raise TaskRefused(f"pixel ({uv[0]:.0f}, {uv[1]:.0f}) does not see the localized retina")
         return q, self.cfg.eye_prior_mm
@@ -670,7 +671,7 @@ class TaskRunner:
         if not on_eye or self._vouches(est, eye):
             fused.append((est, uv[0].copy()))
         vouched, skipped = bool(fused), 1 - len(fused)  # a network estimate was fused; those left out
-        prior = self._eye_prior(eye, uv[0], est) if on_eye and eye is not None else None
+        prior = self._eye_prior(eye, uv[0], est.world[0]) if on_eye and eye is not None else None
         goal, sigma = self._fuse([e for e, _ in fused], prior)
         goal0 = goal.copy()
 
@@ -685,10 +686,10 @@ class TaskRunner:
             back = start - goal
             return goal + cfg.eye_standoff_mm * back / max(float(np.linalg.norm(back)), 1e-9)
 
-        def wall(goal: Array) -> SphereFit | None:
-            """The retina a plan is validated on: on the localized eye a landing may go as deep as its goal
-            (fused from estimates within ``eye_outlier_mm`` of the sphere, and the sphere's point)."""
-            now = self.current_eye()
+        def wall(goal: Array, now: SphereFit | None) -> SphereFit | None:
+            """The retina a plan is validated on, the sphere ``now`` where the eye is: on the localized eye a
+            landing may go as deep as its goal (fused from estimates within ``eye_outlier_mm`` of the
+            sphere, and the sphere's point)."""
             if now is None or not on_eye:
                 return eye
             return dataclasses.replace(now, radius=max(now.radius, float(np.linalg.norm(goal - now.centre))))
@@ -696,7 +697,7 @@ class TaskRunner:
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(aim_at(goal) - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
-        plan = self.plan_reach(rec, N, aim_at(goal), x, None, "reach", limits, wall(goal))
+        plan = self.plan_reach(rec, N, aim_at(goal), x, None, "reach", limits, wall(goal, eye))
         k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -727,8 +728,8 @@ class TaskRunner:
                 vouched = True
             else:
                 skipped += 1
-            if now is not None:
-                prior = self._eye_prior(now, uv[0], est)
+            if now is not None and prior is not None:  # from the last: a step or none on a still eye
+                prior = self._eye_prior(now, uv[0], prior[0])
             n_est += 1
             goal, sigma = self._fuse([e for e, _ in fused], prior)
             shift = float(np.linalg.norm(goal - goal0))
@@ -748,7 +749,7 @@ class TaskRunner:
                 continue
             n = self._receding_horizon(aim, x) if cfg.receding else remaining
             warm = shift_warm_start(plan, k, n)
-            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(goal)), 0
+            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(goal, now)), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
         if not vouched:  # at rest above the sphere's point: no network estimate agreed with it
