@@ -153,7 +153,12 @@ class Bench:
         from sim.simulator import EyeSim
 
         r = 0.5 * args.eye_diameter_mm
-        net = NetPerception(args.checkpoint) if args.perception == "net" else None
+        net = None
+        if args.perception == "net":
+            from models.predict import DEFAULT_THREADS  # torch only where the network is used
+
+            args.threads = DEFAULT_THREADS if getattr(args, "threads", None) is None else args.threads
+            net = NetPerception(args.checkpoint, args.threads or None)  # 0: tuned to the load, as the service
         self.sim_cfg = SimConfig(
             eye=dataclasses.replace(EyeConfig(), semi_axes=(r, r, r)),
             render=net.render if net is not None else RenderConfig(),  # as the network's checkpoint records
@@ -447,6 +452,7 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     out["config"] = {
         "perception": args.perception,
         "checkpoint": str(args.checkpoint) if args.perception == "net" else None,
+        "threads": getattr(args, "threads", None),
         "render": dataclasses.asdict(b.sim_cfg.render),
         "eye_seeds": list(args.eye_seeds),
         "eye_diameter_mm": args.eye_diameter_mm,
@@ -583,15 +589,21 @@ def bench_markdown(b: dict[str, Any]) -> str:
 
 def parse_task_set(items: list[str]) -> dict[str, Any]:
     """``FIELD=VALUE`` strings → TaskConfig overrides, each typed as the field's default (int, float or
-    bool); anything else is a ValueError."""
+    bool, or a tuple of numbers written ``A,B``); anything else is a ValueError."""
     defaults = TaskConfig()
     out: dict[str, Any] = {}
     for item in items:
         name, sep, text = item.partition("=")
         default = getattr(defaults, name, None)
-        if not sep or not isinstance(default, (int, float)):  # bool is an int
+        numbers = isinstance(default, tuple) and all(isinstance(v, (int, float)) for v in default)
+        if not sep or not (isinstance(default, (int, float)) or numbers):  # bool is an int
             raise ValueError(f"--set {item!r}: not FIELD=VALUE for a number or flag of TaskConfig")
-        if isinstance(default, bool):
+        if numbers:
+            parts = text.split(",")
+            if len(parts) != len(default):
+                raise ValueError(f"--set {item!r}: {name} takes {len(default)} numbers, comma-separated")
+            out[name] = tuple(type(v)(t) for v, t in zip(default, parts))
+        elif isinstance(default, bool):
             if text.lower() not in ("true", "false", "1", "0"):
                 raise ValueError(f"--set {item!r}: {name} is true or false")
             out[name] = text.lower() in ("true", "1")
@@ -609,6 +621,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--perception", choices=["net", "oracle"], default="net")
     ap.add_argument("--checkpoint", default=None, help="GoalNet checkpoint (default: the shipped one)")
     ap.add_argument("--points", type=int, default=50)
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="the network's torch threads, pinned (default: torch's count). The count changes the float "
+        "round-off, and a survey's path with it: pinned, a run repeats to the digit (0: tuned to the load)",
+    )
     ap.add_argument("--hover-mm", type=float, default=0.2)
     ap.add_argument("--moving-eye", action="store_true")
     ap.add_argument(
@@ -636,8 +655,8 @@ def main(argv: list[str] | None = None) -> int:
         a.task_set = parse_task_set(a.task_set)
     except ValueError as e:
         ap.error(str(e))
-    if not a.eye_seeds or a.points < 1 or a.eye_diameter_mm <= 0:
-        ap.error("need at least one eye seed, one point and a positive diameter")
+    if not a.eye_seeds or a.points < 1 or a.eye_diameter_mm <= 0 or (a.threads or 0) < 0:
+        ap.error("need at least one eye seed, one point, a positive diameter and threads ≥ 0")
     out = run_bench(a)
     print(json.dumps({k: v for k, v in out.items() if k != "config"}, indent=1))
     return 0

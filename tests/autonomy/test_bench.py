@@ -71,7 +71,7 @@ def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> N
     """Forced to survey (more certain points asked for than the grid has), the oracle's points are exact:
     none of its look bias (0) is left."""
     main(["--perception", "oracle", "--tasks", "localize", "--eye-seeds", "3003", "--set",
-          "survey_min_points=49", "--out", str(tmp_path)])  # fmt: skip
+          "survey_min_points=49", "--set", "survey_grid=4,3", "--out", str(tmp_path)])  # fmt: skip
     loc = json.loads((tmp_path / "bench.json").read_text())["localize"]
     assert loc["done"] == 1 and loc["closest_mm"] is not None  # it surveyed
     assert loc["look_bias_mm"]["applied"] == [0.0, 0.0]
@@ -110,25 +110,26 @@ def test_estimate_errors_use_the_tip_and_the_goal_at_each_estimates_time() -> No
 
 
 def test_task_settings_are_typed_like_their_defaults_and_checked() -> None:
-    got = parse_task_set(["approach_stages=2", "standoff_spreads=3", "receding=false"])
-    assert got == {"approach_stages": 2, "standoff_spreads": 3.0, "receding": False}
+    got = parse_task_set(["approach_stages=2", "standoff_spreads=3", "receding=false", "survey_grid=9,7"])
+    assert got == {"approach_stages": 2, "standoff_spreads": 3.0, "receding": False, "survey_grid": (9, 7)}
     assert type(got["standoff_spreads"]) is float
     for bad in ["approach_stages=2.5", "nonsense=1", "ddp=1", "approach_stages", "receding=maybe",
-                "stage_fraction=1.5"]:  # fmt: skip
+                "stage_fraction=1.5", "survey_grid=9", "survey_grid=9,7.5", "survey_grid=9,-1"]:  # fmt: skip
         with pytest.raises(ValueError):
             parse_task_set([bad])
 
 
 def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytest.MonkeyPatch) -> None:
     import autonomy.bench as bench
+    from models.predict import DEFAULT_THREADS
     from sim.config import FIRST_RENDER, RenderConfig
 
     class Trained:  # a network whose checkpoint records the first datasets' render, not the default
         name = "net"
         render = FIRST_RENDER
 
-        def __init__(self, checkpoint: object) -> None:
-            pass
+        def __init__(self, checkpoint: object, threads: int | None = None) -> None:
+            self.threads = threads
 
     monkeypatch.setattr(bench, "NetPerception", Trained)
     args = argparse.Namespace(
@@ -138,5 +139,13 @@ def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytes
     b = bench.Bench(args)
     try:
         assert b.sim.cfg.render == Trained.render != RenderConfig() and b.perception.render == Trained.render
+        # the network's threads pinned by default (its round-off, and a survey's path, depend on the count)
+        assert b.perception.threads == args.threads == DEFAULT_THREADS  # type: ignore[attr-defined]
+    finally:
+        b.sim.close()
+    args.threads = 0  # tuned to the load, as the service does
+    b = bench.Bench(args)
+    try:
+        assert b.perception.threads is None  # type: ignore[attr-defined]
     finally:
         b.sim.close()

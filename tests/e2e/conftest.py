@@ -25,15 +25,24 @@ E2E_MARKS = [
 ]
 
 
-def wait_task(server: str, kind: str, timeout: float = 60.0) -> dict[str, Any]:
-    """The newest task of ``kind`` once it has finished."""
+def wait_task(server: str, kind: str, timeout: float = 60.0, page: Any = None) -> dict[str, Any]:
+    """The newest task of ``kind`` once it has finished. On a timeout the error says what the service
+    had (its tasks, its state) and what the page last said, so that a failure in CI can be read."""
     t0 = time.time()
+    everything: list[dict[str, Any]] = []
     while time.time() - t0 < timeout:
-        tasks = [t for t in get_json(server + "/api/v1/tasks") if t["kind"] == kind]
+        everything = get_json(server + "/api/v1/tasks")
+        tasks = [t for t in everything if t["kind"] == kind]
         if tasks and tasks[0]["status"] not in ("pending", "running"):
             return dict(tasks[0])
         time.sleep(0.2)
-    raise TimeoutError(f"{kind} did not finish")
+    seen = [(t["kind"], t["status"], t.get("reason")) for t in everything[:5]]
+    state = get_json(server + "/api/v1/state")
+    said = None if page is None else page.text_content("#message")
+    raise TimeoutError(
+        f"{kind} did not finish in {timeout} s; tasks (newest first): {seen}; active task "
+        f"{state.get('active_task')}, stopped {state.get('stopped')}; the page said {said!r}"
+    )
 
 
 @contextlib.contextmanager

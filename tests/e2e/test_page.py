@@ -43,7 +43,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     )
     page.screenshot(path=str(SHOTS / "1-live.png"))
     page.click("#frame", position={"x": 380, "y": 280})
-    task = wait_task(server, "navigate")
+    task = wait_task(server, "navigate", page=page)
     assert task["status"] == "done", task["reason"]
     state = get_json(server + "/api/v1/state")
     assert abs(state["tip_to_retina_mm"]) < 0.02  # the tip is at the retina
@@ -52,7 +52,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     )
     page.screenshot(path=str(SHOTS / "2-navigated.png"))
     page.click("#retract")  # back off the retina along the shaft
-    task = wait_task(server, "retract")
+    task = wait_task(server, "retract", page=page)
     assert task["status"] == "done", task["reason"]
     assert get_json(server + "/api/v1/state")["tip_to_retina_mm"] > 0.2
 
@@ -63,7 +63,7 @@ def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
         page.click("#frame", position={"x": x, "y": y})
     page.screenshot(path=str(SHOTS / "3-waypoints.png"))
     page.click("#run-vessel")
-    task = wait_task(server, "vessel", 90.0)
+    task = wait_task(server, "vessel", 90.0, page=page)
     assert task["status"] == "done", task["reason"]
     page.wait_for_function(
         "() => document.querySelector('#task-status').textContent.includes('vessel')", timeout=10000
@@ -80,7 +80,7 @@ def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
         time.sleep(0.05)
     time.sleep(0.3)
     page.keyboard.press("Escape")
-    task = wait_task(server, "navigate")
+    task = wait_task(server, "navigate", page=page)
     assert task["status"] == "stopped"
     s1 = get_json(server + "/api/v1/state")
     time.sleep(1.0)

@@ -52,14 +52,14 @@ def test_the_network_flies_a_click_near_the_tip_then_retract_and_again(server: s
     state = get_json(server + "/api/v1/state")
     assert state["perception"] == "net" and abs(state["tip_to_retina_mm"] - 2.0) < 1e-6
     _click_beside_the_tip(server, page, 0.0)
-    task = wait_task(server, "navigate", 90.0)
+    task = wait_task(server, "navigate", 90.0, page=page)
     assert task["status"] == "done", task["reason"]
     # the network's landing: within the depth error it shows near contact (mean 0.05 mm, worst 0.18)
     assert abs(get_json(server + "/api/v1/state")["tip_to_retina_mm"]) < 0.3
     _shown_done(page)
     page.screenshot(path=str(SHOTS / "6-net-landed.png"))
     page.click("#retract")
-    assert wait_task(server, "retract")["status"] == "done"
+    assert wait_task(server, "retract", page=page)["status"] == "done"
     assert get_json(server + "/api/v1/state")["tip_to_retina_mm"] > 1.0
     n_done = len([t for t in get_json(server + "/api/v1/tasks") if t["kind"] == "navigate"])
     _click_beside_the_tip(server, page, 0.6)
@@ -67,7 +67,7 @@ def test_the_network_flies_a_click_near_the_tip_then_retract_and_again(server: s
     page.wait_for_function(
         f"async () => {tasks}.filter(t => t.kind == 'navigate').length > {n_done}", timeout=10000
     )
-    task = wait_task(server, "navigate", 90.0)
+    task = wait_task(server, "navigate", 90.0, page=page)
     assert task["status"] == "done", task["reason"]
     assert abs(get_json(server + "/api/v1/state")["tip_to_retina_mm"]) < 0.3
     _shown_done(page)
