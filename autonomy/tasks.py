@@ -745,7 +745,10 @@ class TaskRunner:
             gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
             if gap < cfg.freeze_depth_mm:
                 frozen = True
-            if remaining < cfg.min_replan_nodes:
+            # near a plan's end a replan is not worth its cost, unless the plan would end off the newest aim
+            # (on a localized eye the first estimate to agree with the sphere may come at the standoff)
+            ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - aim)) > cfg.freeze_depth_mm
+            if remaining < cfg.min_replan_nodes and not (ends_off and not frozen):
                 continue
             n = self._receding_horizon(aim, x) if cfg.receding else remaining
             warm = shift_warm_start(plan, k, n)
@@ -759,6 +762,11 @@ class TaskRunner:
                 "confirm the goal or localize again"
             )
         p = robot.state()[0:3]
+        short = float(np.linalg.norm(aim_at(goal) - p))
+        if short > cfg.freeze_depth_mm:  # never reported as a landing (or a hover) where it is not one
+            raise TaskRefused(
+                f"came to rest {short:.2f} mm from the goal's latest estimate: stopped, confirm the goal"
+            )
         return {
             "goal": goal.tolist(),
             "goal_sigma_mm": sigma,

@@ -195,6 +195,25 @@ def test_on_a_localized_eye_estimates_off_it_are_left_out_and_it_stops_above_the
     assert np.linalg.norm(sim.state.v) == 0.0
 
 
+def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_on(sim: EyeSim) -> None:
+    """Estimates off the sphere (0.3 mm too deep) until the tip has all but reached the standoff, exact from
+    there: the first to agree comes as the plan to the standoff runs out, and the tool flies on to land.
+    (It used to come to rest at the standoff, 0.3 mm short, reported as a landing: a plan's last nodes
+    were not replanned, whatever the newest aim.)"""
+    run = _localized(sim, 22)
+    goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
+    deeper = np.array([0.0, 0.0, -0.3])
+    near = run.cfg.eye_standoff_mm + 0.05
+    run.perception = Tampered(
+        run.perception,
+        lambda e: e if np.linalg.norm(e.d[0]) < near else dataclasses.replace(e, world=e.world + deeper),
+    )
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "done", rec.reason
+    assert rec.result["skipped"] >= 3  # the approach was flown on the sphere alone
+    assert np.linalg.norm(sim.state.p - goal) <= 0.02 and np.array(rec.truth)[:, 1].min() > -0.01
+
+
 def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
     """On a moving eye the localization is kept where the eye is now: the fit moved by the port's travel."""
     run = _localized(sim, 23, EyeMotion())
