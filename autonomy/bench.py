@@ -602,7 +602,7 @@ def parse_task_set(items: list[str]) -> dict[str, Any]:
             parts = text.split(",")
             if len(parts) != len(default):
                 raise ValueError(f"--set {item!r}: {name} takes {len(default)} numbers, comma-separated")
-            out[name] = tuple(type(v)(t) for v, t in zip(default, parts))
+            out[name] = tuple(type(v)(t) for v, t in zip(default, parts, strict=True))
         elif isinstance(default, bool):
             if text.lower() not in ("true", "false", "1", "0"):
                 raise ValueError(f"--set {item!r}: {name} is true or false")
