@@ -595,14 +595,13 @@ def parse_task_set(items: list[str]) -> dict[str, Any]:
     for item in items:
         name, sep, text = item.partition("=")
         default = getattr(defaults, name, None)
-        numbers = isinstance(default, tuple) and all(isinstance(v, (int, float)) for v in default)
-        if not sep or not (isinstance(default, (int, float)) or numbers):  # bool is an int
-            raise ValueError(f"--set {item!r}: not FIELD=VALUE for a number or flag of TaskConfig")
-        if numbers:
+        if sep and isinstance(default, tuple) and all(isinstance(v, (int, float)) for v in default):
             parts = text.split(",")
             if len(parts) != len(default):
                 raise ValueError(f"--set {item!r}: {name} takes {len(default)} numbers, comma-separated")
             out[name] = tuple(type(v)(t) for v, t in zip(default, parts, strict=True))
+        elif not sep or not isinstance(default, (int, float)):  # bool is an int
+            raise ValueError(f"--set {item!r}: not FIELD=VALUE for a number or flag of TaskConfig")
         elif isinstance(default, bool):
             if text.lower() not in ("true", "false", "1", "0"):
                 raise ValueError(f"--set {item!r}: {name} is true or false")
