@@ -46,9 +46,12 @@ def _estimate(d: Array, spread: Array, frame: Frame, x: Array) -> Estimate:
 
 
 # The shipped checkpoint's look bias: the median depth error of the survey's points on the validation eyes
-# 2000–2004 (`retinav bench --tasks localize --eye-seeds 2000,2001,2002,2003,2004`, 2026-12-17: the station
-# +0.014 mm, the pixels 15 px round it +0.046; the test eyes show the same, +0.013 and +0.050)
-SHIPPED_LOOK_BIAS_MM = (0.014, 0.046)
+# 2000–2004 (`retinav bench --tasks localize --eye-seeds 2000,2001,2002,2003,2004`), with the survey's
+# default patch. For the patch of 12 pixels 11 px round the station (2026-12-17, later): the station
+# +0.015 mm, the pixels round it +0.029. (For 4 pixels 15 px round it, the patch before: +0.014 and +0.046 on
+# the validation eyes, +0.013 and +0.050 on the test eyes.) The bias depends on the patch: another patch
+# needs its own, measured as above (the bench reports what is left).
+SHIPPED_LOOK_BIAS_MM = (0.015, 0.029)
 
 
 class NetPerception:

@@ -96,20 +96,26 @@ class TaskConfig:
     # station pixel in turn, flown as navigate is (each station's estimate remade from ever nearer) in
     # short hops, nearest station next, so that each is first seen from about as near as a click beside the
     # tip; it drops straight down to ``survey_look_mm`` above the estimate made there and predicts the
-    # station and ``survey_patch_px`` round it, where the network is sharp, and rises back; at the end it
-    # flies back to where it began, and the sphere is fit to those points. Only the descent from where it
-    # began may close in on a vague estimate in stages (up to ``survey_first_stages``); hops between
-    # stations never are: a stage runs along the line to the estimate, there level with the retina
-    # (measured: 4.5 mm into the wall on a 5 mm hop). A station refused is retried once from another rest.
+    # station and ``survey_patch_dirs`` pixels ``survey_patch_px`` round it, where the network is sharp, and
+    # rises back; at the end it flies back to where it began, and the sphere is fit to those points. The
+    # network's depth errors are nearly independent 0.3 mm apart and persist from look to look at one
+    # point (measured on validation eyes), so more points round each station and more stations help, and
+    # a second look at a station would not: 12 at 11 px (within 11 px a pixel's error spreads 0.03–0.08
+    # mm; at 22 px 0.13–0.18), 9 × 7 stations (11 × 8 did no better; `docs/BENCHMARKS.md`). Only the
+    # descent from where it began may close in on a vague estimate in stages (``survey_first_stages``);
+    # hops between stations never are: a stage runs along the line to the estimate, there level with the
+    # retina (measured: 4.5 mm into the wall on a 5 mm hop). A station refused is retried once from another
+    # rest.
     # The stations: a (columns, rows) grid inside ``survey_margin`` of the image (the periphery's steep
     # retina is where the network is least sure), and a vessel's waypoints. (0, 0): one frame only
     # (refused when it is not enough)
     survey_min_points: int = 24
-    survey_grid: tuple[int, int] = (7, 6)
+    survey_grid: tuple[int, int] = (9, 7)
     survey_margin: float = 0.3
     survey_hover_mm: float = 1.0
     survey_look_mm: float = 0.5
-    survey_patch_px: float = 15.0
+    survey_patch_px: float = 11.0
+    survey_patch_dirs: int = 12  # the patch: the station and this many pixels evenly round it
     survey_first_stages: int = 3
     # Navigating on a localized eye (the service's flow: localize once, then click), the fitted sphere is
     # one more estimate of the clicked point: the sphere's point seen at the pixel, with spread
@@ -164,7 +170,7 @@ class TaskConfig:
             raise ValueError(f"bad approach staging: {self}")
         surveying = self.survey_min_points >= 1 and min(self.survey_grid) >= 0
         surveying = surveying and self.survey_hover_mm > 0 and self.survey_patch_px >= 0
-        surveying = surveying and self.survey_first_stages >= 0
+        surveying = surveying and self.survey_first_stages >= 0 and self.survey_patch_dirs >= 0
         surveying = surveying and 0 < self.survey_look_mm <= self.survey_hover_mm
         if not (surveying and 0 <= self.survey_margin < 0.5):
             raise ValueError(f"bad survey settings: {self}")
@@ -835,8 +841,9 @@ class TaskRunner:
             return robot.sclera_point() - port0
 
         h, w = robot.camera().image.shape[:2]
-        r = cfg.survey_patch_px
-        patch = np.array([[0.0, 0.0], [r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
+        turns = 2 * np.pi * np.arange(cfg.survey_patch_dirs) / max(cfg.survey_patch_dirs, 1)
+        ring = cfg.survey_patch_px * np.stack([np.cos(turns), np.sin(turns)], 1)
+        patch = np.vstack([np.zeros((1, 2)), np.round(ring, 9)])  # (1 + dirs, 2): the station first
         retina: list[list[float] | None] = [None] * len(stations)
         pts, pix, visits = [np.zeros((0, 3))], [np.zeros((0, 2))], []
         todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry

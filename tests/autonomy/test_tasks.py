@@ -75,9 +75,19 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
     # never nearer the retina than the look from each station (vertically above it; the normal is shorter
     # where the retina slopes) and it did look from there, below the hover
     assert 0.85 * SURVEY.survey_look_mm <= clear.min() < 0.7 * SURVEY.survey_hover_mm
+    U, k = np.array(rec.result["pixels"]), 0
     for v in visits:  # each station's retina estimate is the retina point under its pixel
         if v["status"] == "done":
             assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
+            # its points: the station, then the patch's pixels evenly round it (those on the needle left out)
+            off = U[k : k + v["points"]] - U[k]
+            turns = np.arctan2(off[1:, 1], off[1:, 0]) / (2 * np.pi / SURVEY.survey_patch_dirs)
+            assert 1 + SURVEY.survey_patch_dirs // 2 <= v["points"] <= 1 + SURVEY.survey_patch_dirs
+            assert np.allclose(np.linalg.norm(off[1:], axis=1), SURVEY.survey_patch_px)
+            dirs = set(np.round(turns).astype(int) % SURVEY.survey_patch_dirs)
+            assert np.allclose(turns, np.round(turns), atol=1e-6) and len(dirs) == len(turns)
+            k += v["points"]
+    assert k == len(U)
     assert np.linalg.norm(sim.state.p - p0) < 0.01 and np.linalg.norm(sim.state.v) == 0.0  # back, at rest
 
 
