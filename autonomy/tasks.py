@@ -703,7 +703,8 @@ class TaskRunner:
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(aim_at(goal) - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
-        plan = self.plan_reach(rec, N, aim_at(goal), x, None, "reach", limits, wall(goal, eye))
+        aim, port = aim_at(goal), robot.sclera_point()
+        plan = self.plan_reach(rec, N, aim, x, None, "reach", limits, wall(goal, eye))
         k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -714,7 +715,14 @@ class TaskRunner:
                     "timeout", f"not within {cfg.freeze_depth_mm} mm of the goal after {cfg.max_navigate_s} s"
                 )
             remaining = plan.U.shape[0] - k
-            if remaining == 0 or frozen:
+            if remaining == 0:
+                continue
+            if frozen:  # the goal is frozen, but the shaft keeps to the port the moving eye takes along
+                moved = float(np.linalg.norm(robot.sclera_point() - port))
+                if remaining >= cfg.min_replan_nodes and moved > cfg.port_replan_mm:
+                    port, now = robot.sclera_point(), self.current_eye() if on_eye else None
+                    x, warm, n = robot.state(), shift_warm_start(plan, k, remaining), remaining
+                    plan, k = self.plan_reach(rec, n, aim, x, warm, "port", limits, wall(goal, now)), 0
                 continue
             if tracker is not None:  # the clicked point where the moving eye has taken it
                 uv, _ = tracker.update(robot.camera().image)
@@ -757,7 +765,7 @@ class TaskRunner:
             if remaining < cfg.min_replan_nodes and not (ends_off and not frozen):
                 continue
             n = self._receding_horizon(aim, x) if cfg.receding else remaining
-            warm = shift_warm_start(plan, k, n)
+            warm, port = shift_warm_start(plan, k, n), robot.sclera_point()
             plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(goal, now)), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         self._check_stop()
