@@ -226,9 +226,9 @@ def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_
 
 def test_a_frozen_approach_on_a_moving_eye_keeps_the_shaft_in_the_port(sim: EyeSim) -> None:
     """A glide 40 px sideways at 0.06 mm above the retina is within ``freeze_depth_mm`` of its goal in depth
-    from the first frame, so the goal freezes at once; the eye still carries the port along (0.3 mm at 0.2 Hz),
-    and the flight is replanned about the port where it is (it kept to the port of its first plans, and the
-    sclera error grew to 0.14 mm)."""
+    from the first frame, so the goal freezes at once; the eye still carries the port along (0.3 mm at
+    0.2 Hz), and the flight is replanned about the port where it is (it kept to the port of its first
+    plans, and the sclera error grew to 0.14 mm)."""
     run = make_runner(sim, EyeMotion())
     run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
