@@ -614,17 +614,30 @@ class TaskRunner:
             k += steps
             if tracker is not None:
                 uv, _ = tracker.update(robot.camera().image)
-            remaining = plan.U.shape[0] - k
-            moved = float(np.linalg.norm(robot.sclera_point() - port))
-            if remaining >= cfg.min_replan_nodes and moved > cfg.port_replan_mm:
-                port = robot.sclera_point()
-                warm = shift_warm_start(plan, k, remaining)
-                plan = self.plan_reach(
-                    rec, remaining, point, robot.state(), warm, "stage", limits, self.current_eye()
-                )
-                k = 0
+            plan, k, port = self._follow_port(rec, plan, k, port, point, "stage", limits, self.current_eye)
         robot.hold()
         return uv
+
+    def _follow_port(
+        self,
+        rec: TaskRecord,
+        plan: DDPResult,
+        k: int,
+        port: Array,
+        aim: Array,
+        label: str,
+        limits: PlanLimits,
+        retina: Callable[[], SphereFit | None],
+    ) -> tuple[DDPResult, int, Array]:
+        """(plan, k, port): the rest of the plan from node k replanned about the port where it is now (the
+        same nodes, warm), when the moving eye has taken it ``port_replan_mm`` from ``port``, where the plan
+        was made, and enough nodes are left; else the plan as it is."""
+        remaining = plan.U.shape[0] - k
+        now = self.robot.sclera_point()
+        if remaining < self.cfg.min_replan_nodes or np.linalg.norm(now - port) <= self.cfg.port_replan_mm:
+            return plan, k, port
+        warm = shift_warm_start(plan, k, remaining)
+        return self.plan_reach(rec, remaining, aim, self.robot.state(), warm, label, limits, retina()), 0, now
 
     def _fly_to(self, rec: TaskRecord, point: Array) -> None:
         """Fly to rest at ``point``, validated, with no pixel to track (retract; the survey's moves)."""
@@ -700,6 +713,9 @@ class TaskRunner:
                 return eye
             return dataclasses.replace(now, radius=max(now.radius, float(np.linalg.norm(goal - now.centre))))
 
+        def wall_now() -> SphereFit | None:  # the wall for the goal as it is, where the eye is now
+            return wall(goal, self.current_eye() if on_eye else None)
+
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(aim_at(goal) - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
@@ -718,11 +734,7 @@ class TaskRunner:
             if remaining == 0:
                 continue
             if frozen:  # the goal is frozen, but the shaft keeps to the port the moving eye takes along
-                moved = float(np.linalg.norm(robot.sclera_point() - port))
-                if remaining >= cfg.min_replan_nodes and moved > cfg.port_replan_mm:
-                    port, now = robot.sclera_point(), self.current_eye() if on_eye else None
-                    x, warm, n = robot.state(), shift_warm_start(plan, k, remaining), remaining
-                    plan, k = self.plan_reach(rec, n, aim, x, warm, "port", limits, wall(goal, now)), 0
+                plan, k, port = self._follow_port(rec, plan, k, port, aim, "port", limits, wall_now)
                 continue
             if tracker is not None:  # the clicked point where the moving eye has taken it
                 uv, _ = tracker.update(robot.camera().image)
