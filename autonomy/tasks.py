@@ -68,6 +68,15 @@ class TaskConfig:
     # no longer holds a landing's goal down after the nearer ones have corrected it. 0: spreads alone
     fuse_distance_spread: float = 0.5
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
+    # a landing on the network alone commits to contact only on an estimate this certain. Near the goal the
+    # network's spread says when it cannot see the depth (where the needle's shadow falls out of the frame,
+    # say): on the validation eyes 2000–2004 the landings whose last estimate spread more than 0.09 mm were
+    # all bad (0.13–1.05 mm short, or 0.07–0.2 mm into the retina: 8 of navigate's and distractor's 60),
+    # and only 3 good ones of 110, near the tip, spread more (`docs/BENCHMARKS.md`). While the newest
+    # estimate is less certain, the tool aims ``standoff_spreads`` (below) of its spread short of it, on
+    # the line from the start, and coming to rest there is refused (1 and 1.5 spreads, tried, let a vague
+    # estimate too deep take the tip 0.2–0.35 mm in). 0: land on any within ``max_spread_mm``
+    land_spread_mm: float = 0.09
     # navigate from afar, opt-in: a first estimate too uncertain to land on still says roughly where the
     # goal is, and the network is sharper near the retina (its spread and error fall with distance). With
     # ``approach_stages`` > 0 the tool closes in along the line to the estimate, to rest ``standoff_spreads``
@@ -159,7 +168,8 @@ class TaskConfig:
             raise ValueError(f"bad task speeds/horizons: {self}")
         replanning = self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0
         replanning = replanning and self.fuse_distance_spread >= 0
-        if not (replanning and self.max_goal_shift_mm > 0):
+        landing = 0 <= self.land_spread_mm <= self.max_spread_mm
+        if not (replanning and landing and self.max_goal_shift_mm > 0):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
             raise ValueError(f"bad fault settings: {self}")
@@ -695,15 +705,34 @@ class TaskRunner:
         goal0 = goal.copy()
 
         start = robot.state()[0:3].copy()
+        careful = hover_mm == 0 and not on_eye and cfg.land_spread_mm > 0  # a landing on the network alone
 
-        def aim_at(goal: Array) -> Array:
-            """Where to fly: the goal, or ``hover_mm`` above it; on the sphere alone, ``eye_standoff_mm``
-            short of it on the line from the start, as the network's training approaches come in (a standoff
-            straight above, tried, left its estimates there 0.04–0.07 mm too shallow; this, 0.02–0.03)."""
-            if vouched:
-                return goal + np.array([0.0, 0.0, hover_mm])
+        def standoff(newest: Estimate) -> float:
+            """How far short of the goal a landing on the network alone stays: 0 on a certain enough newest
+            estimate, else ``standoff_spreads`` of its spread (``land_spread_mm``)."""
+            spread = float(np.max(newest.spread[0]))
+            return cfg.standoff_spreads * spread if careful and spread > cfg.land_spread_mm else 0.0
+
+        def aim_at(goal: Array, newest: Estimate) -> Array:
+            """Where to fly: the goal, or ``hover_mm`` above it; short of it on the line from the start, as
+            the network's training approaches come in, by ``eye_standoff_mm`` on the sphere alone and by the
+            standoff of an estimate too uncertain to land on (a standoff straight above, tried on the sphere,
+            left the network's estimates there 0.04–0.07 mm too shallow; this, 0.02–0.03)."""
+            short = standoff(newest) if vouched else cfg.eye_standoff_mm
             back = start - goal
-            return goal + cfg.eye_standoff_mm * back / max(float(np.linalg.norm(back)), 1e-9)
+            back *= short / max(float(np.linalg.norm(back)), 1e-9)
+            return goal + np.array([0.0, 0.0, hover_mm]) + back
+
+        def too_uncertain_to_land(newest: Estimate, what: str) -> TaskRefused:
+            return TaskRefused(
+                f"the prediction's uncertainty near the goal, {float(np.max(newest.spread[0])):.3f} mm, is "
+                f"above {cfg.land_spread_mm} mm for a landing: {what} (a standoff of "
+                f"{standoff(newest):.2f} mm); localize the eye (a landing on it is checked against the "
+                "sphere), or confirm the goal"
+            )
+
+        if standoff(est) >= float(np.linalg.norm(goal - start)):  # no nearer to look from: do not move
+            raise too_uncertain_to_land(est, "not moved, the tip is that near the estimate already")
 
         def wall(goal: Array, now: SphereFit | None) -> SphereFit | None:
             """The retina a plan is validated on, the sphere ``now`` where the eye is: on the localized eye a
@@ -717,9 +746,9 @@ class TaskRunner:
             return wall(goal, self.current_eye() if on_eye else None)
 
         x = robot.state()
-        N = self.horizon(float(np.linalg.norm(aim_at(goal) - x[0:3])), cfg.speed_mm_s)
+        N = self.horizon(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
-        aim, port = aim_at(goal), robot.sclera_point()
+        aim, port = aim_at(goal, est), robot.sclera_point()
         plan = self.plan_reach(rec, N, aim, x, None, "reach", limits, wall(goal, eye))
         k, frozen, n_est, flown = 0, False, 1, 0
         while k < plan.U.shape[0]:
@@ -766,7 +795,7 @@ class TaskRunner:
                     f"{cfg.max_goal_shift_mm} mm): perception is not following the retina; stopped, "
                     "confirm the goal"
                 )
-            x, aim = robot.state(), aim_at(goal)
+            x, aim = robot.state(), aim_at(goal, est)
             # a landing freezes on depth; a hover may start at its height, so it freezes on distance
             gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
             if gap < cfg.freeze_depth_mm:
@@ -787,8 +816,10 @@ class TaskRunner:
                 f"was within {cfg.max_spread_mm} mm and {cfg.eye_outlier_mm} mm of the sphere: stopped, "
                 "confirm the goal or localize again"
             )
+        if standoff(est) > 0:  # at rest short of an estimate too uncertain to land on
+            raise too_uncertain_to_land(est, "stopped short of the estimate")
         p = robot.state()[0:3]
-        short = float(np.linalg.norm(aim_at(goal) - p))
+        short = float(np.linalg.norm(aim_at(goal, est) - p))
         if short > cfg.freeze_depth_mm:  # never reported as a landing (or a hover) where it is not one
             raise TaskRefused(
                 f"came to rest {short:.2f} mm from the goal's latest estimate: stopped, confirm the goal"

@@ -366,6 +366,46 @@ def test_closing_in_on_an_estimate_too_deep_stays_off_the_retina(sim: EyeSim) ->
     assert [p["label"] for p in rec.plans] == ["stage", "stage"]
 
 
+def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(sim: EyeSim) -> None:
+    """Estimates 0.1 mm too deep with a spread of 0.2 mm to the end, certain enough to fly on but not to
+    land on: the tool comes to rest ``standoff_spreads`` spreads short of the estimate, on the line from
+    the start, never touching the retina, and the task is refused. Without the landing bound the same
+    estimates take the tip into the retina; from a tip nearer than the standoff nothing moves."""
+    deeper = np.array([0.0, 0.0, -0.1])  # world z is up, towards the microscope
+
+    def deep_and_vague(e: Estimate) -> Estimate:
+        return dataclasses.replace(e, world=e.world + deeper, spread=np.full_like(e.d, 0.2))
+
+    landed = {}
+    for bound in (TaskConfig().land_spread_mm, 0.0):
+        run = make_runner(sim, cfg=TaskConfig(land_spread_mm=bound))
+        run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(np.array([300.0, 250.0]), 2.0)
+        start = sim.state.p.copy()
+        aim = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0] + deeper
+        run.perception = Tampered(run.perception, deep_and_vague)
+        rec = run.navigate(320.0, 260.0)
+        landed[bound] = rec
+        if bound == 0.0:
+            continue
+        assert 0.2 > bound and rec.status == "refused" and "for a landing" in rec.reason, rec.reason
+        assert np.linalg.norm(sim.state.v) == 0.0
+        assert np.array(rec.truth)[:, 1].min() > 0.2  # 0.4 mm short of an estimate 0.1 mm too deep
+        back = (start - aim) / np.linalg.norm(start - aim)
+        want = aim + run.cfg.standoff_spreads * 0.2 * back
+        assert np.linalg.norm(sim.state.p - want) < run.cfg.freeze_depth_mm
+    assert landed[0.0].status == "done" and np.array(landed[0.0].truth)[:, 1].min() < -0.05
+    # a tip already nearer than that standoff has nowhere nearer to look from: refused before it moves
+    run = make_runner(sim)
+    run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([320.0, 260.0]), 0.3)
+    run.perception = Tampered(run.perception, deep_and_vague)
+    p0 = sim.state.p.copy()
+    rec = run.navigate(320.0, 260.0)
+    assert rec.status == "refused" and "not moved" in rec.reason, rec.reason
+    assert np.array_equal(sim.state.p, p0)
+
+
 def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
     """Estimates that err deep in proportion to the tip's distance (as the network's do) with a spread that
     does not show it: fused as they are, the early ones keep the goal too deep until the landing; widened by
@@ -377,7 +417,7 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
         dist = np.linalg.norm(e.d, axis=1, keepdims=True)
         return dataclasses.replace(e, world=e.world + dist * deep, spread=np.full_like(e.d, 0.1))
 
-    cfg = TaskConfig()
+    cfg = TaskConfig(land_spread_mm=0.0)  # fusion alone decides where a landing on a 0.1 mm spread ends
     assert cfg.fuse_distance_spread > 0
     run = make_runner(sim, cfg=cfg)
     table = ((2.0, 0.2, -0.3), (1.0, 0.1, -0.15), (0.2, 0.1, -0.03))  # distance, spread, goal depth
