@@ -72,7 +72,7 @@ class TaskConfig:
     # network's spread says when it cannot see the depth (where the needle's shadow falls out of the frame,
     # say): on the validation eyes 2000–2004 the landings whose last estimate spread more than 0.09 mm were
     # all bad (0.13–1.05 mm short, or 0.07–0.2 mm into the retina: 8 of navigate's and distractor's 60),
-    # and only 3 good ones of 110, near the tip, spread more (`docs/BENCHMARKS.md`). While the newest
+    # and of near's 50 only 3 good ones spread more (`docs/BENCHMARKS.md`). While the newest
     # estimate is less certain, the tool aims ``standoff_spreads`` (below) of its spread short of it, on
     # the line from the start, and coming to rest there is refused (1 and 1.5 spreads, tried, let a vague
     # estimate too deep take the tip 0.2–0.35 mm in). 0: land on any within ``max_spread_mm``
@@ -731,7 +731,7 @@ class TaskRunner:
                 "sphere), or confirm the goal"
             )
 
-        if standoff(est) >= float(np.linalg.norm(goal - start)):  # no nearer to look from: do not move
+        if 0 < standoff(est) >= float(np.linalg.norm(goal - start)):  # no nearer to look from: do not move
             raise too_uncertain_to_land(est, "not moved, the tip is that near the estimate already")
 
         def wall(goal: Array, now: SphereFit | None) -> SphereFit | None:
