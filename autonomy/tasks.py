@@ -73,9 +73,11 @@ class TaskConfig:
     # say): on the validation eyes 2000–2004 the landings whose last estimate spread more than 0.09 mm were
     # all bad (0.13–1.05 mm short, or 0.07–0.2 mm into the retina: 8 of navigate's and distractor's 60),
     # and of near's 50 only 3 good ones spread more (`docs/BENCHMARKS.md`). While the newest
-    # estimate is less certain, the tool aims ``standoff_spreads`` (below) of its spread short of it, on
-    # the line from the start, and coming to rest there is refused (1 and 1.5 spreads, tried, let a vague
-    # estimate too deep take the tip 0.2–0.35 mm in). 0: land on any within ``max_spread_mm``
+    # estimate is less certain, the tool aims ``standoff_spreads`` (below) of its spread short of the
+    # fused goal, on the line from the start; the estimates are made on the way in, until within
+    # ``freeze_depth_mm`` of that aim, and one that comes to rest there is refused (1 and 1.5 spreads,
+    # tried, let a vague estimate too deep take the tip 0.2–0.35 mm in). 0: land on any within
+    # ``max_spread_mm``
     land_spread_mm: float = 0.09
     # navigate from afar, opt-in: a first estimate too uncertain to land on still says roughly where the
     # goal is, and the network is sharper near the retina (its spread and error fall with distance). With
@@ -708,8 +710,9 @@ class TaskRunner:
         careful = hover_mm == 0 and not on_eye and cfg.land_spread_mm > 0  # a landing on the network alone
 
         def standoff(newest: Estimate) -> float:
-            """How far short of the goal a landing on the network alone stays: 0 on a certain enough newest
-            estimate, else ``standoff_spreads`` of its spread (``land_spread_mm``)."""
+            """How far short of the goal a landing on the network alone stays, along the line from the
+            start: 0 on a certain enough newest estimate, else ``standoff_spreads`` of its spread
+            (``land_spread_mm``). An estimate that much too deep along the line leaves the tip short of it."""
             spread = float(np.max(newest.spread[0]))
             return cfg.standoff_spreads * spread if careful and spread > cfg.land_spread_mm else 0.0
 

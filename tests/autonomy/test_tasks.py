@@ -398,7 +398,7 @@ def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(
     # a tip already nearer than that standoff has nowhere nearer to look from: refused before it moves
     run = make_runner(sim)
     run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
-    sim.place_tip_above(np.array([320.0, 260.0]), 0.3)
+    sim.place_tip_above(np.array([320.0, 260.0]), 0.2)  # 0.3 mm from the estimate, within its 0.4
     run.perception = Tampered(run.perception, deep_and_vague)
     p0 = sim.state.p.copy()
     rec = run.navigate(320.0, 260.0)
