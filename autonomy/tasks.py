@@ -74,11 +74,14 @@ class TaskConfig:
     # all bad (0.13–1.05 mm short, or 0.07–0.2 mm into the retina: 8 of navigate's and distractor's 60),
     # and of near's 50 only 3 good ones spread more (`docs/BENCHMARKS.md`). While the newest
     # estimate is less certain, the tool aims ``standoff_spreads`` (below) of its spread short of the
-    # fused goal, on the line from the start; the estimates are made on the way in, until within
-    # ``freeze_depth_mm`` of that aim, and one that comes to rest there is refused (1 and 1.5 spreads,
-    # tried, let a vague estimate too deep take the tip 0.2–0.35 mm in). 0: land on any within
-    # ``max_spread_mm``
+    # fused goal, on the line from the start (1 and 1.5 spreads, tried, let a vague estimate too deep take
+    # the tip 0.2–0.35 mm in). 0: land on any within ``max_spread_mm``
     land_spread_mm: float = 0.09
+    # Within ``freeze_depth_mm`` of the standoff the tool keeps looking, up to this many frames more (one
+    # every ``replan_every`` steps, while its plan there lasts) as it settles, and is refused if none is
+    # certain enough: on 2000–2004 that landed 5 more navigate flights and 4 more near the tip, none
+    # deeper (0: refused on the first frame there)
+    land_looks: int = 4
     # navigate from afar, opt-in: a first estimate too uncertain to land on still says roughly where the
     # goal is, and the network is sharper near the retina (its spread and error fall with distance). With
     # ``approach_stages`` > 0 the tool closes in along the line to the estimate, to rest ``standoff_spreads``
@@ -170,7 +173,7 @@ class TaskConfig:
             raise ValueError(f"bad task speeds/horizons: {self}")
         replanning = self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0
         replanning = replanning and self.fuse_distance_spread >= 0
-        landing = 0 <= self.land_spread_mm <= self.max_spread_mm
+        landing = 0 <= self.land_spread_mm <= self.max_spread_mm and self.land_looks >= 0
         if not (replanning and landing and self.max_goal_shift_mm > 0):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
@@ -753,7 +756,7 @@ class TaskRunner:
         limits = cfg.limits
         aim, port = aim_at(goal, est), robot.sclera_point()
         plan = self.plan_reach(rec, N, aim, x, None, "reach", limits, wall(goal, eye))
-        k, frozen, n_est, flown = 0, False, 1, 0
+        k, frozen, n_est, flown, looks = 0, False, 1, 0, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
             self.execute(rec, plan, k, k + steps)
@@ -801,12 +804,18 @@ class TaskRunner:
             x, aim = robot.state(), aim_at(goal, est)
             # a landing freezes on depth; a hover may start at its height, so it freezes on distance
             gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
-            if gap < cfg.freeze_depth_mm:
+            if gap < cfg.freeze_depth_mm and standoff(est) == 0:
                 frozen = True
+            elif gap < cfg.freeze_depth_mm:  # at the standoff of an estimate too uncertain: look again there
+                looks += 1
+                if looks > cfg.land_looks:
+                    robot.hold()
+                    raise too_uncertain_to_land(est, "stopped short of the estimate")
             # near a plan's end a replan is not worth its cost, unless the plan would end off the newest aim
-            # (on a localized eye the first estimate to agree with the sphere may come at the standoff)
+            # (the first estimate to agree with a localized eye's sphere, or the first sharp enough to land
+            # on, may come at a standoff, and freeze the goal there: replanned once to it)
             ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - aim)) > cfg.freeze_depth_mm
-            if remaining < cfg.min_replan_nodes and not (ends_off and not frozen):
+            if remaining < cfg.min_replan_nodes and not ends_off:
                 continue
             n = self._receding_horizon(aim, x) if cfg.receding else remaining
             warm, port = shift_warm_start(plan, k, n), robot.sclera_point()

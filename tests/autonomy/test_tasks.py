@@ -369,8 +369,9 @@ def test_closing_in_on_an_estimate_too_deep_stays_off_the_retina(sim: EyeSim) ->
 def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(sim: EyeSim) -> None:
     """Estimates 0.1 mm too deep with a spread of 0.2 mm to the end, certain enough to fly on but not to
     land on: the tool comes to rest ``standoff_spreads`` spreads short of the estimate, on the line from
-    the start, never touching the retina, and the task is refused. Without the landing bound the same
-    estimates take the tip into the retina; from a tip nearer than the standoff nothing moves."""
+    the start, never touching the retina, and the task is refused. Without the landing
+    bound the same estimates take the tip into the retina; from a tip nearer than the standoff nothing
+    moves."""
     deeper = np.array([0.0, 0.0, -0.1])  # world z is up, towards the microscope
 
     def deep_and_vague(e: Estimate) -> Estimate:
