@@ -550,7 +550,7 @@ class TaskRunner:
         inverse variance; with the fused spread."""
         recent = ests[-self.cfg.fuse_window :]
         G = np.array([e.world[0] for e in recent]).reshape(-1, 3)
-        S = np.array([max(float(np.max(e.spread[0])), self.cfg.spread_floor_mm) for e in recent])
+        S = np.array([max(_spread(e), self.cfg.spread_floor_mm) for e in recent])
         D = np.array([float(np.linalg.norm(e.d[0])) for e in recent])
         w = 1.0 / (S**2 + (self.cfg.fuse_distance_spread * D) ** 2)
         if prior is not None:
@@ -607,10 +607,10 @@ class TaskRunner:
         cfg = self.cfg
         g = est.world[0]
         L = float(np.linalg.norm(g - p))
-        standoff = max(cfg.standoff_spreads * float(np.max(est.spread[0])), (1.0 - cfg.stage_fraction) * L)
+        standoff = max(cfg.standoff_spreads * _spread(est), (1.0 - cfg.stage_fraction) * L)
         if L - standoff < cfg.min_stage_mm:
             return None
-        return np.asarray(g + (p - g) * (standoff / L), float)
+        return _short_of(g, p, standoff)
 
     def _close_in(self, rec: TaskRecord, point: Array, tracker: PixelTracker | None, uv: Array) -> Array:
         """Fly to rest at ``point`` (validated first, with no landing allowance: it is not a landing),
@@ -716,7 +716,7 @@ class TaskRunner:
             """How far short of the goal a landing on the network alone stays, along the line from the
             start: 0 on a certain enough newest estimate, else ``standoff_spreads`` of its spread
             (``land_spread_mm``). An estimate that much too deep along the line leaves the tip short of it."""
-            spread = float(np.max(newest.spread[0]))
+            spread = _spread(newest)
             return cfg.standoff_spreads * spread if careful and spread > cfg.land_spread_mm else 0.0
 
         def aim_at(goal: Array, newest: Estimate) -> Array:
@@ -725,13 +725,11 @@ class TaskRunner:
             standoff of an estimate too uncertain to land on (a standoff straight above, tried on the sphere,
             left the network's estimates there 0.04–0.07 mm too shallow; this, 0.02–0.03)."""
             short = standoff(newest) if vouched else cfg.eye_standoff_mm
-            back = start - goal
-            back *= short / max(float(np.linalg.norm(back)), 1e-9)
-            return goal + np.array([0.0, 0.0, hover_mm]) + back
+            return _short_of(goal, start, short) + np.array([0.0, 0.0, hover_mm])
 
         def too_uncertain_to_land(newest: Estimate, what: str) -> TaskRefused:
             return TaskRefused(
-                f"the prediction's uncertainty near the goal, {float(np.max(newest.spread[0])):.3f} mm, is "
+                f"the prediction's uncertainty near the goal, {_spread(newest):.3f} mm, is "
                 f"above {cfg.land_spread_mm} mm for a landing: {what} (a standoff of "
                 f"{standoff(newest):.2f} mm); localize the eye (a landing on it is checked against the "
                 "sphere), or confirm the goal"
@@ -1199,6 +1197,17 @@ class _Follow:
     eye: SphereFit
     radius: float
     hover_mm: float
+
+
+def _spread(est: Estimate) -> float:
+    """The spread of an estimate's first (clicked) point, its least certain axis (mm)."""
+    return float(np.max(est.spread[0]))
+
+
+def _short_of(goal: Array, towards: Array, mm: float) -> Array:
+    """The point ``mm`` short of ``goal`` on the line from it towards ``towards`` (the goal itself at 0)."""
+    back = towards - goal
+    return np.asarray(goal + back * (mm / max(float(np.linalg.norm(back)), 1e-9)), float)
 
 
 def _off_sphere(points: Array, eye: SphereFit) -> Array:
