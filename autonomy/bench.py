@@ -330,6 +330,7 @@ class Bench:
             rows.append(row)
         done = [r for r in rows if r["status"] == "done"]
         looked = [r["look_bias_mm"] for r in done if "look_bias_mm" in r]
+        anchors = [r["result"]["port_anchor"] for r in done if "port_anchor" in r["result"]]
         summary = {
             "n": len(rows),
             "done": len(done),
@@ -337,6 +338,14 @@ class Bench:
             "radius_error_mm": _stats(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
             "penetration_mm": {"max": max([r.get("penetration", 0.0) for r in rows], default=0.0)},
             "closest_mm": min([r["closest_mm"] for r in rows if "closest_mm" in r], default=None),
+            # the fits anchored at the sclera port, and the most the port moved a fitted retina where its
+            # points lie (None: no anchor asked)
+            "port_anchor": {
+                "used": sum(a["used"] for a in anchors),
+                "bend_mm_max": max([a["bend_mm"] or 0.0 for a in anchors], default=None),
+            }
+            if anchors
+            else None,
             # the surveys' points' depth error left after the perception's look bias was taken off (the
             # station under the tip; the pixels round it): the mean over eyes of each eye's median; the
             # perception's own bias is this plus the one applied
@@ -572,6 +581,13 @@ def bench_markdown(b: dict[str, Any]) -> str:
             + " mm was taken off: "
             + " / ".join(f(v, 3) for v in (loc.get("look_bias_mm", {}).get("residual") or []))
             + " mm"
+        )
+        + (
+            "; not anchored at the sclera port"
+            if not loc.get("port_anchor")
+            else f"; anchored at the sclera port in {loc['port_anchor']['used']} of {loc.get('done', 0)}, "
+            f"which moved the fitted retina where its points lie by at most "
+            f"{f(loc['port_anchor']['bend_mm_max'], 3)} mm"
         ),
         f"- vessel: hover error vs the true retina mean "
         f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "

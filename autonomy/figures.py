@@ -103,6 +103,16 @@ def _sphere(rows: list[dict[str, Any]], path: Path) -> None:
         ax.axhline(r_true, color="g", lw=2, alpha=0.6, label="true retina")
         ax.scatter(polar[inl], dist[inl], s=10, c="b", label="predicted points (inliers)")
         ax.scatter(polar[~inl], dist[~inl], s=14, c="r", marker="x", label="outliers")
+        anchor = res.get("port_anchor")
+        if anchor is not None:  # the sclera port, far round the wall, and the fitted surface in its direction
+            a = np.asarray(anchor["point"]) - c_true
+            ua = a / np.linalg.norm(a)
+            ba = -(ua @ delta)
+            ta = ba + np.sqrt(max(ba**2 - (delta @ delta - r_fit**2), 0.0))
+            pa = float(np.degrees(np.arccos(np.clip(-ua[2], -1, 1))))
+            used = "anchor" if anchor["used"] else "not used"
+            ax.scatter([pa], [np.linalg.norm(a)], s=80, c="k", marker="*", label=f"sclera port ({used})")
+            ax.scatter([pa], [ta], s=30, c="m", marker="o", label="fitted sphere there")
         err = np.array(r["centre_err"])
         ax.set_title(
             f"eye {r['eye_seed']}: centre err {np.abs(err).max():.3f}, radius err {r['radius_err']:+.3f} mm",

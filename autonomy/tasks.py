@@ -24,7 +24,14 @@ from autonomy.tracking import PixelTracker, TrackerConfig
 from planning import costs
 from planning.ddp import DDPConfig, DDPResult, WarmStart, shift_warm_start, solve
 from planning.dynamics import RigidBodyDynamics
-from planning.fitting import EllipsoidFit, RansacConfig, SphereFit, fit_ellipsoid, fit_sphere_ransac
+from planning.fitting import (
+    EllipsoidFit,
+    RansacConfig,
+    SphereFit,
+    SurfaceAnchor,
+    fit_ellipsoid,
+    fit_sphere_ransac,
+)
 from planning.lie import Array, unpack_state
 from planning.problems import (
     ReachWeights,
@@ -143,6 +150,16 @@ class TaskConfig:
     eye_prior_mm: float = 0.05
     eye_standoff_mm: float = 0.3
     eye_outlier_mm: float = 0.15
+    # The sphere's fit is anchored at the sclera port, which the robot records (the paper's p_s) and which
+    # lies on the eye's wall ``port_wall_mm`` outside the retina (0 in this simulator, whose wall is one
+    # surface; a real eye's sclera, choroid and retina are ~1 mm). Seen only over the fundus, the points fix
+    # the retina's depth there but hardly its curvature: without the port the survey's radius was 0.13 mm
+    # off on the test eyes. ``port_spread_mm``: how well the port's distance from the retina is known
+    # (chosen on validation eyes; `docs/BENCHMARKS.md`); 0: no anchor. A port that would move the fitted
+    # retina more than ``port_bend_mm`` where the points lie is not used (it disagrees with them grossly)
+    port_wall_mm: float = 0.0
+    port_spread_mm: float = 0.01
+    port_bend_mm: float = 0.1
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
@@ -191,6 +208,8 @@ class TaskConfig:
             raise ValueError(f"bad survey settings: {self}")
         if not (self.eye_prior_mm >= 0 and self.eye_standoff_mm >= 0 and self.eye_outlier_mm > 0):
             raise ValueError(f"bad eye-prior settings: {self}")
+        if not (self.port_spread_mm >= 0 and self.port_bend_mm >= 0 and math.isfinite(self.port_wall_mm)):
+            raise ValueError(f"bad port-anchor settings: {self}")
 
 
 class TaskRefused(Exception):
@@ -998,8 +1017,12 @@ class TaskRunner:
             flown = sum(v["status"] == "done" for v in survey["visits"])
             what = f"surveyed {flown} of {len(stations)} stations: {len(pts)} points certain"
         t0 = time.perf_counter()
+        port = self.robot.sclera_point().copy()  # where the port is now, as are the points
+        anchor = None
+        if cfg.port_spread_mm > 0:
+            anchor = SurfaceAnchor(port[None], cfg.port_wall_mm, cfg.port_spread_mm, cfg.port_bend_mm)
         try:
-            sphere = fit_sphere_ransac(pts, cfg.ransac)
+            sphere = fit_sphere_ransac(pts, cfg.ransac, anchor)
         except ValueError as e:
             raise TaskRefused(f"no sphere fits the predicted retina points ({what}): {e}") from e
         try:
@@ -1011,7 +1034,7 @@ class TaskRunner:
         if not lo <= sphere.radius <= hi:
             raise TaskRefused(f"fitted eye radius {sphere.radius:.2f} mm is outside {lo}–{hi} mm: not used")
         self.eye, self.eye_episode = sphere, self.robot.episode
-        self.eye_port = self.robot.sclera_point().copy()  # where the port was when the eye was fitted
+        self.eye_port = port  # where the port was when the eye was fitted
         out: dict[str, Any] = {
             "centre": sphere.centre.tolist(),
             "radius": sphere.radius,
@@ -1022,6 +1045,14 @@ class TaskRunner:
             "inlier_mask": sphere.inliers.tolist(),
             "frame_id": est.frame_id,
         }
+        if sphere.anchor_residual_mm is not None:  # the port, its signed distance off the retina less its
+            # wall, and how far it moved the fitted retina where the points lie
+            out["port_anchor"] = {
+                "used": sphere.anchored,
+                "point": port.tolist(),
+                "residual_mm": float(sphere.anchor_residual_mm[0]),
+                "bend_mm": sphere.anchor_bend_mm,
+            }
         if survey is not None:
             out["survey"] = {"retina": survey["retina"], "visits": survey["visits"]}
         if ell is not None:

@@ -3,6 +3,7 @@ and an ellipsoid beside it (the paper's next step for elliptical eyes). Points a
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -34,14 +35,44 @@ class RansacConfig:
 
 
 @dataclass(frozen=True)
+class SurfaceAnchor:
+    """Points (m, 3) known, independently of the fitted points, to lie ``offset_mm`` outside the surface
+    (along its outward normal) to within ``spread_mm``: the sclera port, which the robot records and which
+    sits on the eye's wall. A cap of the surface, which is all the camera sees, pins its depth but hardly
+    its curvature (radius and centre depth trade against each other); one point far round the wall pins
+    both, so the fit follows the offset: for a 25° cap and a port 110° round, a port δ further out than told
+    moves the radius ~0.7 δ, and the surface over the cap only ~0.04 δ. An anchored fit whose surface lies
+    more than ``max_bend_mm`` from the free fit's at any of its inliers is not used: only a gross error
+    (a port misrecorded by millimetres) is caught so. Nor is a mildly non-spherical eye: over a cap its
+    shape and the points' smooth errors look alike (both bend the anchored surface 0.01–0.05 mm)."""
+
+    points: Array
+    offset_mm: float = 0.0
+    spread_mm: float = 0.01
+    max_bend_mm: float = 0.1
+
+    def __post_init__(self) -> None:
+        P = np.asarray(self.points, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3 or not np.all(np.isfinite(P)) or P.shape[0] < 1:
+            raise ValueError(f"anchor points must be finite (m ≥ 1, 3), got {P.shape}")
+        if not (self.spread_mm > 0 and self.max_bend_mm >= 0 and np.isfinite(self.offset_mm)):
+            raise ValueError(f"bad surface anchor: {self}")
+
+
+@dataclass(frozen=True)
 class SphereFit:
-    """centre (3,), radius, inliers (n,) bool, rms_mm of the inliers' distance to the surface."""
+    """centre (3,), radius, inliers (n,) bool, rms_mm of the inliers' distance to the surface; with an
+    anchor: whether it was used, its points' signed distance off the returned surface less their offset
+    (m,), and how far it moved the surface at the free fit's inliers (the most; None: it lost them)."""
 
     centre: Array
     radius: float
     inliers: NDArray[np.bool_]
     rms_mm: float
     iterations: int
+    anchored: bool = False
+    anchor_residual_mm: Array | None = None
+    anchor_bend_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -132,19 +163,25 @@ def _ransac(
     return best[2], it
 
 
-def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> SphereFit:
-    """RANSAC over 4-point algebraic fits, scored by the number of inliers (ties: lower inlier error), then
-    the algebraic fit on all inliers, then orthogonal-distance refinement (scipy least_squares),
-    re-selecting the inliers until they settle. Raises ValueError when no hypothesis gathers
-    ``min_inliers`` and ``min_inlier_fraction`` of the points."""
-    cfg = config or RansacConfig()
-    P = _check_points(points, max(4, cfg.min_inliers))
+def _refine_sphere(
+    P: Array,
+    mask: NDArray[np.bool_],
+    c: Array,
+    r: float,
+    cfg: RansacConfig,
+    extra: Callable[[Array, float], Array] | None = None,
+) -> tuple[Array, float, NDArray[np.bool_]]:
+    """Fit on the inliers (with ``extra`` residuals of (centre, radius) beside theirs), re-select them, until
+    the set stops changing. Returns (centre, radius, inliers)."""
     n = P.shape[0]
-    mask, it = _ransac(P, 4, lambda Q: fit_sphere_algebraic(Q), lambda m: _sphere_dist(P, *m), cfg, "sphere")
-    c, r = fit_sphere_algebraic(P[mask])
-    for _ in range(_ROUNDS):  # fit on the inliers, re-select them, until the set stops changing
-        if cfg.refine:
-            sol = least_squares(lambda z, Q=P[mask]: _sphere_dist(Q, z[:3], z[3]), np.r_[c, r], **_LSQ)
+    for _ in range(_ROUNDS):
+        if cfg.refine or extra is not None:
+
+            def res(z: Array, Q: Array = P[mask]) -> Array:
+                d = _sphere_dist(Q, z[:3], z[3])
+                return d if extra is None else np.r_[d, extra(z[:3], z[3])]
+
+            sol = least_squares(res, np.r_[c, r], **_LSQ)
             c, r = sol.x[:3], float(sol.x[3])
         else:
             c, r = fit_sphere_algebraic(P[mask])
@@ -154,8 +191,46 @@ def fit_sphere_ransac(points: Array, config: RansacConfig | None = None) -> Sphe
         if np.array_equal(new, mask):
             break
         mask = new
-    rms = float(np.sqrt(np.mean(_sphere_dist(P[mask], c, r) ** 2)))
-    return SphereFit(np.asarray(c), float(r), _full_mask(points, mask), rms, it)
+    return np.asarray(c), float(r), mask
+
+
+def fit_sphere_ransac(
+    points: Array, config: RansacConfig | None = None, anchor: SurfaceAnchor | None = None
+) -> SphereFit:
+    """RANSAC over 4-point algebraic fits, scored by the number of inliers (ties: lower inlier error), then
+    the algebraic fit on all inliers, then orthogonal-distance refinement (scipy least_squares),
+    re-selecting the inliers until they settle. With an ``anchor``, that fit is refined once more (always
+    geometrically) with the anchor's points beside the inliers, each weighted as σ / spread against the
+    inliers' σ, and is returned unless it moves the surface where they lie further than the anchor allows.
+    Raises ValueError when no hypothesis gathers ``min_inliers`` and ``min_inlier_fraction`` of the points."""
+    cfg = config or RansacConfig()
+    P = _check_points(points, max(4, cfg.min_inliers))
+    mask, it = _ransac(P, 4, lambda Q: fit_sphere_algebraic(Q), lambda m: _sphere_dist(P, *m), cfg, "sphere")
+    c, r = fit_sphere_algebraic(P[mask])
+    c, r, mask = _refine_sphere(P, mask, c, r, cfg)
+
+    def rms(c: Array, r: float, mask: NDArray[np.bool_]) -> float:
+        return float(np.sqrt(np.mean(_sphere_dist(P[mask], c, r) ** 2)))
+
+    free = SphereFit(c, r, _full_mask(points, mask), rms(c, r, mask), it)
+    if anchor is None:
+        return free
+    A = np.asarray(anchor.points, dtype=float)
+
+    def off(c: Array, r: float) -> Array:
+        return _sphere_dist(A, c, r) - anchor.offset_mm
+
+    # the points' σ: their rms about the free fit, but never under the noise the inlier threshold was set for
+    # (≈ 3σ): points exact but for a bias (rms ≈ 0) must not switch the anchor off
+    w = max(free.rms_mm, cfg.inlier_threshold_mm / 3) / anchor.spread_mm
+    try:
+        ca, ra, ma = _refine_sphere(P, mask, c, r, cfg, lambda c, r: w * off(c, r))
+    except ValueError:  # the anchored surface lost the points
+        return dataclasses.replace(free, anchor_residual_mm=off(c, r))
+    bend = float(np.max(np.abs(_sphere_dist(P[mask], ca, ra) - _sphere_dist(P[mask], c, r))))
+    if bend > anchor.max_bend_mm:
+        return dataclasses.replace(free, anchor_residual_mm=off(c, r), anchor_bend_mm=bend)
+    return SphereFit(ca, ra, _full_mask(points, ma), rms(ca, ra, ma), it, True, off(ca, ra), bend)
 
 
 def _full_mask(points: Array, mask_finite: NDArray[np.bool_]) -> NDArray[np.bool_]:

@@ -76,6 +76,7 @@ def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> N
     assert loc["done"] == 1 and loc["closest_mm"] is not None  # it surveyed
     assert loc["look_bias_mm"]["applied"] == [0.0, 0.0]
     assert np.allclose(loc["look_bias_mm"]["residual"], 0.0, atol=1e-3)
+    assert loc["port_anchor"]["used"] == 1 and loc["port_anchor"]["bend_mm_max"] < 1e-3  # exact: no bend
 
 
 def test_estimate_bins_split_by_distance_and_keep_the_sign() -> None:

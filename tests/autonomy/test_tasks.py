@@ -94,8 +94,9 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
 def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) -> None:
     """A perception that says its looks see 0.05 mm too shallow (exact here): every point the survey keeps
     lies 0.05 mm deeper than the retina under its pixel, so the fitted sphere is the eye's moved 0.05 mm
-    down (a shift along the optical axis moves the centre, not the radius)."""
-    run = make_runner(sim, cfg=SURVEY)
+    down (a shift along the optical axis moves the centre, not the radius). The fit is not anchored at the
+    port here: the port lies on the true retina and would pull the sphere back towards it."""
+    run = make_runner(sim, cfg=dataclasses.replace(SURVEY, port_spread_mm=0.0))
     run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
     run.perception = Tampered(run.perception, _vaguer_far)
     run.perception.look_bias_mm = (0.05, 0.05)  # type: ignore[attr-defined]
@@ -105,6 +106,34 @@ def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) 
     assert np.allclose(P[:, 2] - sim.pixel_to_retina(U)[:, 2], -0.05, atol=1e-3)
     assert np.allclose(np.array(rec.result["centre"]) - sim.eye_center, [0.0, 0.0, -0.05], atol=1e-3)
     assert abs(rec.result["radius"] - sim.radius) < 1e-3
+
+
+def test_the_surveyed_sphere_is_anchored_at_the_port(sim: EyeSim) -> None:
+    """The network's depth errors bend each eye's surveyed cap a little, and over a cap a bend is a radius
+    (0.10–0.25 mm off on the test eyes without the port). Points 0.01 mm too deep 5 mm from the eye's axis,
+    growing as the square of that distance, put the free fit's radius and centre depth 0.11 mm off. The
+    sclera port, which the robot records and which lies on the eye's wall, pins both within 0.01 mm."""
+
+    def bowl(e: Estimate) -> Estimate:
+        w = e.world.copy()
+        w[:, 2] -= 0.01 * np.sum((w[:, :2] - sim.eye_center[:2]) ** 2, axis=1) / 5.0**2
+        return dataclasses.replace(_vaguer_far(e), world=w)
+
+    err = {}
+    for spread in (0.0, 0.01):
+        run = make_runner(sim, cfg=dataclasses.replace(SURVEY, port_spread_mm=spread))
+        run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
+        run.perception = Tampered(run.perception, bowl)
+        run.perception.look_bias_mm = (0.0, 0.0)  # type: ignore[attr-defined]
+        rec = run.localize()
+        assert rec.status == "done", rec.reason
+        err[spread] = np.r_[
+            np.array(rec.result["centre"]) - sim.eye_center, rec.result["radius"] - sim.radius
+        ]
+        anchor = rec.result.get("port_anchor")
+        assert (anchor is None) if spread == 0 else (anchor["used"] and abs(anchor["residual_mm"]) < 0.005)
+    assert np.all(np.abs(err[0.0][2:]) > 0.08)
+    assert np.all(np.abs(err[0.01]) < 0.01)
 
 
 def test_a_survey_on_a_moving_eye_fits_the_eye_where_it_is_now(sim: EyeSim) -> None:
