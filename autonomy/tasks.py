@@ -160,6 +160,10 @@ class TaskConfig:
     port_wall_mm: float = 0.0
     port_spread_mm: float = 0.01
     port_bend_mm: float = 0.1
+    # A vessel's waypoints hover over where their pixels' rays meet the localized sphere (``sphere_point``),
+    # lifted along its normal: over the clicked pixels, whatever the network's sideways error (0.01 mm). The
+    # network's points then only check the sphere and follow a moving eye. False: its points, lifted radially
+    vessel_on_ray: bool = True
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
@@ -1129,7 +1133,18 @@ class TaskRunner:
             world = f.world[ahead] + (port - f.port0)
             f.centre = f.eye.centre + (port - f.port0)
         f.uv[ahead], f.port = uvs[ahead], port.copy()
-        return _hover_points(world, f.centre, f.radius, f.hover_mm)
+        moved_eye = dataclasses.replace(f.eye, centre=f.centre)
+        return _hover_points(
+            self._waypoints_seen(moved_eye, uvs[ahead], world), f.centre, f.radius, f.hover_mm
+        )
+
+    def _waypoints_seen(self, eye: SphereFit, uv: Array, world: Array) -> Array:
+        """The waypoints' retina points (K, 3): with ``vessel_on_ray``, where each pixel's ray meets the
+        sphere (from the network's point, which stays where no such point is found); else the network's."""
+        if not self.cfg.vessel_on_ray:
+            return world
+        seen = [self.sphere_point(eye, u, w) for u, w in zip(uv, world, strict=True)]
+        return np.array([w if q is None else q for q, w in zip(seen, world, strict=True)])
 
     def follow_vessel(
         self, waypoints_uv: Array, hover_mm: float = 0.2, record: TaskRecord | None = None
@@ -1169,7 +1184,7 @@ class TaskRunner:
         self.check_on_retina(world)
         tracker = self._tracker(uv)  # from the frame the flight starts from
         c, rho = eye.centre, eye.radius
-        W = _hover_points(world, c, rho, hover_mm)  # each waypoint at hover height
+        W = _hover_points(self._waypoints_seen(eye, uv, world), c, rho, hover_mm)  # each at hover height
         clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
         # the flight never lands: hover clearance all along, no landing or leaving ramps
         limits = dataclasses.replace(

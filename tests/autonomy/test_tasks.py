@@ -296,6 +296,35 @@ def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:
     assert np.all(speeds[mid] > 0.5)  # flies through the waypoints without stopping
 
 
+def test_a_vessel_flight_hovers_over_the_clicked_pixels_whatever_the_networks_sideways_error(
+    sim: EyeSim,
+) -> None:
+    """On a localized eye the waypoints hover where the clicked pixels' rays meet the sphere, lifted along
+    its normal. Waypoint estimates 0.06 mm off sideways (the network's are 0.01 mm on the test eyes) still
+    carry the tip within 0.005 mm of the true hover points; lifted as they are (``vessel_on_ray`` off),
+    0.06 mm off them."""
+    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
+
+    def sideways(e: Estimate) -> Estimate:
+        return dataclasses.replace(e, world=e.world + np.array([0.05, -0.03, 0.0]))
+
+    off = {}
+    for on_ray in (True, False):
+        run = make_runner(sim, cfg=TaskConfig(vessel_on_ray=on_ray))
+        run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
+        assert run.localize().status == "done"  # exact: the sphere is the eye's
+        sim.place_tip_short_of(W[0], 36.0, 2.0)
+        run.perception = Tampered(run.perception, sideways)
+        rec = run.follow_vessel(W, 0.2)
+        assert rec.status == "done", rec.reason
+        g = sim.pixel_to_retina(W)
+        true_hover = g + 0.2 * np.array([sim.inward_normal(p) for p in g])
+        off[on_ray] = np.linalg.norm(np.array(rec.result["tip_at_waypoints"]) - true_hover, axis=1)
+        assert np.array(rec.truth)[:, 1].min() > 0.1
+    assert off[True].max() <= 0.005
+    assert np.all(off[False] > 0.05)
+
+
 def test_a_plan_that_breaks_a_limit_is_refused_and_nothing_moves(sim: EyeSim) -> None:
     slow = dataclasses.replace(TaskConfig(), limits=PlanLimits(max_speed_mm_s=0.5))
     run = make_runner(sim, cfg=slow)
