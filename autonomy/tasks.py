@@ -155,7 +155,9 @@ class TaskConfig:
     # surface; a real eye's sclera, choroid and retina are ~1 mm). Seen only over the fundus, the points fix
     # the retina's depth there but hardly its curvature: without the port the survey's radius was 0.13 mm
     # off on the test eyes. ``port_spread_mm``: how well the port's distance from the retina is known
-    # (chosen on validation eyes; `docs/BENCHMARKS.md`); 0: no anchor. A port that would move the fitted
+    # (chosen on validation eyes; `docs/BENCHMARKS.md`), and it must be known well: a port δ further out
+    # than told moves the radius ~1.5 δ (a real eye's wall, known to ~0.1 mm, needs a spread of that
+    # size, where the anchor helps little); 0: no anchor. A port that would move the fitted
     # retina more than ``port_bend_mm`` where the points lie is not used (it disagrees with them grossly)
     port_wall_mm: float = 0.0
     port_spread_mm: float = 0.01

@@ -40,11 +40,11 @@ class SurfaceAnchor:
     (along its outward normal) to within ``spread_mm``: the sclera port, which the robot records and which
     sits on the eye's wall. A cap of the surface, which is all the camera sees, pins its depth but hardly
     its curvature (radius and centre depth trade against each other); one point far round the wall pins
-    both, so the fit follows the offset: for a 25° cap and a port 110° round, a port δ further out than told
-    moves the radius ~0.7 δ, and the surface over the cap only ~0.04 δ. An anchored fit whose surface lies
+    both, so the fit follows the offset: for a 25° cap and a port 70° round, a port δ further out than told
+    moves the radius ~1.5 δ, and the surface over the cap only ~0.09 δ. An anchored fit whose surface lies
     more than ``max_bend_mm`` from the free fit's at any of its inliers is not used: only a gross error
-    (a port misrecorded by millimetres) is caught so. Nor is a mildly non-spherical eye: over a cap its
-    shape and the points' smooth errors look alike (both bend the anchored surface 0.01–0.05 mm)."""
+    (a port misrecorded by a millimetre or more) is caught so. Nor is a mildly non-spherical eye: over a
+    cap its shape and the points' smooth errors look alike (both bend the anchored surface 0.01–0.05 mm)."""
 
     points: Array
     offset_mm: float = 0.0

@@ -90,17 +90,18 @@ def test_sphere_fit_on_the_visible_cap_matches_the_outlier_free_fit() -> None:
     assert np.linalg.norm(fit.centre - CENTRE) < 0.1 and abs(fit.radius - 12.7) < 0.1
 
 
-def _port(rng: np.random.Generator, polar_deg: float = 110.0, radius: float = 12.7) -> np.ndarray:
+def _port(rng: np.random.Generator, polar_deg: float = 70.0, radius: float = 12.7) -> np.ndarray:
     """(1, 3): a point on the sphere's wall ``polar_deg`` round from the cap's axis (−z), as the sclera port
-    lies from the fundus the camera sees (100–115° in the simulator), at a random azimuth."""
+    lies from the fundus the camera sees (58–79° in the simulator: 11–35° below the equator), at a random
+    azimuth."""
     t, a = np.radians(polar_deg), rng.uniform(0, 2 * np.pi)
     return CENTRE + radius * np.array([[np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)]])
 
 
 def test_a_port_round_the_wall_pins_the_radius_a_cap_leaves_loose() -> None:
     """Seen over a 25° cap only (the survey's ±5 mm of a 12.7 mm eye), the fit trades radius against centre
-    depth: σ = 0.05 mm per coordinate leaves them ~0.1 mm off on average. One exact point 110° round the
-    wall, of spread 0.01 mm, pins both to ~0.01 mm; x and y are the cap's and stay as they were. The
+    depth: σ = 0.05 mm per coordinate leaves them ~0.1 mm off on average. One exact point 70° round the
+    wall, of spread 0.01 mm, pins both to ~0.025 mm; x and y are the cap's and stay as they were. The
     anchored fit is the weighted least squares on the true inliers with the anchor beside them."""
     free, anchored = [], []
     for seed in range(20):
@@ -118,7 +119,7 @@ def test_a_port_round_the_wall_pins_the_radius_a_cap_leaves_loose() -> None:
             ]
 
         oracle = least_squares(res, np.r_[CENTRE, 12.7]).x
-        assert np.all(np.abs(fit.centre - oracle[:3]) < 0.02) and abs(fit.radius - oracle[3]) < 0.01
+        assert np.all(np.abs(fit.centre - oracle[:3]) < 0.02) and abs(fit.radius - oracle[3]) < 0.02
         assert fit.anchor_residual_mm is not None
         assert abs(fit.anchor_residual_mm[0] - (np.linalg.norm(A - fit.centre) - fit.radius)) < 1e-12
         assert np.mean(fit.inliers[truth]) > 0.97 and np.mean(fit.inliers[~truth]) < 0.1
@@ -126,25 +127,26 @@ def test_a_port_round_the_wall_pins_the_radius_a_cap_leaves_loose() -> None:
         anchored.append(np.r_[fit.centre - CENTRE, fit.radius - 12.7])
     e0, e1 = np.abs(free).mean(axis=0), np.abs(anchored).mean(axis=0)
     assert e0[2] > 0.08 and e0[3] > 0.08  # the cap alone: depth and radius loose
-    assert e1[2] < 0.02 and e1[3] < 0.02 and np.all(e1[:2] < e0[:2] + 0.005)
+    assert e1[2] < 0.035 and e1[3] < 0.035 and np.all(e1[:2] < e0[:2] + 0.005)
 
 
 def test_an_anchor_that_disagrees_grossly_with_the_points_is_not_used() -> None:
-    """The fit follows the anchor's offset: a port δ further out than told moves the radius ~0.7 δ but the
-    surface over the cap only ~0.04 δ, so the offset must be known, and only a gross error is caught. Told
-    it lies on the wall, a port 3 mm outside would bend the fitted retina 0.12 mm where the points lie: the
-    free fit is returned, with the anchor's residual and that bend. Told the true offset, it is used."""
+    """The fit follows the anchor's offset: a port δ further out than told moves the radius ~1.5 δ but the
+    surface over the cap only ~0.09 δ, so the offset must be known, and only a gross error is caught. Told
+    it lies on the wall, a port 2 mm outside would bend the fitted retina 0.19 mm where the points lie: the
+    free fit is returned, with the anchor's residual and that bend. 1 mm off is not caught; told the true
+    offset, the port is used."""
     rng = np.random.default_rng(3)
     P, _ = _points(rng, np.full(3, 12.7), np.eye(3), max_polar_deg=25.0)
-    A = _port(rng, radius=15.7)
+    A = _port(rng, radius=14.7)
     f0 = fit_sphere_ransac(P)
     fit = fit_sphere_ransac(P, anchor=SurfaceAnchor(A))
     assert not fit.anchored and fit.anchor_bend_mm is not None and fit.anchor_bend_mm > 0.1
     assert np.array_equal(fit.centre, f0.centre) and fit.radius == f0.radius
-    assert fit.anchor_residual_mm is not None and fit.anchor_residual_mm[0] > 2.0
-    wrong = fit_sphere_ransac(P, anchor=SurfaceAnchor(A, offset_mm=2.0))  # 1 mm off what is told
-    assert wrong.anchored and 0.5 < wrong.radius - 12.7 < 1.0
-    told = fit_sphere_ransac(P, anchor=SurfaceAnchor(A, offset_mm=3.0))
+    assert fit.anchor_residual_mm is not None and fit.anchor_residual_mm[0] > 1.5
+    wrong = fit_sphere_ransac(P, anchor=SurfaceAnchor(A, offset_mm=1.0))  # 1 mm off what is told
+    assert wrong.anchored and 1.0 < wrong.radius - 12.7 < 2.0
+    told = fit_sphere_ransac(P, anchor=SurfaceAnchor(A, offset_mm=2.0))
     assert told.anchored and abs(told.radius - 12.7) < 0.05
 
 
