@@ -44,7 +44,8 @@ class SurfaceAnchor:
     moves the radius ~1.5 δ, and the surface over the cap only ~0.09 δ. An anchored fit whose surface lies
     more than ``max_bend_mm`` from the free fit's at any of its inliers is not used: only a gross error
     (a port misrecorded by a millimetre or more) is caught so. Nor is a mildly non-spherical eye: over a
-    cap its shape and the points' smooth errors look alike (both bend the anchored surface 0.01–0.05 mm)."""
+    cap its shape and the points' smooth errors look alike (the network's bent the anchored surface by up
+    to 0.055 mm on validation eyes)."""
 
     points: Array
     offset_mm: float = 0.0
