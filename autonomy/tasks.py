@@ -1105,7 +1105,7 @@ class TaskRunner:
                     new = self.plan(
                         rec, problem, robot.state(), warm, label, cfg.ddp if approach else cfg.vessel_ddp
                     )
-                    self.validate(rec, new, limits, dataclasses.replace(f.eye, centre=f.centre))
+                    self.validate(rec, new, limits, f.sphere())
                     plan, k, remaining = new, 0, new.U.shape[0]
             steps = min(cfg.replan_every, remaining)
             self.execute(rec, plan, k, k + steps)
@@ -1135,9 +1135,8 @@ class TaskRunner:
             world = f.world[ahead] + (port - f.port0)
             f.centre = f.eye.centre + (port - f.port0)
         f.uv[ahead], f.port = uvs[ahead], port.copy()
-        moved_eye = dataclasses.replace(f.eye, centre=f.centre)
         return _hover_points(
-            self._waypoints_seen(moved_eye, uvs[ahead], world), f.centre, f.radius, f.hover_mm
+            self._waypoints_seen(f.sphere(), uvs[ahead], world), f.centre, f.radius, f.hover_mm
         )
 
     def _waypoints_seen(self, eye: SphereFit, uv: Array, world: Array) -> Array:
@@ -1245,6 +1244,10 @@ class _Follow:
     eye: SphereFit
     radius: float
     hover_mm: float
+
+    def sphere(self) -> SphereFit:
+        """The localized sphere moved with the eye since (its centre where the flight last put it)."""
+        return dataclasses.replace(self.eye, centre=self.centre)
 
 
 def _spread(est: Estimate) -> float:
