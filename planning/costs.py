@@ -118,6 +118,23 @@ class ZeroVelocity:
 
 
 @dataclass(frozen=True)
+class RollRate:
+    """r = ω_x (1,): the tool's spin about its own shaft (body x). The spin moves neither the tip nor the
+    shaft's line, so only effort bounds it, and a slender tool (I_x ≪ I_y) spun is turned gyroscopically for
+    less torque: long vessel flights spun it at up to ±2 rad/s. In a real port the spin twists the sclera."""
+
+    dim: int = 1
+
+    def residual(self, X: Array, U: Array) -> Array:
+        return X[:, 15:16]
+
+    def jacobians(self, X: Array, U: Array) -> tuple[Array, Array | None, Array | None]:
+        J = np.zeros((X.shape[0], 1, NDX))
+        J[:, 0, 9] = 1.0
+        return X[:, 15:16], J, None
+
+
+@dataclass(frozen=True)
 class ScleraRCM:
     """r = (I − r rᵀ)(p_s − p) (3,), r = R e_x: the sclera point's lateral offset from the tool axis (the
     remote centre of motion). The paper prints I + r rᵀ, which is not a projection."""

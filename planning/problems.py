@@ -36,9 +36,13 @@ class VesselWeights:
     effort: float = 1e-2
     sclera: float = 1e2
     hover: float = 1e3
+    # running, on the spin about the shaft (``costs.RollRate``): without it, flights spun the tool up to
+    # ±2 rad/s (one was refused for it) for no gain in cost; 10 keeps it under 0.5 rad/s, and DDP converges
+    # in a third of the time
+    roll: float = 10.0
 
     def __post_init__(self) -> None:
-        vals = (self.waypoint, self.goal, self.velocity, self.effort, self.sclera, self.hover)
+        vals = (self.waypoint, self.goal, self.velocity, self.effort, self.sclera, self.hover, self.roll)
         if min(vals) < 0:
             raise ValueError(f"weights must be ≥ 0: {self}")
 
@@ -116,6 +120,8 @@ def vessel_problem(
     ]
     if W.shape[0] > 1:
         terms.append(costs.at_nodes(costs.Waypoints(W[:-1]), nd[:-1], w.waypoint, "waypoints"))
+    if w.roll > 0:
+        terms.append(costs.running(costs.RollRate(), w.roll, N, dt, "roll"))
     return costs.Problem(dynamics, N, tuple(terms))
 
 

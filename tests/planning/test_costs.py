@@ -17,6 +17,7 @@ RESIDUALS = {
     "effort": costs.ControlEffort(),
     "goal": costs.GoalPosition(np.array([2.0, 4.0, 3.0])),
     "velocity": costs.ZeroVelocity(),
+    "roll": costs.RollRate(),
     "sclera": costs.ScleraRCM(np.array([-12.0, 0.0, 0.0])),
     "hover": costs.RetinaHover(CENTRE, radius=12.0, hover=0.2, band=1.0),
     "waypoints": costs.Waypoints(rng0.normal(size=(5, 3))),

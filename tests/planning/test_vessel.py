@@ -9,7 +9,7 @@ from planning import costs
 from planning.ddp import solve
 from planning.dynamics import RigidBodyDynamics
 from planning.lie import pack_state
-from planning.problems import assign_waypoint_nodes, tool_pose_through, vessel_problem
+from planning.problems import VesselWeights, assign_waypoint_nodes, tool_pose_through, vessel_problem
 
 RHO, HOVER = 12.0, 0.2
 CENTRE = np.array([0.4, -0.3, 0.2])
@@ -42,6 +42,28 @@ def test_vessel_plan_passes_every_waypoint_at_hover_height() -> None:
     assert np.all(speeds[:-1] > 1.0) and speeds[-1] < 0.01
     sclera = np.linalg.norm(costs.ScleraRCM(PORT).residual(res.X, res.U), axis=1)
     assert sclera.max() <= 0.01
+
+
+def test_the_roll_term_keeps_the_tool_from_spinning_about_its_shaft() -> None:
+    """The spin about the shaft moves neither the tip nor the shaft's line: left to effort alone, DDP spins a
+    slender tool to turn it gyroscopically. Damped, the flight is the same to the cost's fourth digit."""
+    start = _on_hover_sphere(2, 180)
+    W = np.array([_on_hover_sphere(t, a) for t, a in [(3, 120), (5, 80), (7, 60), (9, 45), (11, 40)]])
+    N = 300
+    dyn = RigidBodyDynamics(dt=3.0 / N)
+    nodes = assign_waypoint_nodes(start, W, N)
+    hover = costs.RetinaHover(CENTRE, RHO, HOVER, band=1.0)
+    x0 = pack_state(start, tool_pose_through(PORT, start))
+    plain = vessel_problem(dyn, N, W, nodes, PORT, hover, VesselWeights(roll=0.0))
+    out = {}
+    for roll in (0.0, VesselWeights().roll):
+        res = solve(vessel_problem(dyn, N, W, nodes, PORT, hover, VesselWeights(roll=roll)), x0)
+        assert res.converged
+        out[roll] = (float(np.abs(res.X[:, 15]).max()), plain.cost(res.X, res.U), res.X[nodes, 0:3])
+    (spun, j0, _), (damped, j1, tips) = out.values()
+    assert damped < 0.5 * spun, out
+    assert j1 <= 1.001 * j0, out  # the damping costs next to nothing in the undamped problem's terms
+    assert np.all(np.linalg.norm(tips - W, axis=1) <= 0.005)
 
 
 def test_waypoint_nodes_follow_arc_length() -> None:
