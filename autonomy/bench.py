@@ -399,6 +399,7 @@ class Bench:
                 Wp = hover_rel + np.array([self.robot.eye_centre_at(t) for t in t_pass])  # true hover points
                 row.update(
                     tracking=np.abs(at - Wp).tolist(),
+                    plan_tracking=np.abs(at - np.array(res["planned_waypoints"])).tolist(),
                     hover_err=np.abs(flight[:, 1] - a.hover_mm).tolist(),
                     sclera=tr[:, 2].tolist(),
                     penetration=float(max(0.0, -tr[:, 1].min())),
@@ -415,7 +416,8 @@ class Bench:
         summary = {
             "n": len(rows),
             "done": len(done),
-            "tracking_error_mm": _axis_means(cat("tracking")),
+            "tracking_error_mm": _axis_means(cat("tracking")),  # against the true hover points
+            "plan_tracking_error_mm": _axis_means(cat("plan_tracking")),  # against the plan's (the paper's)
             "hover_error_mm": _stats(cat("hover_err"), ("mean", "max")),
             "sclera_error_mm": _stats(cat("sclera"), ("mean", "max")),
             "penetration_mm": _stats(cat("penetration"), ("max",)),
@@ -589,7 +591,10 @@ def bench_markdown(b: dict[str, Any]) -> str:
             f"which moved the fitted retina where its points lie by at most "
             f"{f(loc['port_anchor']['bend_mm_max'], 3)} mm"
         ),
-        f"- vessel: hover error vs the true retina mean "
+        "- vessel: the table's tracking error is the tip's at each waypoint against the true hover point "
+        "there; against the plan's waypoint (the paper's trajectory tracking) it is x / y / z "
+        + " / ".join(f(ves.get("plan_tracking_error_mm", {}).get(ax), 4) for ax in "xyz")
+        + f" mm; hover error vs the true retina mean "
         f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "
         "max "
         f"{f(ves.get('hover_error_mm', {}).get('max'), 4)} mm; max penetration "

@@ -166,6 +166,13 @@ class TaskConfig:
     # lifted along its normal: over the clicked pixels, whatever the network's sideways error (0.01 mm). The
     # network's points then only check the sphere and follow a moving eye. False: its points, lifted radially
     vessel_on_ray: bool = True
+    # On a moving eye a vessel flight moves the localized sphere and its waypoints as the port has moved
+    # since the flight was planned, each led on at the port's speed to when the tip gets there: the port
+    # rides on the eye, which the stage translates, so that needs no frame (as ``current_eye``; an eye that
+    # turned would need the tracker's pixels). False: the waypoints where the tracker finds their pixels,
+    # and the sphere as the network's view of them did (their median shift; the port's where they are too
+    # far to see sharply), whose depth noise refused 4 of 5 benchmark flights (2026-12-18)
+    vessel_port_motion: bool = True
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
@@ -1079,8 +1086,9 @@ class TaskRunner:
         limits: PlanLimits,
     ) -> None:
         """Fly the approach (to rest over waypoint 0) or the flight (through the others). Where the eye has
-        moved (the waypoints' pixels or the port), re-perceive the waypoints ahead, move the fitted sphere
-        with them and replan the rest (validated before it is flown). A still eye flies the plan unchanged."""
+        moved (the port; with a tracker, the waypoints' pixels too), move the fitted sphere and the waypoints
+        ahead with it (``_follow_eye``) and replan the rest, validated before it is flown. A still eye flies
+        the plan unchanged."""
         cfg, robot = self.cfg, self.robot
         k, done = 0, 0  # steps into the current plan; steps flown since this phase began
         while k < plan.U.shape[0]:
@@ -1090,8 +1098,9 @@ class TaskRunner:
                 ahead[0] = True
             else:
                 ahead[1:] = f.nodes > done
-            if tracker is not None and remaining >= cfg.min_replan_nodes:
-                W = self._follow_eye(rec, f, tracker, ahead)
+            if cfg.tracker is not None and remaining >= cfg.min_replan_nodes:
+                steps_to = np.array([remaining]) if approach else f.nodes[ahead[1:]] - done  # each one ahead
+                W = self._follow_eye(rec, f, tracker, ahead, steps_to.astype(float) * robot.config.dt)
                 if W is not None:
                     port = robot.sclera_point()
                     if approach:
@@ -1113,31 +1122,45 @@ class TaskRunner:
             done += steps
 
     def _follow_eye(
-        self, rec: TaskRecord, f: _Follow, tracker: PixelTracker, ahead: NDArray[np.bool_]
+        self, rec: TaskRecord, f: _Follow, tracker: PixelTracker | None, ahead: NDArray[np.bool_], lead: Array
     ) -> Array | None:
-        """Hover points of the waypoints ``ahead`` where the eye has taken them, or None if it has not moved
-        (their pixels within ``fuse_max_shift_px``, the port within ``port_replan_mm``)."""
+        """Hover points of the waypoints ``ahead`` where the eye will have taken them when the tip gets there,
+        ``lead`` (seconds, one each) from now, or None if it has not moved (the port within
+        ``port_replan_mm``, and the tracker's pixels, if it has one, within ``fuse_max_shift_px``)."""
         cfg, robot = self.cfg, self.robot
-        uvs, _ = tracker.update(robot.camera().image, ahead)
-        moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
-        port = robot.sclera_point()
-        if moved <= cfg.fuse_max_shift_px and np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
-            return None
-        est = self.perceive(rec, uvs[ahead])
-        self.check_fresh(est)
-        # the eye translates: the sphere moves as the waypoints ahead did since they were first seen (the
-        # median: robust to one); where they are too far to see sharply (the network from afar), as the port
-        # did, which rides on the eye
-        if self._good(est):
-            world = est.world
-            f.centre = f.eye.centre + np.median(est.world - f.world[ahead], axis=0)
+        port, t = robot.sclera_point(), robot.time
+        velocity = (port - f.looked[1]) / max(t - f.looked[0], 1e-9)  # the port's, since the last look
+        f.looked = (t, port.copy())
+        # the eye translates, and the port rides on it: the sphere and the waypoints move as it did since
+        # the flight was planned (``vessel_port_motion``); else the tracker's pixels, on the sphere moved as
+        # the network's view of the waypoints ahead did (the median: robust to one) where it sees them sharply
+        shift = port - f.port0
+        if tracker is None:
+            if np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
+                return None
+            # Each waypoint goes where the eye's present speed takes it by the time the tip passes, at most
+            # one replan and the unreplanned end later: a waypoint passed before the next replan, or in the
+            # last nodes, which fly as planned, otherwise lags (0.07 mm at the end of a benchmark flight)
+            horizon = (cfg.replan_every + cfg.min_replan_nodes) * robot.config.dt
+            W = f.first[ahead] + shift + np.minimum(lead, horizon)[:, None] * velocity
         else:
-            world = f.world[ahead] + (port - f.port0)
-            f.centre = f.eye.centre + (port - f.port0)
-        f.uv[ahead], f.port = uvs[ahead], port.copy()
-        return _hover_points(
-            self._waypoints_seen(f.sphere(), uvs[ahead], world), f.centre, f.radius, f.hover_mm
-        )
+            uvs, _ = tracker.update(robot.camera().image, ahead)
+            moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
+            if moved <= cfg.fuse_max_shift_px and np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
+                return None
+            est = self.perceive(rec, uvs[ahead])
+            self.check_fresh(est)
+            world = f.world[ahead] + shift
+            if self._good(est):
+                world = est.world
+                shift = np.median(est.world - f.world[ahead], axis=0)
+            f.uv[ahead] = uvs[ahead]
+            moved_eye = dataclasses.replace(f.eye, centre=f.eye.centre + shift)
+            seen = self._waypoints_seen(moved_eye, uvs[ahead], world)
+            W = _hover_points(seen, moved_eye.centre, f.radius, f.hover_mm)
+        f.centre, f.port = f.eye.centre + shift, port.copy()
+        f.targets[ahead] = W
+        return W
 
     def _waypoints_seen(self, eye: SphereFit, uv: Array, world: Array) -> Array:
         """The waypoints' retina points (K, 3): with ``vessel_on_ray``, where each pixel's ray meets the
@@ -1159,6 +1182,7 @@ class TaskRunner:
         if uv.ndim != 2 or uv.shape[1] != 2 or len(uv) < 1:
             raise TaskRefused("waypoints must be a (K, 2) list of pixels")
         self.check_off_the_needle(uv)
+        clicked_port = robot.sclera_point().copy()  # the eye where the clicked frame showed it
         eye = self.current_eye()
         survey: dict[str, Any] | None = None  # a survey's retina estimates and visits, the waypoints' last
         if eye is None:  # the hover height needs the retina: localize, surveying the waypoints if need be
@@ -1183,9 +1207,16 @@ class TaskRunner:
                 raise TaskRefused(f"waypoints not surveyed: {listed}")
             world = np.array(got, float)
         self.check_on_retina(world)
-        tracker = self._tracker(uv)  # from the frame the flight starts from
+        # A moving eye has carried the clicked points on since the click (a survey flies a while): seen on
+        # the clicked pixels' rays where the eye was then, and moved as the port has since (it rides on the
+        # eye). A tracker (``vessel_port_motion`` off) starts from where they are in the frame now
+        travel = robot.sclera_point() - clicked_port
+        then = dataclasses.replace(eye, centre=eye.centre - travel)
+        seen = self._waypoints_seen(then, uv, world - travel) + travel
+        now_uv = robot.project(seen) if np.any(travel) else uv
+        tracker = None if cfg.vessel_port_motion else self._tracker(now_uv)
         c, rho = eye.centre, eye.radius
-        W = _hover_points(self._waypoints_seen(eye, uv, world), c, rho, hover_mm)  # each at hover height
+        W = _hover_points(seen, c, rho, hover_mm)  # each at hover height
         clearance = min(cfg.vessel_min_clearance_mm, 0.5 * hover_mm)
         # the flight never lands: hover clearance all along, no landing or leaving ramps
         limits = dataclasses.replace(
@@ -1211,7 +1242,20 @@ class TaskRunner:
             flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
             self.validate(rec, flight, limits, eye)
         port = robot.sclera_point().copy()
-        f = _Follow(uv.copy(), world.copy(), c, port, port.copy(), nodes, eye, rho, hover_mm)
+        f = _Follow(
+            now_uv.copy(),
+            world.copy(),
+            c,
+            port,
+            port.copy(),
+            nodes,
+            eye,
+            rho,
+            hover_mm,
+            W.copy(),
+            W,
+            looked=(robot.time, port.copy()),
+        )
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
         if flight is not None:
@@ -1223,6 +1267,7 @@ class TaskRunner:
             "waypoints": W.tolist(),
             "nodes": nodes.tolist(),
             "tip_at_waypoints": at.tolist(),
+            "planned_waypoints": f.targets.tolist(),  # where the last plan through each put it
             "path_start": start,
             "hover_mm": hover_mm,
         }
@@ -1233,7 +1278,7 @@ class _Follow:
     """What a vessel flight was last planned on: every waypoint's pixel, its world point when first seen,
     the sphere's centre (moved with the eye since), the port (now, and when the waypoints were first seen),
     and the nodes of waypoints 1… counted from the flight's start; the localized sphere and the hover
-    height."""
+    height; the hover points (K, 3) the flight was first planned through (at ``port0``) and last."""
 
     uv: Array
     world: Array
@@ -1244,6 +1289,9 @@ class _Follow:
     eye: SphereFit
     radius: float
     hover_mm: float
+    first: Array
+    targets: Array
+    looked: tuple[float, Array]  # the time and the port when the flight last looked
 
     def sphere(self) -> SphereFit:
         """The localized sphere moved with the eye since (its centre where the flight last put it)."""

@@ -15,7 +15,8 @@ KEYS = {
     "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
                  "penetration_mm", "success_rate"],
     "localize": ["center_error_mm", "radius_error_mm"],
-    "vessel": ["tracking_error_mm", "hover_error_mm", "sclera_error_mm", "penetration_mm"],
+    "vessel": ["tracking_error_mm", "plan_tracking_error_mm", "hover_error_mm", "sclera_error_mm",
+               "penetration_mm"],
     "timing": ["predict_ms", "plan_ms", "loop_hz"],
 }  # fmt: skip
 

@@ -172,6 +172,32 @@ def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_k
     assert sum(p["label"] == "replan" for p in rec.plans) > 0  # the survey flew (replanned hops)
 
 
+@pytest.mark.slow
+def test_a_vessel_flight_after_a_survey_on_a_moving_eye_hovers_where_the_clicked_points_went(
+    sim: EyeSim,
+) -> None:
+    """The eye oscillates while the survey flies (~10 s), and the clicked points move on with it. The
+    waypoints are seen on the clicked pixels' rays where the eye was at the click, moved on as the port has
+    since (it rides on the eye), and passed where the points are then, to a replan's lag. Aimed at the
+    clicked pixels as the frame shows them after the survey, the flight missed them by the eye's travel."""
+    run = make_runner(sim, EyeMotion(), cfg=SURVEY)
+    robot = run.robot
+    robot.reset(3002, 9, False)  # type: ignore[attr-defined]
+    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
+    sim.place_tip_short_of(W[0], 36.0, 2.0)
+    g = sim.pixel_to_retina(W)
+    hover_in_eye = g + 0.2 * np.array([sim.inward_normal(p) for p in g]) - sim.eye_center
+    run.perception = Tampered(run.perception, _vaguer_far)
+    rec = run.follow_vessel(W, 0.2)
+    assert rec.status == "done", rec.reason
+    res = rec.result
+    passes = np.r_[res["path_start"] - 1, res["path_start"] + np.array(res["nodes"], int) - 1]
+    at_eye = [robot.eye_centre_at(t) for t in np.array(rec.path)[passes, 0]]  # type: ignore[attr-defined]
+    off = np.linalg.norm(np.array(res["tip_at_waypoints"]) - (hover_in_eye + at_eye), axis=1)
+    assert np.linalg.norm(at_eye[0] - robot.eye_centre_at(0.0)) > 0.1  # type: ignore[attr-defined]
+    assert off.max() <= 0.03, off
+
+
 def _localized(sim: EyeSim, episode: int, motion: EyeMotion | None = None) -> TaskRunner:
     """A runner on eye 3000 localized from one frame (exact perception), the tip then 2.5 mm up."""
     run = make_runner(sim, motion)
@@ -291,6 +317,7 @@ def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:
     assert np.array(rec.truth)[:, 1].min() > 0.1  # never touches the retina
     at, Wp = np.array(res["tip_at_waypoints"]), np.array(res["waypoints"])
     assert np.max(np.linalg.norm(at - Wp, axis=1)) <= 0.005
+    assert np.array_equal(res["planned_waypoints"], res["waypoints"])  # a still eye: never replanned
     speeds = np.linalg.norm(np.diff(np.array(rec.path)[:, 1:4], axis=0), axis=1) / 0.01
     mid = np.array(res["nodes"][:-1]) + res["path_start"] - 1
     assert np.all(speeds[mid] > 0.5)  # flies through the waypoints without stopping

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
 
-from autonomy.robot import EyeMotion
+from autonomy.perception import Estimate
+from autonomy.robot import EyeMotion, SimRobot
 from autonomy.tasks import TaskConfig
 from autonomy.tracking import PixelTracker, TrackerConfig, retina_features
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import make_runner
+from tests.autonomy.conftest import Tampered, make_runner
 
 
 def _shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
@@ -143,3 +146,37 @@ def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
     hover, sclera = out[True]
     assert hover <= 0.05 and sclera <= 0.05, out
     assert sclera < 0.5 * out[False][1], out
+
+
+def test_a_moving_eyes_vessel_flight_moves_its_sphere_as_the_port_did(sim: EyeSim) -> None:
+    """Once the tool moves, every estimate errs 0.08 mm in depth, each frame the other way. Moved as the port
+    did (it rides on the eye), the sphere and the waypoints need no frame: the flight keeps its hover height
+    and passes through the planned waypoints. Moved as the network's view of the waypoints ahead did
+    (``vessel_port_motion`` off), the flight takes the error in, or is refused for it."""
+    hover: dict[bool, float] = {}
+    for port_motion in (True, False):
+        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(vessel_port_motion=port_motion))
+        robot = run.robot
+        robot.reset(3002, 9, False)
+        calls = [0]
+
+        def deeper_or_shallower(e: Estimate, robot: SimRobot = robot, calls: list[int] = calls) -> Estimate:
+            if robot.time == 0.0:  # the localization's frame and the waypoints' first look, at rest
+                return e
+            calls[0] += 1
+            return dataclasses.replace(e, world=e.world + [0.0, 0.0, 0.08 * (-1) ** calls[0]])
+
+        run.perception = Tampered(run.perception, deeper_or_shallower)
+        W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
+        sim.place_tip_short_of(W[0], 36.0, 2.0)
+        rec = run.follow_vessel(W, 0.2)
+        hover[port_motion] = float("inf")
+        if rec.status == "done":
+            flight = np.array(rec.truth)[rec.result["path_start"] :]
+            hover[port_motion] = float(np.abs(flight[:, 1] - 0.2).max())
+        if port_motion:
+            assert rec.status == "done", rec.reason
+            assert calls[0] == 0 and any(p["label"] == "vessel-replan" for p in rec.plans)
+            at, planned = np.array(rec.result["tip_at_waypoints"]), np.array(rec.result["planned_waypoints"])
+            assert np.max(np.linalg.norm(at - planned, axis=1)) <= 0.005
+    assert hover[True] <= 0.02 and hover[False] > 0.04, hover
