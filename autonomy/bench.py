@@ -593,7 +593,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
         ),
         "- vessel: the table's tracking error is the tip's at each waypoint against the true hover point "
         "there; against the plan's waypoint (the paper's trajectory tracking) it is x / y / z "
-        + " / ".join(f(ves.get("plan_tracking_error_mm", {}).get(ax), 4) for ax in "xyz")
+        + " / ".join(f(ves.get("plan_tracking_error_mm", {}).get(ax), 5) for ax in "xyz")
         + f" mm; hover error vs the true retina mean "
         f"{f(ves.get('hover_error_mm', {}).get('mean'), 4)} mm, "
         "max "

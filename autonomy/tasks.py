@@ -169,9 +169,10 @@ class TaskConfig:
     # On a moving eye a vessel flight moves the localized sphere and its waypoints as the port has moved
     # since the flight was planned, each led on at the port's speed to when the tip gets there: the port
     # rides on the eye, which the stage translates, so that needs no frame (as ``current_eye``; an eye that
-    # turned would need the tracker's pixels). False: the waypoints where the tracker finds their pixels,
-    # and the sphere as the network's view of them did (their median shift; the port's where they are too
-    # far to see sharply), whose depth noise refused 4 of 5 benchmark flights (2026-12-18)
+    # turned would need the tracker's pixels; ``tracker`` None follows nothing). False: the waypoints where
+    # the tracker finds their pixels, and the sphere as the network's view of them did (their median shift;
+    # the port's where they are too far to see sharply), whose depth noise refused 4 of 5 benchmark flights
+    # (2026-12-18)
     vessel_port_motion: bool = True
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
@@ -1124,9 +1125,10 @@ class TaskRunner:
     def _follow_eye(
         self, rec: TaskRecord, f: _Follow, tracker: PixelTracker | None, ahead: NDArray[np.bool_], lead: Array
     ) -> Array | None:
-        """Hover points of the waypoints ``ahead`` where the eye will have taken them when the tip gets there,
-        ``lead`` (seconds, one each) from now, or None if it has not moved (the port within
-        ``port_replan_mm``, and the tracker's pixels, if it has one, within ``fuse_max_shift_px``)."""
+        """Hover points of the waypoints ``ahead`` where the eye has taken them (without a tracker, where it
+        will have when the tip gets there, ``lead`` seconds from now, one each), or None if it has not moved
+        (the port within ``port_replan_mm``, and the tracker's pixels, if it has one, within
+        ``fuse_max_shift_px``)."""
         cfg, robot = self.cfg, self.robot
         port, t = robot.sclera_point(), robot.time
         velocity = (port - f.looked[1]) / max(t - f.looked[0], 1e-9)  # the port's, since the last look
@@ -1140,7 +1142,8 @@ class TaskRunner:
                 return None
             # Each waypoint goes where the eye's present speed takes it by the time the tip passes, at most
             # one replan and the unreplanned end later: a waypoint passed before the next replan, or in the
-            # last nodes, which fly as planned, otherwise lags (0.07 mm at the end of a benchmark flight)
+            # last nodes, which fly as planned, otherwise lags (0.07 mm at the end of a benchmark flight).
+            # The sphere is not led: sideways motion hardly moves the retina under the fundus's waypoints
             horizon = (cfg.replan_every + cfg.min_replan_nodes) * robot.config.dt
             W = f.first[ahead] + shift + np.minimum(lead, horizon)[:, None] * velocity
         else:
@@ -1187,8 +1190,6 @@ class TaskRunner:
         survey: dict[str, Any] | None = None  # a survey's retina estimates and visits, the waypoints' last
         if eye is None:  # the hover height needs the retina: localize, surveying the waypoints if need be
             survey = self._localize(rec, extra=uv).get("survey")
-            eye = self.current_eye()
-            assert eye is not None
         if survey is None:
             est = self.perceive(rec, uv)
             self.check_fresh(est)
@@ -1210,6 +1211,8 @@ class TaskRunner:
         # A moving eye has carried the clicked points on since the click (a survey flies a while): seen on
         # the clicked pixels' rays where the eye was then, and moved as the port has since (it rides on the
         # eye). A tracker (``vessel_port_motion`` off) starts from where they are in the frame now
+        eye = self.current_eye()  # where the eye is now, after any survey
+        assert eye is not None
         travel = robot.sclera_point() - clicked_port
         then = dataclasses.replace(eye, centre=eye.centre - travel)
         seen = self._waypoints_seen(then, uv, world - travel) + travel
@@ -1253,7 +1256,7 @@ class TaskRunner:
             rho,
             hover_mm,
             W.copy(),
-            W,
+            W.copy(),
             looked=(robot.time, port.copy()),
         )
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
@@ -1275,16 +1278,17 @@ class TaskRunner:
 
 @dataclass
 class _Follow:
-    """What a vessel flight was last planned on: every waypoint's pixel, its world point when first seen,
-    the sphere's centre (moved with the eye since), the port (now, and when the waypoints were first seen),
-    and the nodes of waypoints 1… counted from the flight's start; the localized sphere and the hover
-    height; the hover points (K, 3) the flight was first planned through (at ``port0``) and last."""
+    """What a vessel flight was last planned on: every waypoint's pixel (where the tracker last found it),
+    its retina point when the flight was planned, the sphere's centre (moved with the eye since), the port
+    (at the last replan, and when the flight was planned), and the nodes of waypoints 1… counted from the
+    flight's start; the localized sphere (where the eye was when the flight was planned) and the hover
+    height; the hover points (K, 3) the flight was first planned through and last."""
 
     uv: Array
     world: Array
     centre: Array
     port: Array
-    port0: Array  # the port when the waypoints were first seen
+    port0: Array  # the port when the flight was planned
     nodes: NDArray[np.intp]
     eye: SphereFit
     radius: float

@@ -173,18 +173,23 @@ def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_k
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("localized", [False, True])
 def test_a_vessel_flight_after_a_survey_on_a_moving_eye_hovers_where_the_clicked_points_went(
-    sim: EyeSim,
+    sim: EyeSim, localized: bool
 ) -> None:
     """The eye oscillates while the survey flies (~10 s), and the clicked points move on with it. The
     waypoints are seen on the clicked pixels' rays where the eye was at the click, moved on as the port has
     since (it rides on the eye), and passed where the points are then, to a replan's lag. Aimed at the
-    clicked pixels as the frame shows them after the survey, the flight missed them by the eye's travel."""
+    clicked pixels as the frame shows them after the survey, the flight missed them by the eye's travel.
+    An eye not localized is surveyed whole; one localized at rest first has only its waypoints surveyed
+    (the tip 4 mm up sees none sharply), and its sphere moves on with the port meanwhile."""
     run = make_runner(sim, EyeMotion(), cfg=SURVEY)
     robot = run.robot
     robot.reset(3002, 9, False)  # type: ignore[attr-defined]
     W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
-    sim.place_tip_short_of(W[0], 36.0, 2.0)
+    if localized:
+        assert run.localize().status == "done"  # exact, from one frame, with the tool at rest
+    sim.place_tip_short_of(W[0], 36.0, 4.0 if localized else 2.0)
     g = sim.pixel_to_retina(W)
     hover_in_eye = g + 0.2 * np.array([sim.inward_normal(p) for p in g]) - sim.eye_center
     run.perception = Tampered(run.perception, _vaguer_far)

@@ -46,7 +46,7 @@ def test_vessel_plan_passes_every_waypoint_at_hover_height() -> None:
 
 def test_the_roll_term_keeps_the_tool_from_spinning_about_its_shaft() -> None:
     """The spin about the shaft moves neither the tip nor the shaft's line: left to effort alone, DDP spins a
-    slender tool to turn it gyroscopically. Damped, the flight is the same to the cost's fourth digit."""
+    slender tool to turn it gyroscopically. Damped, the flight costs no more, to the third digit."""
     start = _on_hover_sphere(2, 180)
     W = np.array([_on_hover_sphere(t, a) for t, a in [(3, 120), (5, 80), (7, 60), (9, 45), (11, 40)]])
     N = 300
