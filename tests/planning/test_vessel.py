@@ -22,15 +22,22 @@ def _on_hover_sphere(polar_deg: float, azimuth_deg: float) -> np.ndarray:
     return CENTRE + (RHO - HOVER) * np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), -np.cos(t)])
 
 
-def test_vessel_plan_passes_every_waypoint_at_hover_height() -> None:
+def _fundus_flight(
+    N: int, seconds: float, weights: VesselWeights | None = None
+) -> tuple[costs.Problem, np.ndarray, np.ndarray, np.ndarray]:
+    """Five waypoints across the fundus at hover height, flown in ``seconds`` over N nodes: the problem, the
+    start state (the shaft through the port), the waypoints (5, 3) and their nodes."""
     start = _on_hover_sphere(2, 180)
     W = np.array([_on_hover_sphere(t, a) for t, a in [(3, 120), (5, 80), (7, 60), (9, 45), (11, 40)]])
-    N = 100
-    dyn = RigidBodyDynamics(dt=1.0 / N)
     nodes = assign_waypoint_nodes(start, W, N)
     hover = costs.RetinaHover(CENTRE, RHO, HOVER, band=1.0)
-    pb = vessel_problem(dyn, N, W, nodes, PORT, hover)
-    res = solve(pb, pack_state(start, tool_pose_through(PORT, start)))
+    pb = vessel_problem(RigidBodyDynamics(dt=seconds / N), N, W, nodes, PORT, hover, weights)
+    return pb, pack_state(start, tool_pose_through(PORT, start)), W, nodes
+
+
+def test_vessel_plan_passes_every_waypoint_at_hover_height() -> None:
+    pb, x0, W, nodes = _fundus_flight(100, 1.0)
+    res = solve(pb, x0)
     assert res.converged
     tips = res.X[nodes, 0:3]
     assert np.all(np.linalg.norm(tips - W, axis=1) <= 0.005)
@@ -47,17 +54,10 @@ def test_vessel_plan_passes_every_waypoint_at_hover_height() -> None:
 def test_the_roll_term_keeps_the_tool_from_spinning_about_its_shaft() -> None:
     """The spin about the shaft moves neither the tip nor the shaft's line: left to effort alone, DDP spins a
     slender tool to turn it gyroscopically. Damped, the flight costs no more, to the third digit."""
-    start = _on_hover_sphere(2, 180)
-    W = np.array([_on_hover_sphere(t, a) for t, a in [(3, 120), (5, 80), (7, 60), (9, 45), (11, 40)]])
-    N = 300
-    dyn = RigidBodyDynamics(dt=3.0 / N)
-    nodes = assign_waypoint_nodes(start, W, N)
-    hover = costs.RetinaHover(CENTRE, RHO, HOVER, band=1.0)
-    x0 = pack_state(start, tool_pose_through(PORT, start))
-    plain = vessel_problem(dyn, N, W, nodes, PORT, hover, VesselWeights(roll=0.0))
+    plain, x0, W, nodes = _fundus_flight(300, 3.0, VesselWeights(roll=0.0))
     out = {}
     for roll in (0.0, VesselWeights().roll):
-        res = solve(vessel_problem(dyn, N, W, nodes, PORT, hover, VesselWeights(roll=roll)), x0)
+        res = solve(_fundus_flight(300, 3.0, VesselWeights(roll=roll))[0], x0)
         assert res.converged
         out[roll] = (float(np.abs(res.X[:, 15]).max()), plain.cost(res.X, res.U), res.X[nodes, 0:3])
     (spun, j0, _), (damped, j1, tips) = out.values()
