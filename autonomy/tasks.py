@@ -1107,7 +1107,7 @@ class TaskRunner:
                     if approach:
                         problem = reach_problem(self.dynamics, remaining, W[0], port, cfg.reach)
                     else:
-                        hover = costs.RetinaHover(f.centre, f.radius, f.hover_mm, band=cfg.hover_band_mm)
+                        hover = costs.RetinaHover(f.centre, f.eye.radius, f.hover_mm, band=cfg.hover_band_mm)
                         nodes = f.nodes[ahead[1:]] - done
                         problem = vessel_problem(self.dynamics, remaining, W, nodes, port, hover, cfg.vessel)
                     warm = shift_warm_start(plan, k, remaining)
@@ -1130,14 +1130,15 @@ class TaskRunner:
         (the port within ``port_replan_mm``, and the tracker's pixels, if it has one, within
         ``fuse_max_shift_px``)."""
         cfg, robot = self.cfg, self.robot
-        port, t = robot.sclera_point(), robot.time
-        velocity = (port - f.looked[1]) / max(t - f.looked[0], 1e-9)  # the port's, since the last look
-        f.looked = (t, port.copy())
+        port = robot.sclera_point()
         # the eye translates, and the port rides on it: the sphere and the waypoints move as it did since
         # the flight was planned (``vessel_port_motion``); else the tracker's pixels, on the sphere moved as
         # the network's view of the waypoints ahead did (the median: robust to one) where it sees them sharply
         shift = port - f.port0
         if tracker is None:
+            t = robot.time
+            velocity = (port - f.looked[1]) / max(t - f.looked[0], 1e-9)  # the port's, since the last look
+            f.looked = (t, port.copy())
             if np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
                 return None
             # Each waypoint goes where the eye's present speed takes it by the time the tip passes, at most
@@ -1160,7 +1161,7 @@ class TaskRunner:
             f.uv[ahead] = uvs[ahead]
             moved_eye = dataclasses.replace(f.eye, centre=f.eye.centre + shift)
             seen = self._waypoints_seen(moved_eye, uvs[ahead], world)
-            W = _hover_points(seen, moved_eye.centre, f.radius, f.hover_mm)
+            W = _hover_points(seen, moved_eye.centre, f.eye.radius, f.hover_mm)
         f.centre, f.port = f.eye.centre + shift, port.copy()
         f.targets[ahead] = W
         return W
@@ -1244,20 +1245,8 @@ class TaskRunner:
             problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
             flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
             self.validate(rec, flight, limits, eye)
-        port = robot.sclera_point().copy()
         f = _Follow(
-            now_uv.copy(),
-            world.copy(),
-            c,
-            port,
-            port.copy(),
-            nodes,
-            eye,
-            rho,
-            hover_mm,
-            W.copy(),
-            W.copy(),
-            looked=(robot.time, port.copy()),
+            now_uv.copy(), world.copy(), eye, robot.sclera_point().copy(), robot.time, nodes, hover_mm, W
         )
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
@@ -1278,24 +1267,29 @@ class TaskRunner:
 
 @dataclass
 class _Follow:
-    """What a vessel flight was last planned on: every waypoint's pixel (where the tracker last found it),
-    its retina point when the flight was planned, the sphere's centre (moved with the eye since), the port
-    (at the last replan, and when the flight was planned), and the nodes of waypoints 1… counted from the
-    flight's start; the localized sphere (where the eye was when the flight was planned) and the hover
-    height; the hover points (K, 3) the flight was first planned through and last."""
+    """What a vessel flight was planned on, and last replanned on. Given: every waypoint's pixel (then where
+    the tracker last found it), its retina point, the localized sphere and the port, all as they were when
+    the flight was planned, and the time then; the nodes of waypoints 1… counted from the flight's start,
+    the hover height, and the hover points (K, 3) it was first planned through. Kept since: the sphere's
+    centre and the port at the last replan, the hover points it was last planned through, and the time and
+    port of the last look (for the port's speed)."""
 
     uv: Array
     world: Array
-    centre: Array
-    port: Array
-    port0: Array  # the port when the flight was planned
-    nodes: NDArray[np.intp]
     eye: SphereFit
-    radius: float
+    port0: Array
+    t0: float
+    nodes: NDArray[np.intp]
     hover_mm: float
     first: Array
-    targets: Array
-    looked: tuple[float, Array]  # the time and the port when the flight last looked
+    centre: Array = field(init=False)
+    port: Array = field(init=False)
+    targets: Array = field(init=False)
+    looked: tuple[float, Array] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.centre, self.port = self.eye.centre.copy(), self.port0.copy()
+        self.targets, self.looked = self.first.copy(), (self.t0, self.port0.copy())
 
     def sphere(self) -> SphereFit:
         """The localized sphere moved with the eye since (its centre where the flight last put it)."""
