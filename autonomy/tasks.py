@@ -8,6 +8,7 @@ stopped (the caller's stop flag, checked every control step); failed (a fault: t
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import time
@@ -65,8 +66,9 @@ class TaskConfig:
     fuse_window: int = 3  # successive goal estimates fused (inverse-variance) into one
     # navigate's fused goal further than this from its first (clicked) estimate is perception following
     # the tool, not the retina (a network shown a tip it cannot see, e.g. inside the retina, keeps putting
-    # the goal a step ahead of it): stop. Good benchmark flights moved theirs up to 0.81 mm; a moving eye's
-    # travel counts too (up to 0.6 mm peak to peak for the benchmark's): such a stop is safe, not silent
+    # the goal a step ahead of it): stop. Good benchmark flights moved theirs up to 0.81 mm. A moving eye's
+    # travel is taken off (``navigate_port_motion``; without it, it counts: up to 0.6 mm peak to peak for
+    # the benchmark's, and such a stop is safe, not silent)
     max_goal_shift_mm: float = 1.0
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     # fusing, an estimate's spread is widened by this fraction of its own distance |d|: the network errs more
@@ -174,7 +176,21 @@ class TaskConfig:
     # the port's where they are too far to see sharply), whose depth noise refused 4 of 5 benchmark flights
     # (2026-12-18)
     vessel_port_motion: bool = True
-    reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4))
+    # So does navigate's clicked point: its pixel and each estimate of it move as the port has since (so
+    # estimates made as the eye moved still fuse), and the goal, frozen or not, is led on at the port's
+    # speed to when the plan ends. False: the tracker's pixel, fusing only estimates made while it stayed
+    # within ``fuse_max_shift_px``, and a frozen goal held where it was (the landing then lags the eye by
+    # its last 0.1 mm of depth: 0.03 mm sideways with exact perception, 2026-12-18)
+    navigate_port_motion: bool = True
+    # Every plan keeps the shaft through the port where the moving eye will have taken it at each node, led
+    # on at its speed (``_port_path``; as far as ``_lead_s``). False: through the port where it is when the
+    # plan is made, which a moving eye carries off the shaft until the next replan (the sclera error's max
+    # on the benchmark's moving eye: 0.05–0.07 mm, 2026-12-18)
+    port_lead: bool = True
+    # the roll term (``ReachWeights.roll``): a plan about a moving port turns the shaft all along, and DDP,
+    # unchecked, spun the tool about it to turn it gyroscopically (a survey hop: 2.6 rad/s, over the
+    # limit, after 300 iterations, refusing a localization; with it, 0.7 rad/s at most and 7 iterations)
+    reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4, roll=10.0))
     vessel: VesselWeights = field(default_factory=lambda: VesselWeights(sclera=1e4))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans
     # long vessel horizons converge slowly at the last digits; 1e-5 of J keeps the hover error < 2 µm
@@ -300,6 +316,9 @@ class TaskRunner:
         self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
         self.eye_episode = -1
         self.eye_port = np.zeros(3)
+        # (time, port) at the last steps flown: the port's velocity, for a moving eye (``_port_velocity``)
+        window = self.cfg.replan_every + 1
+        self._ports: collections.deque[tuple[float, Array]] = collections.deque(maxlen=window)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -322,6 +341,7 @@ class TaskRunner:
     # ------------------------------------------------------------------ running a task
     def run(self, record: TaskRecord, body: Callable[[TaskRecord], dict[str, Any]]) -> TaskRecord:
         record.status = "running"
+        self._ports.clear()  # a task knows the port's speed only from its own steps (an episode may change)
         try:
             record.result = body(record)
             record.status = "done"
@@ -468,6 +488,28 @@ class TaskRunner:
         n = math.ceil(length_mm / speed / self.robot.config.dt)
         return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
 
+    def _port_velocity(self) -> Array:
+        """The sclera port's mean velocity (3,) over the last ``replan_every`` steps this task flew [mm/s]: it
+        rides on the eye (zero on a still one, and before a task's first steps)."""
+        if len(self._ports) < 2:
+            return np.zeros(3)
+        (t0, p0), (t1, p1) = self._ports[0], self._ports[-1]
+        return np.asarray((p1 - p0) / max(t1 - t0, 1e-9), float)
+
+    def _port_path(self, n: int) -> Array:
+        """Where the port will be at each node 0..n (n+1, 3) of a plan made now: led on at its velocity
+        (``_lead_s``), so that the shaft a plan keeps through it does not trail a moving eye."""
+        t = np.arange(n + 1) * self.robot.config.dt
+        v = self._port_velocity() if self.cfg.port_lead else np.zeros(3)
+        return self.robot.sclera_point() + self._lead_s(t)[:, None] * v
+
+    def _lead_s(self, seconds: NDArray[np.floating[Any]] | float) -> Array:
+        """How far ahead (s) a point riding on the moving eye is led: to when the tip gets there, but at
+        most one replan and the unreplanned end (``min_replan_nodes``, flown as planned) away: until then
+        the next replan leads it again, from the port's newer speed."""
+        horizon = (self.cfg.replan_every + self.cfg.min_replan_nodes) * self.robot.config.dt
+        return np.minimum(np.asarray(seconds, float), horizon)
+
     def plan(
         self,
         record: TaskRecord,
@@ -508,16 +550,25 @@ class TaskRunner:
         limits: PlanLimits,
         retina: SphereFit | None,
     ) -> DDPResult:
-        """A reach plan of n nodes from x0 to rest at ``goal`` about the port where it is now, validated."""
-        problem = reach_problem(self.dynamics, n, goal, self.robot.sclera_point(), self.cfg.reach)
+        """A reach plan of n nodes from x0 to rest at ``goal`` about the port (where a moving eye takes it as
+        the plan is flown, ``_port_path``), validated."""
+        problem = reach_problem(self.dynamics, n, goal, self._port_path(n), self.cfg.reach)
         res = self.plan(record, problem, x0, init, label)
         self.validate(record, res, limits, retina)
         return res
 
     def validate(
-        self, record: TaskRecord, res: DDPResult, limits: PlanLimits, retina: SphereFit | None
+        self,
+        record: TaskRecord,
+        res: DDPResult,
+        limits: PlanLimits,
+        retina: SphereFit | None,
+        ports: Array | None = None,
     ) -> None:
-        rep = validate_plan(res, self.robot.config.dt, limits, self.robot.sclera_point(), retina)
+        """Refuse a plan that breaks a limit, about the port where a moving eye takes it as the plan is
+        flown from now (``_port_path``), or ``ports`` (3,) or (N+1, 3) for a plan flown later."""
+        ports = self._port_path(res.X.shape[0] - 1) if ports is None else ports
+        rep = validate_plan(res, self.robot.config.dt, limits, ports, retina)
         record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
         if not rep.ok:
             raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
@@ -550,6 +601,7 @@ class TaskRunner:
             u = self.clamp(ctl.control(k, x), x)
             x = self.robot.apply(u)
             t = self.robot.time
+            self._ports.append((t, self.robot.sclera_point().copy()))
             record.path.append([t, *x[0:3].tolist()])
             if self.truth is not None:
                 record.truth.append([t, *self.truth()])
@@ -645,7 +697,9 @@ class TaskRunner:
             return None
         return _short_of(g, p, standoff)
 
-    def _close_in(self, rec: TaskRecord, point: Array, tracker: PixelTracker | None, uv: Array) -> Array:
+    def _close_in(
+        self, rec: TaskRecord, point: Array, tracker: PixelTracker | _RidingPixels | None, uv: Array
+    ) -> Array:
         """Fly to rest at ``point`` (validated first, with no landing allowance: it is not a landing),
         replanning when the moving eye takes the port along, and keep tracking the clicked pixel; returns
         where the pixel is now."""
@@ -692,12 +746,14 @@ class TaskRunner:
         self._close_in(rec, point, None, np.zeros((0, 2)))
 
     def _first_estimate(
-        self, rec: TaskRecord, uv: Array, tracker: PixelTracker | None, max_stages: int
+        self, rec: TaskRecord, uv: Array, tracker: PixelTracker | _RidingPixels | None, max_stages: int
     ) -> tuple[Estimate, Array, int]:
         """The first estimate of the clicked point certain enough to fly on, closing in on it in up to
         ``max_stages`` stages while it is not; with the pixel where it was seen and the stages flown."""
         self.check_off_the_needle(uv)
         est = self.perceive(rec, uv)
+        if isinstance(tracker, _RidingPixels):
+            tracker.see(est.world)
         stages = 0
         while stages < max_stages and np.all(np.isfinite(est.world)) and not self._good(est):
             self.check_fresh(est)
@@ -718,7 +774,12 @@ class TaskRunner:
         """Land on the retina point at pixel uv (1, 2), or with ``hover_mm`` > 0 come to rest that far
         above it (world z is up, towards the microscope): the survey's stations."""
         cfg, robot = self.cfg, self.robot
-        tracker = self._tracker(uv)
+        riding = _RidingPixels(robot, uv) if cfg.navigate_port_motion and cfg.tracker is not None else None
+        tracker = riding or self._tracker(uv)
+
+        def travel() -> Array:  # how far the eye has taken the clicked point since the click (riding)
+            return np.zeros(3) if riding is None else riding.shift()
+
         eye = self.current_eye()
         # a landing on a localized eye: the sphere is an estimate too, and uncertain ones are left out
         on_eye = eye is not None and cfg.eye_prior_mm > 0 and hover_mm == 0
@@ -734,13 +795,30 @@ class TaskRunner:
             est, uv, stages = self._first_estimate(rec, uv, tracker, stages_max)
             self.check_fresh(est)
             self.check_on_retina(est.world)
-        fused: list[tuple[Estimate, Array]] = []  # the estimates fused, each with where the point was then
-        if not on_eye or self._vouches(est, eye):
-            fused.append((est, uv[0].copy()))
-        vouched, skipped = bool(fused), 1 - len(fused)  # a network estimate was fused; those left out
         prior = self._eye_prior(eye, uv[0], est.world[0]) if on_eye and eye is not None else None
-        goal, sigma = self._fuse([e for e, _ in fused], prior)
-        goal0 = goal.copy()
+        if riding is not None:  # the depth its pixel follows by: the first estimate, else the sphere's point
+            riding.see(est.world[0:1])
+            if prior is not None:
+                riding.see(prior[0][None])
+
+        def held(e: Estimate) -> Estimate:  # an estimate of the point where it was at the click
+            return dataclasses.replace(e, world=e.world - travel()) if riding is not None else e
+
+        def fuse() -> tuple[Array, float]:
+            """The fused goal where the eye has taken it now, and its spread: the estimates (and the prior)
+            are held as of the click, so those made as a moving eye carried the point fuse."""
+            at_click = None if prior is None else (prior[0] - travel(), prior[1])
+            g, s = self._fuse([e for e, _ in fused], at_click)
+            return g + travel(), s
+
+        # the estimates fused (each held as of the click), each with where the point was then
+        fused: list[tuple[Estimate, Array]] = []
+        if not on_eye or self._vouches(est, eye):
+            fused.append((held(est), uv[0].copy()))
+        vouched, skipped = bool(fused), 1 - len(fused)  # a network estimate was fused; those left out
+        goal, sigma = fuse()
+        goal_then = goal - travel()  # as of the click
+        goal0 = goal_then.copy()  # the guard below counts perception's drift, not the eye's travel
 
         start = robot.state()[0:3].copy()
         careful = hover_mm == 0 and not on_eye and cfg.land_spread_mm > 0  # a landing on the network alone
@@ -758,7 +836,7 @@ class TaskRunner:
             standoff of an estimate too uncertain to land on (a standoff straight above, tried on the sphere,
             left the network's estimates there 0.04–0.07 mm too shallow; this, 0.02–0.03)."""
             short = standoff(newest) if vouched else cfg.eye_standoff_mm
-            return _short_of(goal, start, short) + np.array([0.0, 0.0, hover_mm])
+            return _short_of(goal, start + travel(), short) + np.array([0.0, 0.0, hover_mm])
 
         def too_uncertain_to_land(newest: Estimate, what: str) -> TaskRefused:
             return TaskRefused(
@@ -779,13 +857,19 @@ class TaskRunner:
                 return eye
             return dataclasses.replace(now, radius=max(now.radius, float(np.linalg.norm(goal - now.centre))))
 
-        def wall_now() -> SphereFit | None:  # the wall for the goal as it is, where the eye is now
-            return wall(goal, self.current_eye() if on_eye else None)
+        def wall_now() -> SphereFit | None:  # the wall for the goal flown to, where the eye is now
+            return wall(ahead, self.current_eye() if on_eye else None)
+
+        def led(goal: Array, nodes: int) -> Array:
+            """Where a riding goal is when a plan of ``nodes`` ends (``_lead_s``), at the port's speed."""
+            if riding is None:
+                return goal
+            return goal + self._lead_s(nodes * robot.config.dt) * self._port_velocity()
 
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
-        aim, port = aim_at(goal, est), robot.sclera_point()
+        aim, port, ahead = aim_at(goal, est), robot.sclera_point(), goal  # ahead: the goal, led (below)
         plan = self.plan_reach(rec, N, aim, x, None, "reach", limits, wall(goal, eye))
         k, frozen, n_est, flown, looks = 0, False, 1, 0, 0
         while k < plan.U.shape[0]:
@@ -800,6 +884,10 @@ class TaskRunner:
             if remaining == 0:
                 continue
             if frozen:  # the goal is frozen, but the shaft keeps to the port the moving eye takes along
+                if riding is not None:  # and the goal rides on the eye as well, led to the plan's end
+                    goal = goal_then + travel()
+                    ahead = led(goal, remaining)
+                    aim = aim_at(ahead, est)
                 plan, k, port = self._follow_port(rec, plan, k, port, aim, "port", limits, wall_now)
                 continue
             if tracker is not None:  # the clicked point where the moving eye has taken it
@@ -812,19 +900,22 @@ class TaskRunner:
                     "in flight: stopped, confirm the goal"
                 )
             self.check_fresh(est)
-            # fusing assumes one target: estimates from before the eye moved it are of a stale position
-            fused = [f for f in fused if np.linalg.norm(f[1] - uv[0]) <= cfg.fuse_max_shift_px]
+            # fusing assumes one target: estimates from before the tracked eye moved it are of a stale
+            # position (riding ones are held as of the click)
+            if riding is None:
+                fused = [f for f in fused if np.linalg.norm(f[1] - uv[0]) <= cfg.fuse_max_shift_px]
             now = self.current_eye() if on_eye else None  # the sphere where the eye is now
             if now is None or self._vouches(est, now):
-                fused.append((est, uv[0].copy()))
+                fused.append((held(est), uv[0].copy()))
                 vouched = True
             else:
                 skipped += 1
             if now is not None and prior is not None:  # from the last: a step or none on a still eye
                 prior = self._eye_prior(now, uv[0], prior[0])
             n_est += 1
-            goal, sigma = self._fuse([e for e, _ in fused], prior)
-            shift = float(np.linalg.norm(goal - goal0))
+            goal, sigma = fuse()
+            goal_then = goal - travel()
+            shift = float(np.linalg.norm(goal_then - goal0))
             if shift > cfg.max_goal_shift_mm:
                 robot.hold()
                 raise TaskRefused(
@@ -845,13 +936,18 @@ class TaskRunner:
             # near a plan's end a replan is not worth its cost, unless the plan would end off the newest aim
             # (the first estimate to agree with a localized eye's sphere, or the first sharp enough to land
             # on, may come at a standoff, and freeze the goal there: replanned once to it)
-            ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - aim)) > cfg.freeze_depth_mm
-            if remaining < cfg.min_replan_nodes and not ends_off:
+            ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - aim_at(led(goal, remaining), est)))
+            if remaining < cfg.min_replan_nodes and ends_off <= cfg.freeze_depth_mm:
                 continue
             n = self._receding_horizon(aim, x) if cfg.receding else remaining
-            warm, port = shift_warm_start(plan, k, n), robot.sclera_point()
-            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(goal, now)), 0
+            # A led goal lies off the sphere where the eye is now, as far as the lead's travel crosses it
+            # (0.02 mm on the slope of a benchmark landing), but on it when the plan ends: the wall checked
+            # takes it in (as a localized landing's goal on the sphere's inside)
+            ahead = led(goal, n)
+            aim, warm, port = aim_at(ahead, est), shift_warm_start(plan, k, n), robot.sclera_point()
+            plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(ahead, now)), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
+        goal = goal_then + travel()  # where the eye has taken it by now
         self._check_stop()
         if not vouched:  # at rest above the sphere's point: no network estimate agreed with it
             raise TaskRefused(
@@ -1103,7 +1199,7 @@ class TaskRunner:
                 steps_to = np.array([remaining]) if approach else f.nodes[ahead[1:]] - done  # each one ahead
                 W = self._follow_eye(rec, f, tracker, ahead, steps_to.astype(float) * robot.config.dt)
                 if W is not None:
-                    port = robot.sclera_point()
+                    port = self._port_path(remaining)
                     if approach:
                         problem = reach_problem(self.dynamics, remaining, W[0], port, cfg.reach)
                     else:
@@ -1136,17 +1232,14 @@ class TaskRunner:
         # the network's view of the waypoints ahead did (the median: robust to one) where it sees them sharply
         shift = port - f.port0
         if tracker is None:
-            t = robot.time
-            velocity = (port - f.looked[1]) / max(t - f.looked[0], 1e-9)  # the port's, since the last look
-            f.looked = (t, port.copy())
+            velocity = self._port_velocity()
             if np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
                 return None
             # Each waypoint goes where the eye's present speed takes it by the time the tip passes, at most
             # one replan and the unreplanned end later: a waypoint passed before the next replan, or in the
             # last nodes, which fly as planned, otherwise lags (0.07 mm at the end of a benchmark flight).
             # The sphere is not led: sideways motion hardly moves the retina under the fundus's waypoints
-            horizon = (cfg.replan_every + cfg.min_replan_nodes) * robot.config.dt
-            W = f.first[ahead] + shift + np.minimum(lead, horizon)[:, None] * velocity
+            W = f.first[ahead] + shift + self._lead_s(lead)[:, None] * velocity
         else:
             uvs, _ = tracker.update(robot.camera().image, ahead)
             moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
@@ -1244,10 +1337,8 @@ class TaskRunner:
             hover = costs.RetinaHover(c, rho, hover_mm, band=cfg.hover_band_mm)
             problem = vessel_problem(self.dynamics, N, W[1:], nodes, robot.sclera_point(), hover, cfg.vessel)
             flight = self.plan(rec, problem, x1, None, "vessel", cfg.vessel_ddp)
-            self.validate(rec, flight, limits, eye)
-        f = _Follow(
-            now_uv.copy(), world.copy(), eye, robot.sclera_point().copy(), robot.time, nodes, hover_mm, W
-        )
+            self.validate(rec, flight, limits, eye, robot.sclera_point())  # flown after the approach
+        f = _Follow(now_uv.copy(), world.copy(), eye, robot.sclera_point().copy(), nodes, hover_mm, W)
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
         if flight is not None:
@@ -1265,31 +1356,61 @@ class TaskRunner:
         }
 
 
+class _RidingPixels:
+    """Clicked retina points followed by the sclera port's travel instead of through the image
+    (``navigate_port_motion``): the port rides on the eye, which the stage translates, so each point is
+    where the port's shift since the click took it, and its pixel is the shifted point's. That needs the
+    point's depth only roughly (the microscope is 150 mm above the eye: 1 mm of depth changes its scale by
+    0.7 %, 0.05 px on a 0.3 mm shift). ``update`` mirrors ``PixelTracker.update``."""
+
+    def __init__(self, robot: Robot, uv: Array) -> None:
+        self.robot, self.clicked = robot, np.atleast_2d(np.asarray(uv, float)).copy()
+        self.port = robot.sclera_point().copy()
+        self.points: Array | None = None  # (K, 3) the points where they were at the click
+
+    def shift(self) -> Array:
+        """How far the port, and with it every point, has moved since the click (3,)."""
+        return np.asarray(self.robot.sclera_point() - self.port, float)
+
+    def see(self, world: Array) -> None:
+        """Estimates (K, 3) of the points, made now: the depths the pixels follow by (the first finite)."""
+        if self.points is None and np.all(np.isfinite(world)):
+            self.points = np.asarray(world, float) - self.shift()
+
+    def update(self, frame: NDArray[np.uint8] | None = None) -> tuple[Array, NDArray[np.bool_]]:
+        """The points' pixels now, every one found (no frame is needed)."""
+        s, found = self.shift(), np.ones(len(self.clicked), bool)
+        if not np.any(s):
+            return self.clicked.copy(), found
+        if self.points is None:
+            raise RuntimeError("a riding pixel moved before its point was seen")
+        P = self.robot.project(np.vstack([self.points, self.points + s]))
+        K = len(self.clicked)
+        return self.clicked + (P[K:] - P[:K]), found
+
+
 @dataclass
 class _Follow:
     """What a vessel flight was planned on, and last replanned on. Given: every waypoint's pixel (then where
     the tracker last found it), its retina point, the localized sphere and the port, all as they were when
-    the flight was planned, and the time then; the nodes of waypoints 1… counted from the flight's start,
-    the hover height, and the hover points (K, 3) it was first planned through. Kept since: the sphere's
-    centre and the port at the last replan, the hover points it was last planned through, and the time and
-    port of the last look (for the port's speed)."""
+    the flight was planned; the nodes of waypoints 1… counted from the flight's start, the hover height,
+    and the hover points (K, 3) it was first planned through. Kept since: the sphere's centre and the port
+    at the last replan, and the hover points it was last planned through."""
 
     uv: Array
     world: Array
     eye: SphereFit
     port0: Array
-    t0: float
     nodes: NDArray[np.intp]
     hover_mm: float
     first: Array
     centre: Array = field(init=False)
     port: Array = field(init=False)
     targets: Array = field(init=False)
-    looked: tuple[float, Array] = field(init=False)
 
     def __post_init__(self) -> None:
         self.centre, self.port = self.eye.centre.copy(), self.port0.copy()
-        self.targets, self.looked = self.first.copy(), (self.t0, self.port0.copy())
+        self.targets = self.first.copy()
 
     def sphere(self) -> SphereFit:
         """The localized sphere moved with the eye since (its centre where the flight last put it)."""

@@ -22,9 +22,12 @@ class ReachWeights:
     effort: float = 1e-2
     sclera: float = 1e2  # running and terminal
     hover: float = 1e3  # only with a retina estimate
+    # running, on the spin about the shaft (``costs.RollRate``, as ``VesselWeights.roll``); 0: the paper's
+    # problem, which the crocoddyl reference solves
+    roll: float = 0.0
 
     def __post_init__(self) -> None:
-        if min(self.goal, self.velocity, self.effort, self.sclera, self.hover) < 0:
+        if min(self.goal, self.velocity, self.effort, self.sclera, self.hover, self.roll) < 0:
             raise ValueError(f"weights must be ≥ 0: {self}")
 
 
@@ -47,6 +50,18 @@ class VesselWeights:
             raise ValueError(f"weights must be ≥ 0: {self}")
 
 
+def _shaft_through(
+    sclera_point: Array, weight: float, N: int, dt: float
+) -> tuple[costs.CostTerm, costs.CostTerm]:
+    """The RCM terms, running and terminal: the shaft through the sclera point at every node 0..N, one point
+    (3,) or where a moving eye will have taken it by each node (N+1, 3)."""
+    P = np.broadcast_to(np.asarray(sclera_point, dtype=float), (N + 1, 3))
+    return (
+        costs.running(costs.ScleraRCM(P[:N]), weight, N, dt, "sclera"),
+        costs.terminal(costs.ScleraRCM(P[N]), weight, N, "sclera_terminal"),
+    )
+
+
 def reach_problem(
     dynamics: RigidBodyDynamics,
     N: int,
@@ -55,20 +70,23 @@ def reach_problem(
     weights: ReachWeights | None = None,
     hover: costs.RetinaHover | None = None,
 ) -> costs.Problem:
-    """Navigation: tip at ``goal`` and at rest at node N, the shaft through the sclera point all along,
-    least effort; with ``hover`` the retina term runs at every node too (keeping the tip off the wall)."""
+    """Navigation: tip at ``goal`` and at rest at node N, the shaft through the sclera point all along (one
+    or one per node, ``_shaft_through``), least effort; with ``hover`` the retina term runs at every node too
+    (keeping the tip off the wall)."""
     w = weights or ReachWeights()
     dt = dynamics.dt
-    rcm = costs.ScleraRCM(np.asarray(sclera_point, dtype=float))
+    rcm, rcm_end = _shaft_through(sclera_point, w.sclera, N, dt)
     terms = [
         costs.running(costs.ControlEffort(), w.effort, N, dt, "effort"),
-        costs.running(rcm, w.sclera, N, dt, "sclera"),
+        rcm,
         costs.terminal(costs.GoalPosition(np.asarray(goal, dtype=float)), w.goal, N, "goal"),
         costs.terminal(costs.ZeroVelocity(), w.velocity, N, "velocity"),
-        costs.terminal(rcm, w.sclera, N, "sclera_terminal"),
+        rcm_end,
     ]
     if hover is not None:
         terms.append(costs.running(hover, w.hover, N, dt, "hover"))
+    if w.roll > 0:
+        terms.append(costs.running(costs.RollRate(), w.roll, N, dt, "roll"))
     return costs.Problem(dynamics, N, tuple(terms))
 
 
@@ -102,21 +120,22 @@ def vessel_problem(
     weights: VesselWeights | None = None,
 ) -> costs.Problem:
     """Vessel following: pass waypoint i (K, 3) at node ``nodes[i]`` without stopping, come to rest at the
-    last one (node N), keep hover height above the retina estimate and the shaft through the sclera point."""
+    last one (node N), keep hover height above the retina estimate and the shaft through the sclera point
+    (one or one per node, ``_shaft_through``)."""
     w = weights or VesselWeights()
     W = np.asarray(waypoints, dtype=float).reshape(-1, 3)
     nd = np.asarray(nodes, dtype=np.intp)
     if nd.shape != (W.shape[0],) or nd[-1] != N or np.any(np.diff(nd) <= 0) or nd[0] < 1:
         raise ValueError("nodes must increase strictly from ≥ 1, one per waypoint, ending at N")
     dt = dynamics.dt
-    rcm = costs.ScleraRCM(np.asarray(sclera_point, dtype=float))
+    rcm, rcm_end = _shaft_through(sclera_point, w.sclera, N, dt)
     terms = [
         costs.running(costs.ControlEffort(), w.effort, N, dt, "effort"),
-        costs.running(rcm, w.sclera, N, dt, "sclera"),
+        rcm,
         costs.running(hover, w.hover, N, dt, "hover"),
         costs.terminal(costs.GoalPosition(W[-1]), w.goal, N, "goal"),
         costs.terminal(costs.ZeroVelocity(), w.velocity, N, "velocity"),
-        costs.terminal(rcm, w.sclera, N, "sclera_terminal"),
+        rcm_end,
     ]
     if W.shape[0] > 1:
         terms.append(costs.at_nodes(costs.Waypoints(W[:-1]), nd[:-1], w.waypoint, "waypoints"))

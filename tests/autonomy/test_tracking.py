@@ -127,6 +127,30 @@ def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> Non
     assert errors[True] < 0.5 * errors[False], errors  # tracking is what makes the difference
 
 
+def test_navigate_on_a_moving_eye_rides_the_port_to_the_clicked_point(sim: EyeSim) -> None:
+    """Riding on the port (``navigate_port_motion``), the clicked point's pixel is where the eye has taken
+    it in every frame, and the goal, frozen for the last 0.1 mm of depth or not, moves on with the eye and
+    is led to the landing: the tip lands on the point (0.005 mm off). Tracked through the image instead,
+    the last plans aim where the point was when they were made, and the landing lags it (0.044 mm)."""
+    errors = {}
+    for riding in (True, False):
+        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(navigate_port_motion=riding))
+        robot = run.robot
+        robot.reset(3003, 11, False)
+        uv = np.array([300.0, 220.0])
+        sim.place_tip_above(uv + np.array([45.0, 35.0]), 2.5)
+        g_eye = sim.pixel_to_retina(uv[None])[0] - sim.eye_center  # the clicked point, in the eye
+        rec = run.navigate(*uv)
+        assert rec.status == "done", rec.reason
+        errors[riding] = float(np.linalg.norm(sim.state.p - (g_eye + sim.eye_center)))
+        assert np.array(rec.truth)[:, 1].min() >= -0.01
+        if riding:
+            for e in rec.predictions:  # each frame's pixel: the clicked point's, where the eye had it
+                seen = sim.project((g_eye + robot.eye_centre_at(e["t"]))[None])[0]
+                assert np.linalg.norm(np.array(e["uv"][0]) - seen) <= 0.1, (e["t"], e["uv"], seen)
+    assert errors[True] <= 0.01 and errors[False] > 0.02, errors
+
+
 def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
     """Replanned when the eye has moved, the flight keeps its hover height and its pivot at the port."""
     out = {}

@@ -114,6 +114,28 @@ def test_eight_mm_reach_keeps_the_shaft_through_the_sclera_port() -> None:
     assert np.linalg.norm(res.X[-1, 0:3] - P0) > 7.99
 
 
+def test_a_moving_port_one_per_node_keeps_the_shaft_through_each() -> None:
+    """A moving eye carries the port along: given where it will be at each node, the plan pivots about each
+    in turn (residual against that node's port, within what one fixed port gets against a fixed port).
+    Planned about the port fixed where it starts, the same flight misses the moving one by the travel."""
+    N = 100
+    dyn = RigidBodyDynamics(mass=1.0, inertia=(0.2, 1.0, 1.0), dt=1.0 / N)
+    x0 = pack_state(P0, np.eye(3))
+    t = np.arange(N + 1)[:, None] * dyn.dt
+    ports = P_S + t * np.array([0.0, 0.1, 0.1])  # 0.14 mm over the flight, sideways to the shaft
+    moving = solve(reach_problem(dyn, N, GOAL, ports), x0)
+    fixed = solve(reach_problem(dyn, N, GOAL, P_S), x0)
+    assert moving.converged and fixed.converged
+    assert np.linalg.norm(moving.X[-1, 0:3] - GOAL) < 1e-3
+    off = {
+        name: np.linalg.norm(costs.ScleraRCM(ports).residual(r.X, r.U), axis=1)
+        for name, r in (("moving", moving), ("fixed", fixed))
+    }
+    still = np.linalg.norm(costs.ScleraRCM(P_S).residual(fixed.X, fixed.U), axis=1)
+    assert off["moving"].max() <= max(2.0 * still.max(), 0.005), (off["moving"].max(), still.max())
+    assert off["fixed"][-1] > 0.1  # the shaft stayed where the port was
+
+
 def test_shifted_warm_start_cut_or_extended_to_another_horizon(ref100) -> None:  # type: ignore[no-untyped-def]
     _, _, cold = ref100
     short, long = shift_warm_start(cold, 10, 40), shift_warm_start(cold, 10, 120)
