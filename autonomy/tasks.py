@@ -67,8 +67,8 @@ class TaskConfig:
     # navigate's fused goal further than this from its first (clicked) estimate is perception following
     # the tool, not the retina (a network shown a tip it cannot see, e.g. inside the retina, keeps putting
     # the goal a step ahead of it): stop. Good benchmark flights moved theirs up to 0.81 mm. A moving eye's
-    # travel is taken off (``navigate_port_motion``; without it, it counts: up to 0.6 mm peak to peak for
-    # the benchmark's, and such a stop is safe, not silent)
+    # travel is taken off (``navigate_port_motion``, with a ``tracker``; without it, it counts: up to 0.6 mm
+    # peak to peak for the benchmark's, and such a stop is safe, not silent)
     max_goal_shift_mm: float = 1.0
     spread_floor_mm: float = 0.02  # the weight floor: a zero spread (the oracle) does not dominate alone
     # fusing, an estimate's spread is widened by this fraction of its own distance |d|: the network errs more
@@ -182,10 +182,11 @@ class TaskConfig:
     # within ``fuse_max_shift_px``, and a frozen goal held where it was (the landing then lags the eye by
     # its last 0.1 mm of depth: 0.03 mm sideways with exact perception, 2026-12-18)
     navigate_port_motion: bool = True
-    # Every plan keeps the shaft through the port where the moving eye will have taken it at each node, led
-    # on at its speed (``_port_path``; as far as ``_lead_s``). False: through the port where it is when the
-    # plan is made, which a moving eye carries off the shaft until the next replan (the sclera error's max
-    # on the benchmark's moving eye: 0.05–0.07 mm, 2026-12-18)
+    # A plan keeps the shaft through the port where the moving eye will have taken it at each node, led on
+    # at its speed over the last steps flown (``_port_path``; as far as ``_lead_s``; a vessel flight planned
+    # before its approach is flown, about the port then, is replanned when it starts). False: through the
+    # port where it is when the plan is made, which a moving eye carries off the shaft until the next
+    # replan (the sclera error's max on the benchmark's moving eye: 0.05–0.07 mm, 2026-12-18)
     port_lead: bool = True
     # the roll term (``ReachWeights.roll``): a plan about a moving port turns the shaft all along, and DDP,
     # unchecked, spun the tool about it to turn it gyroscopically (a survey hop: 2.6 rad/s, over the
@@ -316,9 +317,11 @@ class TaskRunner:
         self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
         self.eye_episode = -1
         self.eye_port = np.zeros(3)
-        # (time, port) at the last steps flown: the port's velocity, for a moving eye (``_port_velocity``)
+        # (time, port) at the last steps flown in episode ``_ports_episode``: the port's velocity, for a
+        # moving eye (``_port_velocity``)
         window = self.cfg.replan_every + 1
         self._ports: collections.deque[tuple[float, Array]] = collections.deque(maxlen=window)
+        self._ports_episode = -1
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -341,7 +344,6 @@ class TaskRunner:
     # ------------------------------------------------------------------ running a task
     def run(self, record: TaskRecord, body: Callable[[TaskRecord], dict[str, Any]]) -> TaskRecord:
         record.status = "running"
-        self._ports.clear()  # a task knows the port's speed only from its own steps (an episode may change)
         try:
             record.result = body(record)
             record.status = "done"
@@ -489,9 +491,12 @@ class TaskRunner:
         return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
 
     def _port_velocity(self) -> Array:
-        """The sclera port's mean velocity (3,) over the last ``replan_every`` steps this task flew [mm/s]: it
-        rides on the eye (zero on a still one, and before a task's first steps)."""
-        if len(self._ports) < 2:
+        """The sclera port's mean velocity (3,) over the last ``replan_every`` steps flown [mm/s]: it rides on
+        the eye. Zero on a still eye, and where those steps do not end now in this episode (the robot's time
+        went on without them, or no step was flown yet): the eye moves only as time does, so a task that
+        follows another at rest starts with its speed."""
+        stale = self._ports_episode != self.robot.episode or not self._ports
+        if stale or self._ports[-1][0] != self.robot.time or len(self._ports) < 2:
             return np.zeros(3)
         (t0, p0), (t1, p1) = self._ports[0], self._ports[-1]
         return np.asarray((p1 - p0) / max(t1 - t0, 1e-9), float)
@@ -552,9 +557,10 @@ class TaskRunner:
     ) -> DDPResult:
         """A reach plan of n nodes from x0 to rest at ``goal`` about the port (where a moving eye takes it as
         the plan is flown, ``_port_path``), validated."""
-        problem = reach_problem(self.dynamics, n, goal, self._port_path(n), self.cfg.reach)
+        ports = self._port_path(n)
+        problem = reach_problem(self.dynamics, n, goal, ports, self.cfg.reach)
         res = self.plan(record, problem, x0, init, label)
-        self.validate(record, res, limits, retina)
+        self.validate(record, res, limits, retina, ports)
         return res
 
     def validate(
@@ -563,11 +569,10 @@ class TaskRunner:
         res: DDPResult,
         limits: PlanLimits,
         retina: SphereFit | None,
-        ports: Array | None = None,
+        ports: Array,
     ) -> None:
-        """Refuse a plan that breaks a limit, about the port where a moving eye takes it as the plan is
-        flown from now (``_port_path``), or ``ports`` (3,) or (N+1, 3) for a plan flown later."""
-        ports = self._port_path(res.X.shape[0] - 1) if ports is None else ports
+        """Refuse a plan that breaks a limit, about the ports its problem was made for: (3,), or one per
+        node (N+1, 3) where a moving eye will have taken it (``_port_path``)."""
         rep = validate_plan(res, self.robot.config.dt, limits, ports, retina)
         record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
         if not rep.ok:
@@ -601,6 +606,9 @@ class TaskRunner:
             u = self.clamp(ctl.control(k, x), x)
             x = self.robot.apply(u)
             t = self.robot.time
+            if self._ports_episode != self.robot.episode:
+                self._ports.clear()
+                self._ports_episode = self.robot.episode
             self._ports.append((t, self.robot.sclera_point().copy()))
             record.path.append([t, *x[0:3].tolist()])
             if self.truth is not None:
@@ -731,9 +739,9 @@ class TaskRunner:
         limits: PlanLimits,
         retina: Callable[[], SphereFit | None],
     ) -> tuple[DDPResult, int, Array]:
-        """(plan, k, port): the rest of the plan from node k replanned about the port where it is now (the
-        same nodes, warm), when the moving eye has taken it ``port_replan_mm`` from ``port``, where the plan
-        was made, and enough nodes are left; else the plan as it is."""
+        """(plan, k, port): the rest of the plan from node k replanned about the port (led, ``_port_path``;
+        the same nodes, warm), when the moving eye has taken it ``port_replan_mm`` from ``port``, where the
+        plan was made, and enough nodes are left; else the plan as it is."""
         remaining = plan.U.shape[0] - k
         now = self.robot.sclera_point()
         if remaining < self.cfg.min_replan_nodes or np.linalg.norm(now - port) <= self.cfg.port_replan_mm:
@@ -820,7 +828,7 @@ class TaskRunner:
         goal_then = goal - travel()  # as of the click
         goal0 = goal_then.copy()  # the guard below counts perception's drift, not the eye's travel
 
-        start = robot.state()[0:3].copy()
+        start = robot.state()[0:3] - travel()  # as of the click (staging may have flown while the eye moved)
         careful = hover_mm == 0 and not on_eye and cfg.land_spread_mm > 0  # a landing on the network alone
 
         def standoff(newest: Estimate) -> float:
@@ -846,7 +854,8 @@ class TaskRunner:
                 "sphere), or confirm the goal"
             )
 
-        if 0 < standoff(est) >= float(np.linalg.norm(goal - start)):  # no nearer to look from: do not move
+        # no nearer to look from: do not move
+        if 0 < standoff(est) >= float(np.linalg.norm(goal - start - travel())):
             raise too_uncertain_to_land(est, "not moved, the tip is that near the estimate already")
 
         def wall(goal: Array, now: SphereFit | None) -> SphereFit | None:
@@ -869,8 +878,11 @@ class TaskRunner:
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), cfg.speed_mm_s)
         limits = cfg.limits
-        aim, port, ahead = aim_at(goal, est), robot.sclera_point(), goal  # ahead: the goal, led (below)
-        plan = self.plan_reach(rec, N, aim, x, None, "reach", limits, wall(goal, eye))
+        # the goal flown to: as it is now for the first plan, led by the replans (leading the first plans
+        # too moved a survey's points enough to put a later vessel waypoint 0.032 mm off, not 0.019; left)
+        ahead = goal
+        aim, port = aim_at(ahead, est), robot.sclera_point()
+        plan = self.plan_reach(rec, N, aim, x, None, "reach", limits, wall(ahead, eye))
         k, frozen, n_est, flown, looks = 0, False, 1, 0, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.replan_every, plan.U.shape[0] - k)
@@ -948,6 +960,8 @@ class TaskRunner:
             plan, k = self.plan_reach(rec, n, aim, x, warm, "replan", limits, wall(ahead, now)), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         goal = goal_then + travel()  # where the eye has taken it by now
+        if riding is not None:  # and its pixel (a survey looks round it next)
+            uv, _ = riding.update()
         self._check_stop()
         if not vouched:  # at rest above the sphere's point: no network estimate agreed with it
             raise TaskRefused(
@@ -1211,7 +1225,7 @@ class TaskRunner:
                     new = self.plan(
                         rec, problem, robot.state(), warm, label, cfg.ddp if approach else cfg.vessel_ddp
                     )
-                    self.validate(rec, new, limits, f.sphere())
+                    self.validate(rec, new, limits, f.sphere(), port)
                     plan, k, remaining = new, 0, new.U.shape[0]
             steps = min(cfg.replan_every, remaining)
             self.execute(rec, plan, k, k + steps)
@@ -1342,6 +1356,7 @@ class TaskRunner:
         self._fly_vessel(rec, approach, True, f, tracker, dataclasses.replace(limits, start_radius_mm=1.0))
         start = len(rec.path)
         if flight is not None:
+            f.port = f.port0.copy()  # the flight was planned about the port before the approach: replanned
             self._fly_vessel(rec, flight, False, f, tracker, limits)
         robot.hold()
         path = np.array(rec.path)[:, 1:4]

@@ -20,7 +20,8 @@ API
   ``ddp.shift_warm_start(result)`` for receding-horizon replanning.
 - ``tracking.TrackingController(plan, dynamics)`` and ``track(controller, plant, x0) -> TrackingReport``.
 - ``validation.validate_plan(plan, dt, PlanLimits, sclera_point, retina) -> ValidationReport(ok, reasons,
-  metrics)``; ``signed_clearance(points, retina)``.
+  metrics)`` (the sclera point (3,), or one per node (N+1, 3), as the problems take it);
+  ``signed_clearance(points, retina)``.
 - ``fitting.fit_sphere_ransac(points, RansacConfig) -> SphereFit``, ``fit_ellipsoid(points, RansacConfig)
   -> EllipsoidFit``, and the algebraic fits ``fit_sphere_algebraic`` / ``fit_ellipsoid_algebraic``.
 """

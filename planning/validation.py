@@ -74,8 +74,9 @@ def validate_plan(
     sclera_point: Array,
     retina: SphereFit | EllipsoidFit | None = None,
 ) -> ValidationReport:
-    """Check the plan's states X (N+1, 18) and controls; ``retina`` None skips the clearance check (a
-    plan made before the eye is localized). Returns ok and every reason for refusal, with the metrics."""
+    """Check the plan's states X (N+1, 18) and controls about ``sclera_point``, (3,) or one per node (N+1,
+    3) where a moving eye will have taken it; ``retina`` None skips the clearance check (a plan made before
+    the eye is localized). Returns ok and every reason for refusal, with the metrics."""
     reasons: list[str] = []
     metrics: dict[str, float] = {}
     X, U = plan.X, plan.U
