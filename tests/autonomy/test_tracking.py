@@ -10,7 +10,7 @@ import pytest
 
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskConfig
+from autonomy.tasks import TaskConfig, TaskRecord
 from autonomy.tracking import PixelTracker, TrackerConfig, retina_features
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
@@ -107,20 +107,27 @@ def test_tracker_keeps_the_last_pixel_when_it_cannot_find_the_point(sim: EyeSim)
     assert np.allclose(got, [[320.0, 240.0]])
 
 
+def _moving_landing(sim: EyeSim, cfg: TaskConfig) -> tuple[TaskRecord, np.ndarray, float, SimRobot]:
+    """A landing on a moving eye (0.3 mm at 0.2 Hz), exact perception: the record, the clicked point in the
+    eye's frame, how far from where the eye has taken it the tip lands, and the robot."""
+    run = make_runner(sim, EyeMotion(), cfg=cfg)
+    robot = run.robot
+    assert isinstance(robot, SimRobot)
+    robot.reset(3003, 11, False)
+    uv = np.array([300.0, 220.0])
+    sim.place_tip_above(uv + np.array([45.0, 35.0]), 2.5)
+    g_eye = sim.pixel_to_retina(uv[None])[0] - sim.eye_center  # the clicked point, in the eye
+    rec = run.navigate(*uv)
+    assert rec.status == "done", rec.reason
+    return rec, g_eye, float(np.linalg.norm(sim.state.p - (g_eye + sim.eye_center))), robot
+
+
 def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> None:
     """The eye drifts 0.3 mm at 0.2 Hz; the tip must land where the clicked point is now, not on what the
     clicked pixel shows now."""
     errors = {}
     for tracker in (TrackerConfig(), None):
-        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(tracker=tracker))
-        robot = run.robot
-        robot.reset(3003, 11, False)
-        uv = np.array([300.0, 220.0])
-        sim.place_tip_above(uv + np.array([45.0, 35.0]), 2.5)
-        g_eye = sim.pixel_to_retina(uv[None])[0] - sim.eye_center  # the clicked point, in the eye
-        rec = run.navigate(*uv)
-        assert rec.status == "done", rec.reason
-        errors[tracker is not None] = float(np.linalg.norm(sim.state.p - (g_eye + sim.eye_center)))
+        rec, _, errors[tracker is not None], _ = _moving_landing(sim, TaskConfig(tracker=tracker))
         if tracker is not None:
             assert np.array(rec.truth)[:, 1].min() >= -0.05
     assert errors[True] <= 0.05, errors
@@ -134,15 +141,7 @@ def test_navigate_on_a_moving_eye_rides_the_port_to_the_clicked_point(sim: EyeSi
     the last plans aim where the point was when they were made, and the landing lags it (0.044 mm)."""
     errors = {}
     for riding in (True, False):
-        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(navigate_port_motion=riding))
-        robot = run.robot
-        robot.reset(3003, 11, False)
-        uv = np.array([300.0, 220.0])
-        sim.place_tip_above(uv + np.array([45.0, 35.0]), 2.5)
-        g_eye = sim.pixel_to_retina(uv[None])[0] - sim.eye_center  # the clicked point, in the eye
-        rec = run.navigate(*uv)
-        assert rec.status == "done", rec.reason
-        errors[riding] = float(np.linalg.norm(sim.state.p - (g_eye + sim.eye_center)))
+        rec, g_eye, errors[riding], robot = _moving_landing(sim, TaskConfig(navigate_port_motion=riding))
         assert np.array(rec.truth)[:, 1].min() >= -0.01
         if riding:
             for e in rec.predictions:  # each frame's pixel: the clicked point's, where the eye had it
