@@ -504,9 +504,16 @@ class TaskRunner:
     def _port_path(self, n: int) -> Array:
         """Where the port will be at each node 0..n (n+1, 3) of a plan made now: led on at its velocity
         (``_lead_s``), so that the shaft a plan keeps through it does not trail a moving eye."""
-        t = np.arange(n + 1) * self.robot.config.dt
-        v = self._port_velocity() if self.cfg.port_lead else np.zeros(3)
-        return self.robot.sclera_point() + self._lead_s(t)[:, None] * v
+        port = self.robot.sclera_point()
+        if not self.cfg.port_lead:
+            return np.broadcast_to(port, (n + 1, 3))
+        return port + self._port_ahead(np.arange(n + 1) * self.robot.config.dt)
+
+    def _port_ahead(self, seconds: NDArray[np.floating[Any]] | float) -> Array:
+        """How far the port (and all that rides on the eye with it) will have moved ``seconds`` from now
+        (… , 3), at its velocity and led at most as far as ``_lead_s``: one rule for the port a plan pivots
+        about, a navigate goal and a vessel's waypoints."""
+        return np.asarray(self._lead_s(seconds)[..., None] * self._port_velocity(), float)
 
     def _lead_s(self, seconds: NDArray[np.floating[Any]] | float) -> Array:
         """How far ahead (s) a point riding on the moving eye is led: to when the tip gets there, but at
@@ -873,7 +880,7 @@ class TaskRunner:
             """Where a riding goal is when a plan of ``nodes`` ends (``_lead_s``), at the port's speed."""
             if riding is None:
                 return goal
-            return goal + self._lead_s(nodes * robot.config.dt) * self._port_velocity()
+            return goal + self._port_ahead(nodes * robot.config.dt)
 
         x = robot.state()
         N = self.horizon(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), cfg.speed_mm_s)
@@ -1246,14 +1253,13 @@ class TaskRunner:
         # the network's view of the waypoints ahead did (the median: robust to one) where it sees them sharply
         shift = port - f.port0
         if tracker is None:
-            velocity = self._port_velocity()
             if np.linalg.norm(port - f.port) <= cfg.port_replan_mm:
                 return None
             # Each waypoint goes where the eye's present speed takes it by the time the tip passes, at most
             # one replan and the unreplanned end later: a waypoint passed before the next replan, or in the
             # last nodes, which fly as planned, otherwise lags (0.07 mm at the end of a benchmark flight).
             # The sphere is not led: sideways motion hardly moves the retina under the fundus's waypoints
-            W = f.first[ahead] + shift + self._lead_s(lead)[:, None] * velocity
+            W = f.first[ahead] + shift + self._port_ahead(lead)
         else:
             uvs, _ = tracker.update(robot.camera().image, ahead)
             moved = float(np.max(np.linalg.norm(uvs[ahead] - f.uv[ahead], axis=1)))
