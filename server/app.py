@@ -4,6 +4,7 @@ authorize, hand to the engine, map its exceptions to status codes."""
 from __future__ import annotations
 
 import asyncio
+import collections
 import dataclasses
 import json
 import secrets
@@ -32,6 +33,7 @@ WEB = Path(__file__).resolve().parent.parent / "web"
 WIDTH, HEIGHT = CameraConfig().width, CameraConfig().height
 FRAME_HEADER = struct.Struct("<Qdd")  # frame id, simulator time [s], publish wall time [s]; then the JPEG
 MAX_WAYPOINTS = 32
+FRAME_WINDOW = 2  # frames in flight to a viewer that acknowledges them (two keep a remote one at full rate)
 MAX_BODY = 64 * 1024
 MAX_RETRACT_MM = TaskConfig().max_retract_mm
 BEARER = HTTPBearer(auto_error=False)
@@ -315,16 +317,33 @@ def _frame_headers(pub: Published) -> dict[str, str]:
 
 
 class _Latest:
-    """One slot per viewer: the engine thread overwrites it, the sender takes what is there (latest wins)."""
+    """One slot per viewer: the engine thread overwrites it, the sender takes what is there (latest wins).
+
+    A viewer that acknowledges the frames it has shown (``{"type": "ack", "frame_id"}``, as the page does)
+    is sent at most ``FRAME_WINDOW`` it has not acknowledged. Latest-wins alone does not bound the lag: the
+    socket's buffers take dozens of frames, and a browser whose page stalls for a few seconds (a busy
+    machine) then works through them in order, so that a click lands on a frame seconds old and is refused
+    as stale. Acknowledged, it resumes on the newest frame. Clients that never acknowledge get every frame."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self.loop = loop
         self.frame: Published | None = None
         self.event = asyncio.Event()
+        self.acks = False  # the viewer acknowledges frames
+        self.unacked: collections.deque[int] = collections.deque()  # ids sent and not yet acknowledged
 
     def put(self, pub: Published) -> None:  # engine thread
         self.frame = pub
         self.loop.call_soon_threadsafe(self.event.set)
+
+    def ack(self, frame_id: int) -> None:  # event loop
+        self.acks = True
+        while self.unacked and self.unacked[0] <= frame_id:
+            self.unacked.popleft()
+        self.event.set()
+
+    def may_send(self) -> bool:
+        return not self.acks or len(self.unacked) < FRAME_WINDOW
 
 
 async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, origins: list[str]) -> None:
@@ -347,12 +366,17 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
     owns_task = {"id": None}
 
     async def send_frames() -> None:
+        last = 0
         while True:
             await slot.event.wait()
             slot.event.clear()
             pub = slot.frame
-            if pub is not None:
-                await sock.send_bytes(FRAME_HEADER.pack(pub.frame_id, pub.time, pub.wall) + pub.jpeg)
+            if pub is None or pub.frame_id <= last or not slot.may_send():
+                continue  # nothing new, or the viewer has not caught up: its ack wakes this again
+            last = pub.frame_id
+            if slot.acks:
+                slot.unacked.append(pub.frame_id)
+            await sock.send_bytes(FRAME_HEADER.pack(pub.frame_id, pub.time, pub.wall) + pub.jpeg)
 
     async def send_state() -> None:
         while True:
@@ -383,6 +407,10 @@ async def _serve_socket(sock: WebSocket, engine: Engine, settings: Settings, ori
             if len(text) > MAX_BODY:
                 await sock.close(code=1009, reason=f"message over {MAX_BODY} bytes")
                 raise WebSocketDisconnect(1009)
+            ack = _frame_ack(text)
+            if ack is not None:  # at frame rate and trivial: on the event loop, where the slot lives
+                slot.ack(ack)
+                continue
             # a reset waits for the simulator thread: off the event loop, so other sockets keep streaming
             reply = await asyncio.to_thread(
                 _handle_message, text, engine, is_controller, owns_task, client_id
@@ -416,6 +444,18 @@ def _error(status: int, detail: Any) -> dict[str, Any]:
     return {"type": "error", "status": status, "detail": detail}
 
 
+def _frame_ack(text: str) -> int | None:
+    """The frame id that a well-formed ``{"type": "ack", "frame_id": N}`` acknowledges; None for others."""
+    if '"ack"' not in text:  # most messages are not acks: skip parsing them twice
+        return None
+    try:
+        msg = json.loads(text)
+    except json.JSONDecodeError:
+        return None
+    fid = msg.get("frame_id") if isinstance(msg, dict) and msg.get("type") == "ack" else None
+    return fid if isinstance(fid, int) and not isinstance(fid, bool) and fid >= 1 else None
+
+
 def _handle_message(
     text: str, engine: Engine, is_controller: bool, owns: dict[str, Any], client_id: str
 ) -> dict[str, Any] | None:
@@ -429,6 +469,8 @@ def _handle_message(
     kind = msg["type"]
     if kind == "heartbeat":
         return None
+    if kind == "ack":  # a well-formed one never reaches here (_frame_ack)
+        return _error(422, "an ack names the frame_id it acknowledges (a positive integer)")
     if kind == "stop":
         engine.stop()
         return {"type": "stopped"}

@@ -11,6 +11,7 @@ const pctx = plot.getContext("2d");
 
 let ws = null;
 let shownFrame = null;   // id of the frame on screen: a click names it
+let shownTime = null;    // its simulator time [s]
 let lastBitmap = null;
 let goal = null;         // [u, v] of the last navigation click
 let waypoints = [];      // [[u, v], ...] in vessel mode
@@ -35,13 +36,20 @@ function connect() {
     if (typeof ev.data === "string") { onText(JSON.parse(ev.data)); return; }
     const view = new DataView(ev.data);
     const id = Number(view.getBigUint64(0, true));
-    const blob = new Blob([ev.data.slice(24)], { type: "image/jpeg" });
-    const bmp = await createImageBitmap(blob);
-    if (shownFrame !== null && id < shownFrame) return;  // frames only move forward
-    lastBitmap = bmp;
-    shownFrame = id;
-    $("frame-id").textContent = String(id);
-    draw();
+    try {
+      const bmp = await createImageBitmap(new Blob([ev.data.slice(24)], { type: "image/jpeg" }));
+      if (shownFrame !== null && id < shownFrame) return;  // frames only move forward
+      lastBitmap = bmp;
+      shownFrame = id;
+      shownTime = view.getFloat64(8, true);
+      $("frame-id").textContent = String(id);
+      draw();
+    } finally {
+      // once shown (or dropped): the server sends the next frame only then, so a page that stalled
+      // resumes on the newest frame, not on a backlog of old ones that a click would be refused on
+      const sock = ev.target;
+      if (sock.readyState === WebSocket.OPEN) sock.send(JSON.stringify({ type: "ack", frame_id: id }));
+    }
   };
 }
 
@@ -53,11 +61,23 @@ function onText(msg) {
   else if (msg.type === "reset") { message(`ready (episode ${msg.episode})`); }
 }
 
+// The 3-D view from another site than the page, where the page is on loopback: the browser then runs it in
+// a process of its own. From the same site it shares the page's, and on software WebGL its first load
+// froze the page (frames, STOP, the heartbeat) for about 9 s.
+function sceneHost() {
+  const h = location.hostname;
+  return h === "127.0.0.1" ? "localhost" : h === "localhost" ? "127.0.0.1" : h;
+}
+
 function fmt(x, d = 3) { return x === null || x === undefined ? "—" : Number(x).toFixed(d); }
 
 let lastTaskId = null;
 async function showState() {
   const s = state;
+  // a view that lags (a slow link or a busy machine) says so: a goal clicked on it may be refused as old
+  const age = shownTime === null ? null : Math.max(0, s.time - shownTime);
+  $("frame-age").textContent = age === null ? "—" : fmt(age, 1) + " s";
+  $("frame-age").classList.toggle("lagging", age !== null && age > 1.0);
   $("distance").textContent = fmt(s.tip_to_retina_mm) + " mm";
   $("sclera").textContent = fmt(s.sclera_error_mm, 4) + " mm";
   $("perception").textContent = s.perception;
@@ -85,7 +105,7 @@ async function showState() {
       }
     }
   }
-  if (s.viser_port && !$("viser").src) $("viser").src = `http://${location.hostname}:${s.viser_port}/`;
+  if (s.viser_port && !$("viser").src) $("viser").src = `http://${sceneHost()}:${s.viser_port}/`;
   history.push([s.time, s.tip_to_retina_mm]);
   while (history.length && history[history.length - 1][0] - history[0][0] > 20) history.shift();
   if (history.length > 1 && history[history.length - 1][0] < history[history.length - 2][0]) history.splice(0, history.length - 1);

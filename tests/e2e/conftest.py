@@ -17,6 +17,7 @@ from server.launch import free_port, get_json, start_server
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 SHOTS = Path(os.environ.get("RETINAV_E2E_SHOTS", "out/e2e"))
 TOKEN = "e2e-token"
+LIVE_FRAMES = 3  # a click on a frame this far behind the newest is on a live view (0.6 s idle)
 E2E_MARKS = [
     pytest.mark.slow,
     pytest.mark.skipif(
@@ -43,6 +44,29 @@ def wait_task(server: str, kind: str, timeout: float = 60.0, page: Any = None) -
         f"{kind} did not finish in {timeout} s; tasks (newest first): {seen}; active task "
         f"{state.get('active_task')}, stopped {state.get('stopped')}; the page said {said!r}"
     )
+
+
+def click_live(
+    page: Any,
+    server: str,
+    selector: str = "#frame",
+    at: tuple[float, float] | None = None,
+    timeout: float = 30.0,
+) -> None:
+    """Click ``selector`` (at ``at`` in it) once the page shows a live frame: at most ``LIVE_FRAMES`` behind
+    the service's newest. A goal names the frame on screen and is refused on one over 5 s old, so a page
+    that lags (a slow machine; CI's did by 6.6 s, frozen by the 3-D view) must say so here, not as a 409
+    later."""
+    t0, behind = time.time(), None
+    while time.time() - t0 < timeout:
+        newest = int(get_json(server + "/api/v1/state")["frame_id"])
+        shown = page.text_content("#frame-id")
+        behind = newest - int(shown) if shown and shown.isdigit() else None
+        if behind is not None and behind <= LIVE_FRAMES:
+            page.click(selector, position=None if at is None else {"x": at[0], "y": at[1]})
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"the page's view lagged the service by {behind} frames for {timeout} s")
 
 
 @contextlib.contextmanager

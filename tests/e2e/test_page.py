@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from server.launch import free_port, get_json
-from tests.e2e.conftest import E2E_MARKS, SHOTS, page_of, serving, wait_task
+from tests.e2e.conftest import E2E_MARKS, SHOTS, click_live, page_of, serving, wait_task
 
 pytestmark = E2E_MARKS
 
@@ -30,9 +30,29 @@ def page(server: str) -> Iterator[Any]:
         yield pg
 
 
+FREEZE_WATCH_S = 12.0
+
+
 def _frame_id(page: Any) -> int:
     t = page.text_content("#frame-id")
     return int(t) if t and t.isdigit() else -1
+
+
+def test_the_page_stays_responsive_while_the_3d_view_loads(server: str) -> None:
+    """The 3-D view (viser, WebGL in software here) must not freeze the page it sits in: frames, STOP and
+    the heartbeat live on the page's main thread. Served from the page's own site it shared its process and
+    froze it for about 9 s on its first load; a frozen page's goal lands on an old frame and is refused."""
+    with page_of(server) as pg:
+        pg.evaluate(
+            "() => { window.__gap = 0; let last = performance.now(); setInterval(() => {"
+            " const now = performance.now(); window.__gap = Math.max(window.__gap, now - last); last = now;"
+            " }, 100); }"
+        )
+        pg.wait_for_function("() => document.querySelector('#viser').src !== ''", timeout=10000)
+        time.sleep(FREEZE_WATCH_S)  # its first load froze the page 3-12 s after it opened
+        gap = pg.evaluate("() => window.__gap") / 1e3
+        scene = pg.evaluate("() => document.querySelector('#viser').src")
+    assert gap < 2.0, f"the page froze for {gap:.1f} s while the 3-D view ({scene}) loaded"
 
 
 def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -> None:
@@ -41,8 +61,10 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     page.wait_for_function(
         f"() => Number(document.querySelector('#frame-id').textContent) > {a + 2}", timeout=30000
     )
+    page.wait_for_function("() => / s$/.test(document.querySelector('#frame-age').textContent)", timeout=9000)
+    assert float(page.text_content("#frame-age").split()[0]) >= 0.0  # how old the view is, shown
     page.screenshot(path=str(SHOTS / "1-live.png"))
-    page.click("#frame", position={"x": 380, "y": 280})
+    click_live(page, server, at=(380, 280))
     task = wait_task(server, "navigate", page=page)
     assert task["status"] == "done", task["reason"]
     state = get_json(server + "/api/v1/state")
@@ -62,7 +84,7 @@ def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
     for x, y in [(260, 200), (320, 230), (380, 240)]:
         page.click("#frame", position={"x": x, "y": y})
     page.screenshot(path=str(SHOTS / "3-waypoints.png"))
-    page.click("#run-vessel")
+    click_live(page, server, "#run-vessel")
     task = wait_task(server, "vessel", 90.0, page=page)
     assert task["status"] == "done", task["reason"]
     page.wait_for_function(
@@ -74,7 +96,7 @@ def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
 def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
     page.click("#clear-waypoints")
     page.check("input[value=navigate]")
-    page.click("#frame", position={"x": 150, "y": 120})  # far from the tip: a flight of a few seconds
+    click_live(page, server, at=(150, 120))  # far from the tip: a flight of a few seconds
     t0 = time.time()
     while time.time() - t0 < 20 and get_json(server + "/api/v1/state")["active_task"] is None:
         time.sleep(0.05)

@@ -11,7 +11,7 @@ import pytest
 
 from models.checkpoint import SHIPPED
 from server.launch import get_json
-from tests.e2e.conftest import E2E_MARKS, SHOTS, page_of, serving, wait_task
+from tests.e2e.conftest import E2E_MARKS, SHOTS, click_live, page_of, serving, wait_task
 
 pytestmark = [*E2E_MARKS, pytest.mark.skipif(not SHIPPED.exists(), reason="no checkpoint ships")]
 
@@ -39,7 +39,7 @@ def _click_beside_the_tip(server: str, page: Any, turn: float) -> None:
     u, v = tu + 40.0 * math.cos(a), tv + 40.0 * math.sin(a)
     box = page.locator("#frame").bounding_box()
     scale = box["width"] / 640.0
-    page.click("#frame", position={"x": u * scale, "y": v * scale})
+    click_live(page, server, at=(u * scale, v * scale))
 
 
 def _shown_done(page: Any) -> None:

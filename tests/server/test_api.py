@@ -229,6 +229,40 @@ def test_websocket_frames_carry_ids_and_state(client: TestClient) -> None:
         assert next_message(ws, "error")["status"] == 400
 
 
+def test_a_viewer_that_acknowledges_frames_resumes_on_the_newest_not_on_a_backlog(client: TestClient) -> None:
+    """A page that stalls must not then work through seconds of queued frames (a click on one is refused
+    as stale): once it acknowledges frames, at most FRAME_WINDOW are in flight to it, and its next ack
+    brings the newest frame, skipping those published meanwhile."""
+    from server.app import FRAME_WINDOW
+
+    with client.websocket_connect("/api/v1/ws") as ws:
+
+        def frames_while(states: int) -> list[int]:  # the frame ids received over the next states (5 Hz)
+            ids: list[int] = []
+            while states > 0:
+                m = ws.receive()
+                if m.get("bytes") is not None:
+                    ids.append(struct.unpack("<Qdd", m["bytes"][:24])[0])
+                else:
+                    states -= json.loads(m["text"])["type"] == "state"
+            return ids
+
+        first = frames_while(2)
+        assert first, "no frames"
+        ws.send_text(json.dumps({"type": "ack", "frame_id": first[-1]}))  # from here on it acknowledges
+        held = frames_while(6)  # about 1.2 s without an ack: the page stalls
+        published = _frame(client)
+        # (one more may have left before the first ack arrived)
+        assert len(held) <= FRAME_WINDOW + 1, held
+        assert published - first[-1] > 3 * (FRAME_WINDOW + 1), "frames were published meanwhile"
+        ws.send_text(json.dumps({"type": "ack", "frame_id": published}))
+        resumed = frames_while(2)
+        # the newest comes next, not the ones published meanwhile (any sent before the ack come first)
+        assert any(f >= published for f in resumed[: FRAME_WINDOW + 1]), (resumed, published)
+        ws.send_text(json.dumps({"type": "ack", "frame_id": "x"}))
+        assert next_message(ws, "error")["status"] == 422
+
+
 def test_goals_refused_back_to_back_do_not_freeze_the_live_view(client: TestClient, engine: Engine) -> None:
     """The camera stays live by the clock: a client sending goal after goal that is refused at once (a
     corner pixel, where no retina is seen) keeps the simulator's queue busy, and frames must keep coming."""
