@@ -52,6 +52,11 @@ class Robot(Protocol):
 
     def sclera_point(self) -> Array: ...
 
+    def sclera_velocity(self) -> Array:
+        """The sclera port's mean velocity (3,) [mm/s] over the robot's last steps: it rides on the eye.
+        Zero before two steps of this episode (a real arm reads it off its port's track, as the sim does)."""
+        ...
+
     def project(self, points: Array) -> Array:
         """World points (K, 3) → displayed pixels (K, 2): the camera's calibration."""
         ...
@@ -87,7 +92,11 @@ class SimRobot:
     """``Robot`` over ``sim.EyeSim``; frames are rendered on demand and cached per control step."""
 
     def __init__(
-        self, sim: EyeSim, motion: EyeMotion | None = None, on_frame: Callable[[Frame], None] | None = None
+        self,
+        sim: EyeSim,
+        motion: EyeMotion | None = None,
+        on_frame: Callable[[Frame], None] | None = None,
+        port_window: int = 10,  # steps the port's velocity is averaged over (0.1 s)
     ) -> None:
         self.sim = sim
         self.motion = motion
@@ -98,12 +107,16 @@ class SimRobot:
         self._frame: Frame | None = None
         self._stage0 = sim.eye_center
         self.render_s: collections.deque[float] = collections.deque(maxlen=500)  # wall time of recent renders
+        # (time, port) at the last steps, whoever made them (a task, or the service's idle ticks while the
+        # eye moved on): ``sclera_velocity``
+        self._ports: collections.deque[tuple[float, Array]] = collections.deque(maxlen=port_window + 1)
 
     def reset(
         self, eye_seed: int | None = None, episode_seed: int | None = None, distractor: bool | None = None
     ) -> None:
         self.sim.reset(eye_seed, episode_seed, distractor)
         self._stage0 = self.sim.eye_center
+        self._ports.clear()
         self._episode += 1
         self._frame = None
 
@@ -137,6 +150,12 @@ class SimRobot:
     def sclera_point(self) -> Array:
         return self.sim.port
 
+    def sclera_velocity(self) -> Array:
+        if len(self._ports) < 2:
+            return np.zeros(3)
+        (t0, p0), (t1, p1) = self._ports[0], self._ports[-1]
+        return np.asarray((p1 - p0) / (t1 - t0), float)
+
     def project(self, points: Array) -> Array:
         return self.sim.project(points)
 
@@ -151,6 +170,7 @@ class SimRobot:
         if push_world is None and self.push is not None:
             push_world = self.push(self.sim.time)
         self.sim.step(np.asarray(u, float), push_world)
+        self._ports.append((self.sim.time, self.sim.port.copy()))
         return self.state()
 
     def hold(self) -> None:

@@ -8,7 +8,6 @@ stopped (the caller's stop flag, checked every control step); failed (a fault: t
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
 import time
@@ -41,7 +40,7 @@ from planning.problems import (
     reach_problem,
     vessel_problem,
 )
-from planning.tracking import TrackingController
+from planning.tracking import PoseHold, TrackingController
 from planning.validation import PlanLimits, validate_plan
 from sim.simulator import SimFault
 
@@ -188,6 +187,10 @@ class TaskConfig:
     # port where it is when the plan is made, which a moving eye carries off the shaft until the next
     # replan (the sclera error's max on the benchmark's moving eye: 0.05–0.07 mm, 2026-12-18)
     port_lead: bool = True
+    # Between tasks the tool rides with the eye, at rest in its frame (``ride``). False: zero wrench, still
+    # in the world, as before 2026-12-18 (session 21): a moving eye slid the port off the shaft by 0.2-0.4 mm
+    # within 3 s, and a landed tip 0.5 mm across the retina
+    ride_idle: bool = True
     # the roll term (``ReachWeights.roll``): a plan about a moving port turns the shaft all along, and DDP,
     # unchecked, spun the tool about it to turn it gyroscopically (a survey hop: 2.6 rad/s, over the
     # limit, after 300 iterations, refusing a localization; with it, 0.7 rad/s at most and 7 iterations)
@@ -317,11 +320,8 @@ class TaskRunner:
         self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
         self.eye_episode = -1
         self.eye_port = np.zeros(3)
-        # (time, port) at the last steps flown in episode ``_ports_episode``: the port's velocity, for a
-        # moving eye (``_port_velocity``)
-        window = self.cfg.replan_every + 1
-        self._ports: collections.deque[tuple[float, Array]] = collections.deque(maxlen=window)
-        self._ports_episode = -1
+        self._hold = PoseHold(rc.mass, rc.inertia)
+        self._rest: tuple[int, Array, Array] | None = None  # (episode, tip − port, R) that ``ride`` keeps
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -344,6 +344,7 @@ class TaskRunner:
     # ------------------------------------------------------------------ running a task
     def run(self, record: TaskRecord, body: Callable[[TaskRecord], dict[str, Any]]) -> TaskRecord:
         record.status = "running"
+        self._rest = None  # the tool rides on from wherever the task leaves it
         try:
             record.result = body(record)
             record.status = "done"
@@ -363,6 +364,28 @@ class TaskRunner:
             record.status, record.reason, record.fault = "failed", f"{type(e).__name__}: {e}", "internal"
             self._hold_quietly()
         return record
+
+    def ride(self, steps: int) -> None:
+        """Idle for ``steps`` control steps at rest on the eye: the tool keeps its pose in the eye's frame,
+        following the sclera port, which rides on the eye and whose position the robot knows (the
+        simulator's eye translates). Held still in the world instead, a moving eye slides its port off the
+        shaft (0.41 mm of sclera error within 3 s at 0.3 mm and 0.2 Hz; riding, 0.007) and its retina
+        under a tip that landed. On a still eye the wrench is zero (to round-off). A stop brakes the tool
+        where it is."""
+        robot = self.robot
+        for _ in range(steps):
+            if self.stop():
+                robot.hold()
+                return
+            if not self.cfg.ride_idle:
+                robot.apply(np.zeros(6))
+                continue
+            x, port = robot.state(), robot.sclera_point()
+            if self._rest is None or self._rest[0] != robot.episode:
+                self._rest = (robot.episode, x[0:3] - port, x[3:12].reshape(3, 3).copy())
+            _, offset, R = self._rest
+            u = self._hold.control(x, port + offset, robot.sclera_velocity(), R)
+            robot.apply(self.clamp(u, x))
 
     def _hold_quietly(self) -> None:
         try:
@@ -490,17 +513,6 @@ class TaskRunner:
         n = math.ceil(length_mm / speed / self.robot.config.dt)
         return int(min(max(n, self.cfg.min_nodes), self.cfg.max_nodes))
 
-    def _port_velocity(self) -> Array:
-        """The sclera port's mean velocity (3,) over the last ``replan_every`` steps flown [mm/s]: it rides on
-        the eye. Zero on a still eye, and where those steps do not end now in this episode (the robot's time
-        went on without them, or no step was flown yet): the eye moves only as time does, so a task that
-        follows another at rest starts with its speed."""
-        stale = self._ports_episode != self.robot.episode or not self._ports
-        if stale or self._ports[-1][0] != self.robot.time or len(self._ports) < 2:
-            return np.zeros(3)
-        (t0, p0), (t1, p1) = self._ports[0], self._ports[-1]
-        return np.asarray((p1 - p0) / max(t1 - t0, 1e-9), float)
-
     def _port_path(self, n: int) -> Array:
         """Where the port will be at each node 0..n (n+1, 3) of a plan made now: led on at its velocity
         (``_lead_s``), so that the shaft a plan keeps through it does not trail a moving eye."""
@@ -513,7 +525,7 @@ class TaskRunner:
         """How far the port (and all that rides on the eye with it) will have moved ``seconds`` from now
         (… , 3), at its velocity and led at most as far as ``_lead_s``: one rule for the port a plan pivots
         about, a navigate goal and a vessel's waypoints."""
-        return np.asarray(self._lead_s(seconds)[..., None] * self._port_velocity(), float)
+        return np.asarray(self._lead_s(seconds)[..., None] * self.robot.sclera_velocity(), float)
 
     def _lead_s(self, seconds: NDArray[np.floating[Any]] | float) -> Array:
         """How far ahead (s) a point riding on the moving eye is led: to when the tip gets there, but at
@@ -613,10 +625,6 @@ class TaskRunner:
             u = self.clamp(ctl.control(k, x), x)
             x = self.robot.apply(u)
             t = self.robot.time
-            if self._ports_episode != self.robot.episode:
-                self._ports.clear()
-                self._ports_episode = self.robot.episode
-            self._ports.append((t, self.robot.sclera_point().copy()))
             record.path.append([t, *x[0:3].tolist()])
             if self.truth is not None:
                 record.truth.append([t, *self.truth()])

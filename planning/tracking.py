@@ -13,7 +13,7 @@ import numpy as np
 
 from planning.ddp import DDPResult
 from planning.dynamics import Dynamics
-from planning.lie import Array
+from planning.lie import Array, so3_log, unpack_state
 
 Plant = Callable[[Array, Array], Array]  # (x (nx,), u (nu,)) -> x⁺ (nx,)
 
@@ -35,6 +35,31 @@ class TrackingController:
         dx = self.dynamics.difference(np.asarray(x, dtype=float)[None], self.plan.X[k][None])[0]
         u = self.plan.U[k] + self.plan.K[k] @ dx
         return u if self.u_max is None else np.clip(u, -self.u_max, self.u_max)
+
+
+@dataclass(frozen=True)
+class PoseHold:
+    """Hold the tool at a reference pose that moves at a known velocity: a PD law, critically damped at
+    ``omega_n`` [rad/s] in translation and rotation, with the reference's velocity fed forward. It keeps
+    the tool at rest in a frame that translates (a moving eye's) between plans; on a reference at rest
+    and a tool resting on it, the wrench is exactly zero."""
+
+    mass: float
+    inertia: tuple[float, float, float]
+    # dt ωn = 0.3; a step in the reference's velocity of 0.38 mm/s (a moving eye under a braked tool) lags
+    # 0.007 mm at most
+    omega_n: float = 30.0
+
+    def control(self, x: Array, p_ref: Array, v_ref: Array, R_ref: Array) -> Array:
+        """u (6,) = body-frame (f, τ) at state x (18,) toward world position p_ref (3,), world velocity
+        v_ref (3,) and rotation R_ref (3, 3)."""
+        p, R, v, w = unpack_state(np.asarray(x, float))
+        kp, kd = self.omega_n**2, 2.0 * self.omega_n
+        # world acceleration is R f / m exactly (the body frame's ω × v cancels in d(Rv)/dt)
+        accel = kp * (np.asarray(p_ref) - p) + kd * (np.asarray(v_ref) - R @ v)
+        inertia = np.asarray(self.inertia, float)
+        alpha = kp * so3_log(R.T @ np.asarray(R_ref)) - kd * w
+        return np.concatenate([self.mass * (R.T @ accel), inertia * alpha + np.cross(w, inertia * w)])
 
 
 @dataclass(frozen=True)

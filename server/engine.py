@@ -201,8 +201,11 @@ class Engine:
     def _idle_tick(self) -> None:
         try:
             n = max(1, round(1.0 / self.settings.idle_fps / self.robot.config.dt))
-            for _ in range(n):  # the tool at rest; a moving eye keeps moving
-                self.robot.apply(np.zeros(6))
+            if self.stopped:  # braked where it stopped (a moving eye keeps moving)
+                for _ in range(n):
+                    self.robot.apply(np.zeros(6))
+            else:  # at rest on the eye: a moving eye's port carries the tool along
+                self.runner.ride(n)
             self.robot.camera()
             self._update_snapshot()
         except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why

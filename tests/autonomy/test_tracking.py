@@ -122,6 +122,41 @@ def _moving_landing(sim: EyeSim, cfg: TaskConfig) -> tuple[TaskRecord, np.ndarra
     return rec, g_eye, float(np.linalg.norm(sim.state.p - (g_eye + sim.eye_center))), robot
 
 
+def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
+    """Between tasks (the service's idle ticks) the tool keeps its pose in the eye's frame: riding for 3 s,
+    the sclera error stays under 0.01 mm and the tip within 0.01 mm of its point in the eye (it starts at
+    rest as the eye moves at 0.38 mm/s: a lag of 0.007 mm for 0.1 s, then 0.001). Held still
+    in the world, the eye slides the port off the shaft by over 0.1 mm. On a still eye riding moves
+    nothing, and a stop brakes it at once."""
+    run = make_runner(sim, EyeMotion())
+    robot = run.robot
+    robot.reset(3003, 11, False)
+    sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
+    tip_eye = sim.state.p - sim.eye_center
+    sclera, off = [], []
+    for _ in range(60):
+        run.ride(5)
+        sclera.append(sim.sclera_error())
+        off.append(float(np.linalg.norm(sim.state.p - sim.eye_center - tip_eye)))
+    assert max(sclera) < 0.01 and max(off) < 0.01, (max(sclera), max(off))
+    robot.reset(3003, 11, False)
+    sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
+    for _ in range(300):
+        robot.apply(np.zeros(6))
+    assert sim.sclera_error() > 0.1
+
+    still = make_runner(sim)
+    still.robot.reset(3003, 11, False)
+    sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
+    x0 = still.robot.state()
+    still.ride(50)
+    assert np.abs(still.robot.state() - x0).max() < 1e-12
+    stopped = make_runner(sim, EyeMotion(), stop=lambda: True)
+    t0 = stopped.robot.time
+    stopped.ride(50)
+    assert stopped.robot.time == t0
+
+
 def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> None:
     """The eye drifts 0.3 mm at 0.2 Hz; the tip must land where the clicked point is now, not on what the
     clicked pixel shows now."""

@@ -183,3 +183,21 @@ def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
         assert e.sim.cfg.render == RenderConfig() != FIRST_RENDER
     finally:
         e.close()
+
+
+def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None:
+    """The service's idle ticks on a moving eye keep the tool at rest in the eye's frame: the port rides on
+    the eye and the tool with it. Held still in the world (before session 21), the sclera error grew to
+    0.2-0.4 mm within 3 s, and a tip that had landed stayed where the retina had been."""
+    from tests.server.conftest import make_settings
+
+    e = Engine(make_settings(tmp_path / "tasks.db").model_copy(update={"moving_eye": True}))
+    try:
+        e.reset(3003, 11, False)
+        t0, worst = e.sim.time, 0.0
+        while e.sim.time - t0 < 3.0:  # idle ticks, 20 a second of simulator time, each 0.05 s
+            worst = max(worst, float(e.state()["sclera_error_mm"]))
+            time.sleep(0.02)
+        assert e.sim.time - t0 >= 3.0 and worst < 0.01, worst
+    finally:
+        e.close()
