@@ -154,7 +154,7 @@ class SimRobot:
         if len(self._ports) < 2:
             return np.zeros(3)
         (t0, p0), (t1, p1) = self._ports[0], self._ports[-1]
-        return np.asarray((p1 - p0) / (t1 - t0), float)
+        return np.asarray((p1 - p0) / max(t1 - t0, 1e-9), float)
 
     def project(self, points: Array) -> Array:
         return self.sim.project(points)
@@ -170,6 +170,8 @@ class SimRobot:
         if push_world is None and self.push is not None:
             push_world = self.push(self.sim.time)
         self.sim.step(np.asarray(u, float), push_world)
+        if self._ports and self._ports[-1][0] >= self.sim.time:  # the sim was reset under the robot
+            self._ports.clear()
         self._ports.append((self.sim.time, self.sim.port.copy()))
         return self.state()
 

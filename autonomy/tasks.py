@@ -188,8 +188,8 @@ class TaskConfig:
     # replan (the sclera error's max on the benchmark's moving eye: 0.05–0.07 mm, 2026-12-18)
     port_lead: bool = True
     # Between tasks the tool rides with the eye, at rest in its frame (``ride``). False: zero wrench, still
-    # in the world, as before 2026-12-18 (session 21): a moving eye slid the port off the shaft by 0.2-0.4 mm
-    # within 3 s, and a landed tip 0.5 mm across the retina
+    # in the world, as before 2026-12-18 (session 21): within 5 s a moving eye slid the port off the shaft by
+    # up to 0.48 mm, and a landed tip 0.5 mm across the retina and 0.16 mm into it (``benchmarks.idle_ride``)
     ride_idle: bool = True
     # the roll term (``ReachWeights.roll``): a plan about a moving port turns the shaft all along, and DDP,
     # unchecked, spun the tool about it to turn it gyroscopically (a survey hop: 2.6 rad/s, over the
@@ -321,7 +321,8 @@ class TaskRunner:
         self.eye_episode = -1
         self.eye_port = np.zeros(3)
         self._hold = PoseHold(rc.mass, rc.inertia)
-        self._rest: tuple[int, Array, Array] | None = None  # (episode, tip − port, R) that ``ride`` keeps
+        # (episode, the state its last step left, tip − port, R) that ``ride`` keeps
+        self._rest: tuple[int, Array, Array, Array] | None = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -369,23 +370,25 @@ class TaskRunner:
         """Idle for ``steps`` control steps at rest on the eye: the tool keeps its pose in the eye's frame,
         following the sclera port, which rides on the eye and whose position the robot knows (the
         simulator's eye translates). Held still in the world instead, a moving eye slides its port off the
-        shaft (0.41 mm of sclera error within 3 s at 0.3 mm and 0.2 Hz; riding, 0.007) and its retina
-        under a tip that landed. On a still eye the wrench is zero (to round-off). A stop brakes the tool
-        where it is."""
+        shaft (up to 0.48 mm of sclera error within 5 s at 0.3 mm and 0.2 Hz; riding, 0.007) and its
+        retina under a tip that landed (0.5 mm across it, 0.16 mm into it: ``benchmarks.idle_ride``). On a
+        still eye the wrench is zero (to round-off). A stop brakes the tool where it is. Moved by anything
+        else since its last step (a task, a reset), it rides on from where it is now."""
         robot = self.robot
         for _ in range(steps):
             if self.stop():
                 robot.hold()
+                self._rest = None
                 return
             if not self.cfg.ride_idle:
                 robot.apply(np.zeros(6))
                 continue
             x, port = robot.state(), robot.sclera_point()
-            if self._rest is None or self._rest[0] != robot.episode:
-                self._rest = (robot.episode, x[0:3] - port, x[3:12].reshape(3, 3).copy())
-            _, offset, R = self._rest
-            u = self._hold.control(x, port + offset, robot.sclera_velocity(), R)
-            robot.apply(self.clamp(u, x))
+            r = self._rest
+            if r is None or r[0] != robot.episode or not np.array_equal(r[1], x):  # moved by another since
+                r = (robot.episode, x, x[0:3] - port, x[3:12].reshape(3, 3).copy())
+            u = self._hold.control(x, port + r[2], robot.sclera_velocity(), r[3])
+            self._rest = (r[0], robot.apply(self.clamp(u, x)), r[2], r[3])
 
     def _hold_quietly(self) -> None:
         try:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import os
 import queue
 import threading
@@ -201,16 +202,19 @@ class Engine:
     def _idle_tick(self) -> None:
         try:
             n = max(1, round(1.0 / self.settings.idle_fps / self.robot.config.dt))
-            if self.stopped:  # braked where it stopped (a moving eye keeps moving)
+            if self.stopped:  # braked where it stopped, however the latch came (a moving eye keeps moving)
+                self.robot.hold()
                 for _ in range(n):
                     self.robot.apply(np.zeros(6))
             else:  # at rest on the eye: a moving eye's port carries the tool along
                 self.runner.ride(n)
             self.robot.camera()
             self._update_snapshot()
-        except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why
+        except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why, brake
             self.stopped = True
             self._snapshot["fault"] = f"{type(e).__name__}: {e}"
+            with contextlib.suppress(Exception):  # the robot itself may be what faulted
+                self.robot.hold()
 
     def _call(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
         """Run ``fn`` on the simulator thread and wait for its result."""

@@ -27,7 +27,11 @@ function connect() {
   const q = token ? "?token=" + encodeURIComponent(token) : "";
   ws = new WebSocket(`${proto}//${location.host}/api/v1/ws${q}`);
   ws.binaryType = "arraybuffer";
-  ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill ok"; };
+  ws.onopen = () => {
+    $("conn").textContent = "live"; $("conn").className = "pill ok";
+    // a restarted service counts its frames from 1 again: the frame on screen is nobody's now
+    shownFrame = null; shownTime = null;
+  };
   ws.onclose = () => {
     $("conn").textContent = "disconnected"; $("conn").className = "pill bad";
     setTimeout(connect, 1000);
@@ -75,9 +79,10 @@ let lastTaskId = null;
 async function showState() {
   const s = state;
   // a view that lags (a slow link or a busy machine) says so: a goal clicked on it may be refused as old
-  const age = shownTime === null ? null : Math.max(0, s.time - shownTime);
-  $("frame-age").textContent = age === null ? "—" : fmt(age, 1) + " s";
-  $("frame-age").classList.toggle("lagging", age !== null && age > 1.0);
+  // (negative: the frame is from before a reset, whose clock starts again; a goal on it is refused)
+  const age = shownTime === null ? null : s.time - shownTime;
+  $("frame-age").textContent = age === null ? "—" : age < 0 ? "stale" : fmt(age, 1) + " s";
+  $("frame-age").classList.toggle("lagging", age !== null && (age < 0 || age > 1.0));
   $("distance").textContent = fmt(s.tip_to_retina_mm) + " mm";
   $("sclera").textContent = fmt(s.sclera_error_mm, 4) + " mm";
   $("perception").textContent = s.perception;

@@ -139,6 +139,15 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
         sclera.append(sim.sclera_error())
         off.append(float(np.linalg.norm(sim.state.p - sim.eye_center - tip_eye)))
     assert max(sclera) < 0.01 and max(off) < 0.01, (max(sclera), max(off))
+    # the robot kept the port's track while idle: a task's first plan leads the port at its speed
+    v = robot.sclera_velocity()
+    lead = run._port_path(20)[-1] - robot.sclera_point()
+    assert np.linalg.norm(v) > 0.1 and np.linalg.norm(lead - v * float(run._lead_s(0.2))) < 1e-9, (v, lead)
+    # moved within the episode by another (here the test itself), it rides on from there, not back
+    sim.place_tip_above(np.array([250.0, 250.0]), 1.5)
+    moved = sim.state.p - sim.eye_center
+    run.ride(50)
+    assert np.linalg.norm(sim.state.p - sim.eye_center - moved) < 0.01
     robot.reset(3003, 11, False)
     sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
     for _ in range(300):

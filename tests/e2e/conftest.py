@@ -17,7 +17,7 @@ from server.launch import free_port, get_json, start_server
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 SHOTS = Path(os.environ.get("RETINAV_E2E_SHOTS", "out/e2e"))
 TOKEN = "e2e-token"
-LIVE_FRAMES = 3  # a click on a frame this far behind the newest is on a live view (0.6 s idle)
+LIVE_FRAMES = 10  # a click on a frame this far behind the newest is on a live view (2 s idle; the limit: 5 s)
 E2E_MARKS = [
     pytest.mark.slow,
     pytest.mark.skipif(
@@ -46,6 +46,12 @@ def wait_task(server: str, kind: str, timeout: float = 60.0, page: Any = None) -
     )
 
 
+def shown_frame(page: Any) -> int:
+    """The id of the frame on the page's screen; -1 before the first."""
+    t = page.text_content("#frame-id")
+    return int(t) if t and t.isdigit() else -1
+
+
 def click_live(
     page: Any,
     server: str,
@@ -60,8 +66,8 @@ def click_live(
     t0, behind = time.time(), None
     while time.time() - t0 < timeout:
         newest = int(get_json(server + "/api/v1/state")["frame_id"])
-        shown = page.text_content("#frame-id")
-        behind = newest - int(shown) if shown and shown.isdigit() else None
+        shown = shown_frame(page)
+        behind = None if shown < 0 else newest - shown
         if behind is not None and behind <= LIVE_FRAMES:
             page.click(selector, position=None if at is None else {"x": at[0], "y": at[1]})
             return

@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from server.launch import free_port, get_json
-from tests.e2e.conftest import E2E_MARKS, SHOTS, click_live, page_of, serving, wait_task
+from tests.e2e.conftest import E2E_MARKS, SHOTS, click_live, page_of, serving, shown_frame, wait_task
 
 pytestmark = E2E_MARKS
 
@@ -33,11 +33,6 @@ def page(server: str) -> Iterator[Any]:
 FREEZE_WATCH_S = 12.0
 
 
-def _frame_id(page: Any) -> int:
-    t = page.text_content("#frame-id")
-    return int(t) if t and t.isdigit() else -1
-
-
 def test_the_page_stays_responsive_while_the_3d_view_loads(server: str) -> None:
     """The 3-D view (viser, WebGL in software here) must not freeze the page it sits in: frames, STOP and
     the heartbeat live on the page's main thread. Served from the page's own site it shared its process and
@@ -57,12 +52,12 @@ def test_the_page_stays_responsive_while_the_3d_view_loads(server: str) -> None:
 
 def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -> None:
     page.wait_for_function("() => Number(document.querySelector('#frame-id').textContent) > 0", timeout=30000)
-    a = _frame_id(page)
+    a = shown_frame(page)
     page.wait_for_function(
         f"() => Number(document.querySelector('#frame-id').textContent) > {a + 2}", timeout=30000
     )
     page.wait_for_function("() => / s$/.test(document.querySelector('#frame-age').textContent)", timeout=9000)
-    assert float(page.text_content("#frame-age").split()[0]) >= 0.0  # how old the view is, shown
+    assert 0.0 <= float(page.text_content("#frame-age").split()[0]) < 5.0  # the view's age, shown: live
     page.screenshot(path=str(SHOTS / "1-live.png"))
     click_live(page, server, at=(380, 280))
     task = wait_task(server, "navigate", page=page)

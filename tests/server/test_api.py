@@ -237,24 +237,27 @@ def test_a_viewer_that_acknowledges_frames_resumes_on_the_newest_not_on_a_backlo
 
     with client.websocket_connect("/api/v1/ws") as ws:
 
-        def frames_while(states: int) -> list[int]:  # the frame ids received over the next states (5 Hz)
+        def frames_while(states: int, until: Any = None) -> list[int]:
+            """The frame ids received over the next ``states`` state messages (5 Hz), or, with ``until``,
+            until it holds at a state message (at most 30 s of them: a slow machine publishes slowly)."""
             ids: list[int] = []
-            while states > 0:
+            seen = 0
+            while (seen < states) if until is None else (seen < 150 and not (seen >= states and until())):
                 m = ws.receive()
                 if m.get("bytes") is not None:
                     ids.append(struct.unpack("<Qdd", m["bytes"][:24])[0])
                 else:
-                    states -= json.loads(m["text"])["type"] == "state"
+                    seen += json.loads(m["text"])["type"] == "state"
             return ids
 
         first = frames_while(2)
         assert first, "no frames"
         ws.send_text(json.dumps({"type": "ack", "frame_id": first[-1]}))  # from here on it acknowledges
-        held = frames_while(6)  # about 1.2 s without an ack: the page stalls
+        # the page stalls: no ack for 2 s or more, until frames enough to tell have been published
+        held = frames_while(10, lambda: _frame(client) - first[-1] > 4 * (FRAME_WINDOW + 1))
         published = _frame(client)
-        # (one more may have left before the first ack arrived)
-        assert len(held) <= FRAME_WINDOW + 1, held
-        assert published - first[-1] > 3 * (FRAME_WINDOW + 1), "frames were published meanwhile"
+        assert published - first[-1] > 4 * (FRAME_WINDOW + 1), "frames were published meanwhile"
+        assert len(held) <= FRAME_WINDOW + 1, held  # (one more may have left before the first ack arrived)
         ws.send_text(json.dumps({"type": "ack", "frame_id": published}))
         resumed = frames_while(2)
         # the newest comes next, not the ones published meanwhile (any sent before the ack come first)

@@ -188,16 +188,32 @@ def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
 def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None:
     """The service's idle ticks on a moving eye keep the tool at rest in the eye's frame: the port rides on
     the eye and the tool with it. Held still in the world (before session 21), the sclera error grew to
-    0.2-0.4 mm within 3 s, and a tip that had landed stayed where the retina had been."""
+    0.2 mm within 3 s here (0.48 mm within 5 s in ``benchmarks.idle_ride``), and a tip that had landed
+    stayed where the retina had been. A fault while idle brakes the tool: it does not coast on."""
     from tests.server.conftest import make_settings
 
     e = Engine(make_settings(tmp_path / "tasks.db").model_copy(update={"moving_eye": True}))
     try:
         e.reset(3003, 11, False)
-        t0, worst = e.sim.time, 0.0
-        while e.sim.time - t0 < 3.0:  # idle ticks, 20 a second of simulator time, each 0.05 s
+        t0, wall0, worst = e.sim.time, time.time(), 0.0
+        # idle ticks, 20 a second, each 0.05 s of simulator time (however slow the machine: 60 s at most)
+        while e.sim.time - t0 < 3.0 and time.time() - wall0 < 60.0:
             worst = max(worst, float(e.state()["sclera_error_mm"]))
             time.sleep(0.02)
-        assert e.sim.time - t0 >= 3.0 and worst < 0.01, worst
+        assert e.sim.time - t0 >= 3.0 and worst < 0.01, (e.sim.time - t0, worst)
+
+        def fault(_: object) -> None:  # a fault while idle (here in a frame's listener) latches STOP …
+            e.remove_listener(fault)
+            raise RuntimeError("injected idle fault")
+
+        e.add_listener(fault)
+        _until(lambda: e.stopped, 30.0)
+        t1 = e.sim.time
+        _until(lambda: e.sim.time - t1 > 0.2, 60.0)  # a tick's snapshot since
+        s1, t1 = e.state(), e.sim.time
+        _until(lambda: e.sim.time - t1 > 1.0, 60.0)
+        s2 = e.state()  # … and brakes the tool: it does not coast on at the speed it rode with
+        assert "injected" in s2["fault"] and s2["tool"]["speed_mm_s"] == 0.0
+        assert s1["tool"]["tip"] == s2["tool"]["tip"]
     finally:
         e.close()
