@@ -70,10 +70,10 @@ def test_a_landing_may_reach_the_surface_only_where_it_lands(ref100) -> None:  #
     landing = PlanLimits(landing_radius_mm=1.0, landing_clearance_mm=-0.01)
     rep = validate_plan(plan, DT, landing, P_S, eye)
     assert rep.ok, rep.reasons
-    # but a deeper landing is still refused
-    deeper = _sphere(GOAL - 12.05 * n, 12.0)  # the goal 0.05 mm beyond it
-    rep = validate_plan(plan, DT, landing, P_S, deeper)
-    assert not rep.ok and "retina clearance" in rep.reasons[0]
+    # but a deeper landing is still refused, even one less deep than a negative landing_clearance_mm
+    for beyond in (0.05, 0.005):  # the goal this far into the retina
+        rep = validate_plan(plan, DT, landing, P_S, _sphere(GOAL - (12.0 + beyond) * n, 12.0))
+        assert not rep.ok and "retina clearance" in rep.reasons[0], beyond
 
 
 def test_non_finite_and_unconverged_plans_are_refused(ref100) -> None:  # type: ignore[no-untyped-def]
