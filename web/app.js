@@ -105,7 +105,7 @@ async function showState() {
       $("task-status").textContent = `${t.kind} ${t.id}: ${t.status}`;
       $("progress").textContent = t.progress == null ? "—" : Math.round(100 * t.progress) + "%";
       if (t.status !== "running" && t.status !== "pending") {
-        if (t.reason) message(t.reason);
+        message(t.reason || `${t.kind} ${t.id}: ${t.status}`);  // "started" must not outlive the task
         lastTaskId = null;
       }
     }

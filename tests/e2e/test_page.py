@@ -67,6 +67,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     page.wait_for_function(
         "() => document.querySelector('#task-status').textContent.includes('done')", timeout=10000
     )
+    assert page.text_content("#message") == f"navigate {task['id']}: done"  # not still "started"
     page.screenshot(path=str(SHOTS / "2-navigated.png"))
     page.click("#retract")  # back off the retina along the shaft
     task = wait_task(server, "retract", page=page)
@@ -83,7 +84,8 @@ def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
     task = wait_task(server, "vessel", 90.0, page=page)
     assert task["status"] == "done", task["reason"]
     page.wait_for_function(
-        "() => document.querySelector('#task-status').textContent.includes('vessel')", timeout=10000
+        f"() => document.querySelector('#task-status').textContent === 'vessel {task['id']}: done'",
+        timeout=10000,  # the page shows the flight's end, not the last state it saw it running in
     )
     page.screenshot(path=str(SHOTS / "4-vessel.png"))
 
