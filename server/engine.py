@@ -210,6 +210,8 @@ class Engine:
                 self.runner.ride(n)
             self.robot.camera()
             self._update_snapshot()
+            if self.scene is not None:  # the 3-D view at the idle rate: a moving eye carries eye and tool
+                self._scene_pose()
         except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why, brake
             self.stopped = True
             self._snapshot["fault"] = f"{type(e).__name__}: {e}"
@@ -437,9 +439,16 @@ class Engine:
             self.scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port)
             self.scene.tool(self.sim.state.p, self.sim.state.axis)
 
+    def _scene_pose(self) -> None:
+        """The eye and the tool where the simulator has them now."""
+        assert self.scene is not None
+        fit = self.runner.current_eye()
+        self.scene.eye_at(self.sim.eye_center, self.sim.port, None if fit is None else fit.centre)
+        self.scene.tool(self.sim.state.p, self.sim.state.axis)
+
     def _scene_task(self, rec: TaskRecord) -> None:
         assert self.scene is not None
-        self.scene.tool(self.sim.state.p, self.sim.state.axis)
+        self._scene_pose()
         goal = rec.result.get("goal") if rec.result else None
         if goal is None and rec.predictions and rec.kind == "navigate":
             goal = rec.predictions[-1]["world"][0]

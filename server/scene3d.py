@@ -18,27 +18,59 @@ class Scene3D:
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = int(self.server.get_port())
         self.scene = self.server.scene
-        # look down into the eye from above and to the side, as the microscope does (units: mm)
-        self.server.initial_camera.position = (0.0, -45.0, 35.0)
+        # dark as the page; the controls minimized (a bar), as the page's frame is ~700×350; no share
+        # button: it would send a surgical view through viser's public relay
+        self.server.gui.configure_theme(dark_mode=True, control_width="small", show_share_button=False)
+        self.server.gui.main_panel.minimize()
+        # look down into the eye from above and to the side, as the microscope does, close enough that the
+        # eye fills the page's frame (units: mm)
+        self.server.initial_camera.position = (0.0, -26.0, 20.0)
         self.server.initial_camera.look_at = (0.0, 0.0, -8.0)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
+        self._eye: tuple[Any, Any] | None = None  # the true eye's and the port's handles
+        self._fit: tuple[Any, Any, Array] | None = None  # the fit's and its points' handles, and its centre
+        self._tool: Array | None = None  # the (tip, axis) last drawn
 
     def close(self) -> None:
         self.server.stop()
 
     def eye(self, centre: Array, radius: float, port: Array) -> None:
-        self.scene.add_icosphere(
-            "/eye/true",
-            radius=radius,
-            color=(230, 120, 70),
-            subdivisions=4,
-            opacity=0.15,
-            position=tuple(centre),
+        """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go."""
+        for name in ("/eye/fit", "/eye/points", "/task/goal", "/task/plan", "/task/path"):
+            self.scene.remove_by_name(name)
+        self._fit = None
+        self._eye = (
+            self.scene.add_icosphere(
+                "/eye/true",
+                radius=radius,
+                color=(230, 120, 70),
+                subdivisions=4,
+                opacity=0.25,
+                position=tuple(centre),
+            ),
+            self.scene.add_icosphere("/eye/port", radius=0.4, color=(255, 255, 0), position=tuple(port)),
         )
-        self.scene.add_icosphere("/eye/port", radius=0.4, color=(255, 255, 0), position=tuple(port))
+
+    def eye_at(self, centre: Array, port: Array, fit_centre: Array | None = None) -> None:
+        """The eye where it is now: a moving eye's sphere and port move in the view as in the simulator, and
+        the fit, with its points, where the localization is now (``fit_centre``: it rides on the port)."""
+        if self._eye is not None:
+            self._eye[0].position, self._eye[1].position = tuple(centre), tuple(port)
+        if self._fit is not None and fit_centre is not None:
+            sphere, points, c0 = self._fit
+            sphere.position, points.position = tuple(fit_centre), tuple(np.asarray(fit_centre) - c0)
+
+    def shown(self) -> dict[str, Array | None]:
+        """Where the view shows the true eye's centre and the tool's tip (None before the first)."""
+        return {
+            "eye": None
+            if self._eye is None
+            else np.array(self._eye[0].position, float),  # a copy: viser updates in place
+            "tip": None if self._tool is None else self._tool[0:3].copy(),
+        }
 
     def fit(self, centre: Array, radius: float, points: Array, inliers: Array) -> None:
-        self.scene.add_icosphere(
+        sphere = self.scene.add_icosphere(
             "/eye/fit",
             radius=radius,
             color=(200, 60, 255),
@@ -49,9 +81,16 @@ class Scene3D:
         colors = np.where(np.asarray(inliers, bool)[:, None], [[40, 120, 255]], [[255, 40, 40]]).astype(
             np.uint8
         )
-        self.scene.add_point_cloud("/eye/points", np.asarray(points, np.float32), colors, point_size=0.3)
+        cloud = self.scene.add_point_cloud(
+            "/eye/points", np.asarray(points, np.float32), colors, point_size=0.3
+        )
+        self._fit = (sphere, cloud, np.asarray(centre, float).copy())
 
     def tool(self, tip: Array, axis: Array, shaft_mm: float = 14.0) -> None:
+        pose = np.concatenate([tip, axis]).astype(float)
+        if self._tool is not None and np.allclose(pose, self._tool, rtol=0.0, atol=1e-4):
+            return  # at rest: nothing to send (the idle ticks call this at their rate)
+        self._tool = pose
         seg = np.array([[tip - shaft_mm * axis, tip]], np.float32)
         self.scene.add_line_segments("/tool/needle", seg, (200, 200, 210), thickness=0.32)
         self.scene.add_icosphere("/tool/tip", radius=0.2, color=(0, 220, 255), position=tuple(tip))
