@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import contextlib
+import logging
 import os
 import queue
 import threading
@@ -18,7 +19,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -30,6 +31,10 @@ from server.settings import Settings
 from server.store import TaskStore
 from sim.config import RenderConfig, SimConfig, ToolConfig
 
+if TYPE_CHECKING:
+    from server.scene3d import Scene3D
+
+_log = logging.getLogger(__name__)
 SNAPSHOT_EVERY = 5  # control steps between state snapshots in a task (and at each published frame)
 
 
@@ -82,7 +87,8 @@ class Engine:
         self._submit_lock = threading.Lock()  # one task at a time, even under concurrent requests
         self._controller: tuple[str, float] | None = None  # (client id, last heard, monotonic s)
         self._startup_error: BaseException | None = None
-        self.scene = None
+        self.scene: Scene3D | None = None
+        self._scene_fault: str | None = None  # why the 3-D view is off, where it failed
         if settings.viser_port:
             from server.scene3d import Scene3D
 
@@ -210,8 +216,7 @@ class Engine:
                 self.runner.ride(n)
             self.robot.camera()
             self._update_snapshot()
-            if self.scene is not None:  # the 3-D view at the idle rate: a moving eye carries eye and tool
-                self._scene_pose()
+            self._draw(self._scene_pose)  # at the idle rate: a moving eye carries the eye and the tool
         except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why, brake
             self.stopped = True
             self._snapshot["fault"] = f"{type(e).__name__}: {e}"
@@ -259,7 +264,7 @@ class Engine:
                 self.store.update(task_id, "running", rec.to_dict())
             if self.scene is not None and time.time() - self._last_scene > 0.1:
                 self._last_scene = time.time()
-                self._scene_task(rec)
+                self._draw(lambda scene: self._scene_task(scene, rec))
 
     # ------------------------------------------------------------------ control
     def claim(self, client: str) -> None:
@@ -331,16 +336,7 @@ class Engine:
             self.robot.camera()
             self._update_snapshot()
             self.store.update(task_id, rec.status, rec.to_dict())
-            if self.scene is not None:
-                self._scene_task(rec)
-                if rec.kind == "localize" and rec.status == "done":
-                    r = rec.result
-                    self.scene.fit(
-                        np.array(r["centre"]),
-                        r["radius"],
-                        np.array(r["points"]),
-                        np.array(r["inlier_mask"]),
-                    )
+            self._draw(lambda scene: self._scene_task(scene, rec, ended=True))
             self.active = None
             self.robot.camera()
             self._update_snapshot()
@@ -409,6 +405,7 @@ class Engine:
             "viser_port": None if self.scene is None else self.scene.port,
             "uncertainty_mm": _last_spread(active[1]) if active else None,
             **({"fault": self._snapshot["fault"]} if "fault" in self._snapshot else {}),
+            **({"scene_fault": self._scene_fault} if self._scene_fault else {}),
         }
 
     def state(self) -> dict[str, Any]:
@@ -434,26 +431,46 @@ class Engine:
         }
 
     # ------------------------------------------------------------------ 3-D view
+    def _draw(self, fn: Callable[[Scene3D], None]) -> None:
+        """Update the 3-D view with ``fn`` (simulator thread). The view only shows: a fault in it turns it
+        off and says so (``scene_fault`` in the state), and never stops a task or brakes the tool, which
+        on a moving eye would move the needle against the eye."""
+        scene = self.scene
+        if scene is None:
+            return
+        try:
+            fn(scene)
+        except Exception as e:  # noqa: BLE001 — any fault of the view's
+            _log.exception("the 3-D view failed; it is off")
+            self._scene_fault = f"{type(e).__name__}: {e}"
+            self.scene = None
+            with contextlib.suppress(Exception):
+                scene.close()
+
     def _new_episode_scene(self) -> None:
-        if self.scene is not None:
-            self.scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port)
-            self.scene.tool(self.sim.state.p, self.sim.state.axis)
+        def draw(scene: Scene3D) -> None:
+            scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port)
+            scene.tool(self.sim.state.p, self.sim.state.axis)
 
-    def _scene_pose(self) -> None:
-        """The eye and the tool where the simulator has them now."""
-        assert self.scene is not None
+        self._draw(draw)
+
+    def _scene_pose(self, scene: Scene3D) -> None:
+        """The eye and the tool where the simulator has them now, and the fit where it rides on the port."""
         fit = self.runner.current_eye()
-        self.scene.eye_at(self.sim.eye_center, self.sim.port, None if fit is None else fit.centre)
-        self.scene.tool(self.sim.state.p, self.sim.state.axis)
+        scene.eye_at(self.sim.eye_center, self.sim.port, None if fit is None else fit.centre)
+        scene.tool(self.sim.state.p, self.sim.state.axis)
 
-    def _scene_task(self, rec: TaskRecord) -> None:
-        assert self.scene is not None
-        self._scene_pose()
+    def _scene_task(self, scene: Scene3D, rec: TaskRecord, ended: bool = False) -> None:
+        """The task so far: its goal, last plan and path; at the end of a localization its fit."""
         goal = rec.result.get("goal") if rec.result else None
         if goal is None and rec.predictions and rec.kind == "navigate":
             goal = rec.predictions[-1]["world"][0]
-        self.scene.goal(None if goal is None else np.array(goal))
-        self.scene.task(rec.to_dict())
+        scene.goal(None if goal is None else np.array(goal))
+        scene.task(rec.to_dict())
+        if ended and rec.kind == "localize" and rec.status == "done":
+            r = rec.result
+            scene.fit(np.array(r["centre"]), r["radius"], np.array(r["points"]), np.array(r["inlier_mask"]))
+        self._scene_pose(scene)
 
     def close(self) -> None:
         self.stopped = True

@@ -11,6 +11,11 @@ import numpy as np
 from planning.lie import Array
 
 
+def _no_share(*_: Any, **__: Any) -> None:
+    """What the 3-D view answers a request to share it: nothing (no relay is opened)."""
+    return None
+
+
 class Scene3D:
     def __init__(self, port: int, host: str = "127.0.0.1") -> None:
         import viser  # only the service needs it
@@ -18,9 +23,11 @@ class Scene3D:
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.port = int(self.server.get_port())
         self.scene = self.server.scene
-        # dark as the page; the controls minimized (a bar), as the page's frame is ~700×350; no share
-        # button: it would send a surgical view through viser's public relay
+        # dark as the page; the controls minimized (a bar), as the page's frame is ~700×350; no sharing: it
+        # would send a surgical view through viser's public relay. Hiding the button is not enough: any
+        # client of this port may still ask for a share URL, and viser looks this method up per request
         self.server.gui.configure_theme(dark_mode=True, control_width="small", show_share_button=False)
+        self.server.request_share_url = _no_share  # type: ignore[method-assign]
         self.server.gui.main_panel.minimize()
         # look down into the eye from above and to the side, as the microscope does, close enough that the
         # eye fills the page's frame (units: mm)
@@ -109,9 +116,14 @@ class Scene3D:
         self.scene.add_line_segments(name, seg, color, thickness=0.08)
 
     def task(self, record: dict[str, Any]) -> None:
+        """A task's last plan and its flown path; what it has none of yet, the last task's goes."""
         plans = record.get("plans") or []
+        path = record.get("path") or []
         if plans:
             self.polyline("/task/plan", np.array(plans[-1]["tip"]), (255, 200, 0))
-        path = record.get("path") or []
-        if path:
+        else:
+            self.scene.remove_by_name("/task/plan")
+        if len(path) > 1:
             self.polyline("/task/path", np.array(path)[:, 1:4], (0, 255, 120))
+        else:
+            self.scene.remove_by_name("/task/path")

@@ -111,6 +111,7 @@ async function showState() {
     }
   }
   if (s.viser_port && !$("viser").src) $("viser").src = `http://${sceneHost()}:${s.viser_port}/`;
+  $("viser-title").textContent = s.scene_fault ? `3-D view: off (${s.scene_fault})` : "3-D view";
   history.push([s.time, s.tip_to_retina_mm]);
   while (history.length && history[history.length - 1][0] - history[0][0] > 20) history.shift();
   if (history.length > 1 && history[history.length - 1][0] < history[history.length - 2][0]) history.splice(0, history.length - 1);

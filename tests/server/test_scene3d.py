@@ -4,28 +4,87 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pytest
 
 from server.engine import Engine
 from server.launch import free_port
 from server.scene3d import Scene3D
 
+TASK_NODES = {"/task/goal", "/task/plan", "/task/path"}
+
+
+def _nodes(s: Scene3D) -> set[str]:
+    return set(s.scene._handle_from_node_name)  # viser 1.1.1 (pinned): the scene's nodes by name
+
+
+def _engine(tmp_path: Path) -> Engine:
+    from tests.server.conftest import make_settings
+
+    settings = make_settings(tmp_path / "tasks.db").model_copy(
+        update={"moving_eye": True, "viser_port": free_port()}
+    )
+    return Engine(settings)
+
+
+def _idle(e: Engine, seconds: float) -> None:
+    """Let the idle ticks run ``seconds`` of simulator time (60 s of wall clock at most)."""
+    t0, wall0 = e.sim.time, time.time()
+    while e.sim.time - t0 < seconds and time.time() - wall0 < 60.0:
+        time.sleep(0.05)
+    assert e.sim.time - t0 >= seconds
+
 
 def test_a_new_eye_clears_the_last_ones_fit_and_tasks() -> None:
     """After "New eye" the view showed the last eye's fitted sphere, its survey points and its last flight
-    beside the new eye (before 2026-12-19)."""
+    beside the new eye (before 2026-12-19). A task with no plan or path yet clears the last one's too."""
     s = Scene3D(free_port())
     try:
         s.eye(np.zeros(3), 12.0, np.array([0.0, -5.0, 10.0]))
         s.fit(np.array([0.1, 0.0, 0.0]), 12.05, np.ones((4, 3)), np.ones(4, bool))
         s.goal(np.array([0.0, 0.0, -11.0]))
-        s.polyline("/task/path", np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -11.0]]), (0, 255, 120))
-        nodes = s.scene._handle_from_node_name  # viser 1.1.1 (pinned): the scene's nodes by name
-        assert {"/eye/fit", "/eye/points", "/task/goal", "/task/path"} <= set(nodes)
+        line = [[0.0, 0.0, 0.0], [0.0, 0.0, -11.0]]
+        s.task({"plans": [{"tip": line}], "path": [[0.0, *p] for p in line]})
+        assert {"/eye/fit", "/eye/points"} | TASK_NODES <= _nodes(s)
+        s.task({"plans": [], "path": []})  # the next task, before its first plan
+        assert not {"/task/plan", "/task/path"} & _nodes(s)
         s.eye(np.array([1.0, 0.0, 0.0]), 12.5, np.array([1.0, -5.0, 10.0]))
-        assert not {"/eye/fit", "/eye/points", "/task/goal", "/task/path"} & set(nodes)
+        assert not ({"/eye/fit", "/eye/points"} | TASK_NODES) & _nodes(s)
         assert np.allclose(s.shown()["eye"], [1.0, 0.0, 0.0])
+    finally:
+        s.close()
+
+
+def test_the_fit_and_its_points_move_as_the_localization_rides_on_the_port() -> None:
+    s = Scene3D(free_port())
+    try:
+        s.eye(np.zeros(3), 12.0, np.array([0.0, -5.0, 10.0]))
+        c0 = np.array([0.1, 0.0, 0.0])
+        s.fit(c0, 12.05, np.ones((4, 3)), np.ones(4, bool))
+        shift = np.array([0.2, -0.1, 0.05])
+        s.eye_at(shift, np.array([0.0, -5.0, 10.0]) + shift, c0 + shift)
+        nodes = s.scene._handle_from_node_name
+        # positions as viser holds them (its setter skips changes within np.allclose's defaults)
+        assert np.allclose(nodes["/eye/fit"].position, c0 + shift)
+        assert np.allclose(nodes["/eye/points"].position, shift)  # the cloud's points are fixed in it
+        assert np.allclose(s.shown()["eye"], shift)
+    finally:
+        s.close()
+
+
+def test_the_view_never_opens_a_share_relay(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Hiding viser's share button is not enough: any client of its port may still ask for a share URL,
+    and viser would open a relay to a public server for it."""
+    import viser._viser
+
+    opened: list[Any] = []
+    monkeypatch.setattr(viser._viser, "ViserTunnel", lambda *a, **k: opened.append(a) or None)
+    s = Scene3D(free_port())
+    try:
+        assert s.server.request_share_url() is None
+        assert opened == []
     finally:
         s.close()
 
@@ -34,25 +93,40 @@ def test_on_a_moving_eye_the_view_moves_the_eye_and_the_tool_between_tasks(tmp_p
     """The service's idle ticks carry the view along with a moving eye: its sphere and port where the
     simulator has them, and the tool that rides with them. Before 2026-12-19 the view drew the eye where the
     episode began and the tool where the last task left it."""
-    from tests.server.conftest import make_settings
-
-    settings = make_settings(tmp_path / "tasks.db").model_copy(
-        update={"moving_eye": True, "viser_port": free_port()}
-    )
-    e = Engine(settings)
+    e = _engine(tmp_path)
     try:
         e.reset(3003, 11, False)
-        assert e.scene is not None
         scene = e.scene
-        c0 = scene.shown()["eye"]
-        t0, wall0 = e.sim.time, time.time()
-        while e.sim.time - t0 < 1.5 and time.time() - wall0 < 60.0:
-            time.sleep(0.05)
+        assert scene is not None
+        c0 = e._call(lambda: scene.shown()["eye"])
+        _idle(e, 1.5)
         # read on the simulator thread, between ticks
         shown, eye, tip = e._call(lambda: (scene.shown(), e.sim.eye_center, e.sim.state.p.copy()))
         assert c0 is not None and shown["eye"] is not None and shown["tip"] is not None
         assert np.linalg.norm(eye - c0) > 0.05  # the eye has moved (0.3 mm at 0.2 Hz) …
         assert np.allclose(shown["eye"], eye, atol=1e-9)  # … and the view shows it where it is
         assert np.linalg.norm(shown["tip"] - tip) < 2e-4  # the tool with it (redrawn past 0.1 µm)
+    finally:
+        e.close()
+
+
+def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(tmp_path: Path) -> None:
+    """The view only shows. A fault in it had latched STOP from an idle tick, and on a moving eye STOP
+    brakes the tool in the world: the sclera error grows (0.48 mm in 5 s) and a landed tip slides."""
+    e = _engine(tmp_path)
+    try:
+        e.reset(3003, 11, False)
+        scene = e.scene
+        assert scene is not None
+
+        def broken(*_: Any) -> None:
+            raise RuntimeError("injected view fault")
+
+        e._call(lambda: setattr(scene, "tool", broken))
+        _idle(e, 1.0)
+        s = e.state()
+        assert "injected view fault" in s["scene_fault"] and s["viser_port"] is None
+        assert not s["stopped"] and "fault" not in s
+        assert s["sclera_error_mm"] < 0.01  # it rides on (braked, the error grows at the eye's speed)
     finally:
         e.close()
