@@ -89,6 +89,7 @@ class Engine:
         self._startup_error: BaseException | None = None
         self.scene: Scene3D | None = None
         self._scene_fault: str | None = None  # why the 3-D view is off, where it failed
+        self._fit_drawn: object | None = None  # the localization the view shows
         if settings.viser_port:
             from server.scene3d import Scene3D
 
@@ -461,15 +462,20 @@ class Engine:
         scene.tool(self.sim.state.p, self.sim.state.axis)
 
     def _scene_task(self, scene: Scene3D, rec: TaskRecord, ended: bool = False) -> None:
-        """The task so far: its goal, last plan and path; at the end of a localization its fit."""
+        """The task so far: its goal, last plan and path; at its end a localization it made (Localize's,
+        with its points, or a vessel task's own)."""
         goal = rec.result.get("goal") if rec.result else None
         if goal is None and rec.predictions and rec.kind == "navigate":
             goal = rec.predictions[-1]["world"][0]
         scene.goal(None if goal is None else np.array(goal))
         scene.task(rec.to_dict())
-        if ended and rec.kind == "localize" and rec.status == "done":
-            r = rec.result
-            scene.fit(np.array(r["centre"]), r["radius"], np.array(r["points"]), np.array(r["inlier_mask"]))
+        fit = self.runner.eye if self.runner.current_eye() is not None else None  # this episode's
+        if ended and fit is not None and fit is not self._fit_drawn:
+            self._fit_drawn = fit
+            r = rec.result if rec.kind == "localize" and rec.status == "done" else {}
+            scene.fit(
+                fit.centre, fit.radius, np.array(r.get("points", [])), np.array(r.get("inlier_mask", []))
+            )
         self._scene_pose(scene)
 
     def close(self) -> None:

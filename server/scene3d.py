@@ -64,8 +64,10 @@ class Scene3D:
         if self._eye is not None:
             self._eye[0].position, self._eye[1].position = tuple(centre), tuple(port)
         if self._fit is not None and fit_centre is not None:
-            sphere, points, c0 = self._fit
-            sphere.position, points.position = tuple(fit_centre), tuple(np.asarray(fit_centre) - c0)
+            sphere, cloud, c0 = self._fit
+            sphere.position = tuple(fit_centre)
+            if cloud is not None:
+                cloud.position = tuple(np.asarray(fit_centre) - c0)
 
     def shown(self) -> dict[str, Array | None]:
         """Where the view shows the true eye's centre and the tool's tip (None before the first)."""
@@ -77,6 +79,8 @@ class Scene3D:
         }
 
     def fit(self, centre: Array, radius: float, points: Array, inliers: Array) -> None:
+        """The fitted sphere, with the survey's points (inliers blue) where there are any (a vessel task's
+        own localization does not keep them)."""
         sphere = self.scene.add_icosphere(
             "/eye/fit",
             radius=radius,
@@ -85,12 +89,13 @@ class Scene3D:
             wireframe=True,
             position=tuple(centre),
         )
-        colors = np.where(np.asarray(inliers, bool)[:, None], [[40, 120, 255]], [[255, 40, 40]]).astype(
-            np.uint8
-        )
-        cloud = self.scene.add_point_cloud(
-            "/eye/points", np.asarray(points, np.float32), colors, point_size=0.3
-        )
+        P = np.asarray(points, np.float32).reshape(-1, 3)
+        cloud = None
+        if len(P):
+            colors = np.where(np.asarray(inliers, bool)[:, None], [[40, 120, 255]], [[255, 40, 40]])
+            cloud = self.scene.add_point_cloud("/eye/points", P, colors.astype(np.uint8), point_size=0.3)
+        else:
+            self.scene.remove_by_name("/eye/points")
         self._fit = (sphere, cloud, np.asarray(centre, float).copy())
 
     def tool(self, tip: Array, axis: Array, shaft_mm: float = 14.0) -> None:

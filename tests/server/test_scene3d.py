@@ -52,7 +52,7 @@ def test_a_new_eye_clears_the_last_ones_fit_and_tasks() -> None:
         assert not {"/task/plan", "/task/path"} & _nodes(s)
         s.eye(np.array([1.0, 0.0, 0.0]), 12.5, np.array([1.0, -5.0, 10.0]))
         assert not ({"/eye/fit", "/eye/points"} | TASK_NODES) & _nodes(s)
-        assert np.allclose(s.shown()["eye"], [1.0, 0.0, 0.0])
+        assert np.allclose(np.asarray(s.shown()["eye"]), [1.0, 0.0, 0.0])
     finally:
         s.close()
 
@@ -69,7 +69,7 @@ def test_the_fit_and_its_points_move_as_the_localization_rides_on_the_port() -> 
         # positions as viser holds them (its setter skips changes within np.allclose's defaults)
         assert np.allclose(nodes["/eye/fit"].position, c0 + shift)
         assert np.allclose(nodes["/eye/points"].position, shift)  # the cloud's points are fixed in it
-        assert np.allclose(s.shown()["eye"], shift)
+        assert np.allclose(np.asarray(s.shown()["eye"]), shift)
     finally:
         s.close()
 
@@ -80,7 +80,11 @@ def test_the_view_never_opens_a_share_relay(monkeypatch: pytest.MonkeyPatch) -> 
     import viser._viser
 
     opened: list[Any] = []
-    monkeypatch.setattr(viser._viser, "ViserTunnel", lambda *a, **k: opened.append(a) or None)
+
+    def tunnel(*a: Any, **_: Any) -> None:
+        opened.append(a)
+
+    monkeypatch.setattr(viser._viser, "ViserTunnel", tunnel)
     s = Scene3D(free_port())
     try:
         assert s.server.request_share_url() is None
@@ -128,5 +132,36 @@ def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(
         assert "injected view fault" in s["scene_fault"] and s["viser_port"] is None
         assert not s["stopped"] and "fault" not in s
         assert s["sclera_error_mm"] < 0.01  # it rides on (braked, the error grows at the eye's speed)
+    finally:
+        e.close()
+
+
+def test_a_vessel_tasks_own_localization_is_drawn(tmp_path: Path) -> None:
+    """A vessel run on an eye not yet localized surveys and fits it first; the view drew a fit only after
+    Localize (before 2026-12-19), so the sphere the flight hovered over was never shown."""
+    from autonomy.tasks import TaskRecord
+    from planning.fitting import SphereFit
+
+    e = _engine(tmp_path)
+    try:
+        e.reset(3003, 11, False)
+        scene = e.scene
+        assert scene is not None
+
+        def vessel_localized() -> None:  # what a vessel task's survey leaves behind, then its end drawn
+            r = e.runner
+            r.eye = SphereFit(e.sim.eye_center + 0.01, e.sim.radius, np.ones(60, bool), 0.01, 3)
+            r.eye_episode, r.eye_port = e.robot.episode, e.robot.sclera_point().copy()
+            e._scene_task(scene, TaskRecord("vessel", {}, status="done"), ended=True)
+
+        e._call(vessel_localized)
+        assert "/eye/fit" in _nodes(scene) and "/eye/points" not in _nodes(scene)
+        fit, now = e._call(
+            lambda: (
+                np.array(scene.scene._handle_from_node_name["/eye/fit"].position),
+                e.runner.current_eye(),
+            )
+        )
+        assert now is not None and np.linalg.norm(fit - now.centre) < 1e-4  # where the localization is now
     finally:
         e.close()
