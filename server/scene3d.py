@@ -71,12 +71,8 @@ class Scene3D:
 
     def shown(self) -> dict[str, Array | None]:
         """Where the view shows the true eye's centre and the tool's tip (None before the first)."""
-        return {
-            "eye": None
-            if self._eye is None
-            else np.array(self._eye[0].position, float),  # a copy: viser updates in place
-            "tip": None if self._tool is None else self._tool[0:3].copy(),
-        }
+        eye = None if self._eye is None else np.array(self._eye[0].position, float)  # a copy: viser
+        return {"eye": eye, "tip": None if self._tool is None else self._tool[0:3].copy()}  # updates in place
 
     def fit(self, centre: Array, radius: float, points: Array, inliers: Array) -> None:
         """The fitted sphere, with the survey's points (inliers blue) where there are any (a vessel task's
