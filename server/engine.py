@@ -467,8 +467,7 @@ class Engine:
         goal = rec.result.get("goal") if rec.result else None
         if goal is None and rec.predictions and rec.kind == "navigate":
             goal = rec.predictions[-1]["world"][0]
-        scene.goal(None if goal is None else np.array(goal))
-        scene.task(rec.to_dict())
+        scene.task(rec.to_dict(), None if goal is None else np.array(goal), self.sim.port)
         fit = self.runner.eye if self.runner.current_eye() is not None else None  # this episode's
         if ended and fit is not None and fit is not self._fit_drawn:
             self._fit_drawn = fit

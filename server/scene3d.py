@@ -37,6 +37,10 @@ class Scene3D:
         self._eye: tuple[Any, Any] | None = None  # the true eye's and the port's handles
         self._fit: tuple[Any, Any, Array] | None = None  # the fit's and its points' handles, and its centre
         self._tool: Array | None = None  # the (tip, axis) last drawn
+        # the task's goal, plan and path hang from one frame, moved by the port's travel since they were
+        # drawn: on a moving eye they stay on the retina they were drawn on
+        self._task = self.scene.add_frame("/task", show_axes=False)
+        self._task_port: Array | None = None  # where the port was when they were drawn
 
     def close(self) -> None:
         self.server.stop()
@@ -45,7 +49,7 @@ class Scene3D:
         """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go."""
         for name in ("/eye/fit", "/eye/points", "/task/goal", "/task/plan", "/task/path"):
             self.scene.remove_by_name(name)
-        self._fit = None
+        self._fit, self._task_port, self._task.position = None, None, (0.0, 0.0, 0.0)
         self._eye = (
             self.scene.add_icosphere(
                 "/eye/true",
@@ -60,9 +64,12 @@ class Scene3D:
 
     def eye_at(self, centre: Array, port: Array, fit_centre: Array | None = None) -> None:
         """The eye where it is now: a moving eye's sphere and port move in the view as in the simulator, and
-        the fit, with its points, where the localization is now (``fit_centre``: it rides on the port)."""
+        the fit, with its points, where the localization is now (``fit_centre``: it rides on the port), and
+        the last task's goal, plan and path moved as the port has since they were drawn."""
         if self._eye is not None:
             self._eye[0].position, self._eye[1].position = tuple(centre), tuple(port)
+        if self._task_port is not None:
+            self._task.position = tuple(np.asarray(port, float) - self._task_port)
         if self._fit is not None and fit_centre is not None:
             sphere, cloud, c0 = self._fit
             sphere.position = tuple(fit_centre)
@@ -116,8 +123,11 @@ class Scene3D:
         seg = np.stack([P[:-1], P[1:]], axis=1)
         self.scene.add_line_segments(name, seg, color, thickness=0.08)
 
-    def task(self, record: dict[str, Any]) -> None:
-        """A task's last plan and its flown path; what it has none of yet, the last task's goes."""
+    def task(self, record: dict[str, Any], goal: Array | None, port: Array) -> None:
+        """A task's goal, last plan and flown path, in the world as they are with the port at ``port``;
+        what it has none of yet, the last task's goes."""
+        self._task.position, self._task_port = (0.0, 0.0, 0.0), np.array(port, float)
+        self.goal(goal)
         plans = record.get("plans") or []
         path = record.get("path") or []
         if plans:

@@ -44,11 +44,11 @@ def test_a_new_eye_clears_the_last_ones_fit_and_tasks() -> None:
     try:
         s.eye(np.zeros(3), 12.0, np.array([0.0, -5.0, 10.0]))
         s.fit(np.array([0.1, 0.0, 0.0]), 12.05, np.ones((4, 3)), np.ones(4, bool))
-        s.goal(np.array([0.0, 0.0, -11.0]))
         line = [[0.0, 0.0, 0.0], [0.0, 0.0, -11.0]]
-        s.task({"plans": [{"tip": line}], "path": [[0.0, *p] for p in line]})
+        port = np.array([0.0, -5.0, 10.0])
+        s.task({"plans": [{"tip": line}], "path": [[0.0, *p] for p in line]}, np.array(line[1]), port)
         assert {"/eye/fit", "/eye/points"} | TASK_NODES <= _nodes(s)
-        s.task({"plans": [], "path": []})  # the next task, before its first plan
+        s.task({"plans": [], "path": []}, np.array(line[1]), port)  # the next task, before its first plan
         assert not {"/task/plan", "/task/path"} & _nodes(s)
         s.eye(np.array([1.0, 0.0, 0.0]), 12.5, np.array([1.0, -5.0, 10.0]))
         assert not ({"/eye/fit", "/eye/points"} | TASK_NODES) & _nodes(s)
@@ -70,6 +70,27 @@ def test_the_fit_and_its_points_move_as_the_localization_rides_on_the_port() -> 
         assert np.allclose(nodes["/eye/fit"].position, c0 + shift)
         assert np.allclose(nodes["/eye/points"].position, shift)  # the cloud's points are fixed in it
         assert np.allclose(np.asarray(s.shown()["eye"]), shift)
+    finally:
+        s.close()
+
+
+def test_on_a_moving_eye_the_last_tasks_goal_plan_and_path_move_with_the_port() -> None:
+    """They are drawn in the world where the eye was; between tasks a moving eye takes the retina on (the
+    goal of a landing had stayed behind, up to 0.6 mm off the retina it was on: before 2026-12-19)."""
+    s = Scene3D(free_port())
+    try:
+        port = np.array([0.0, -5.0, 10.0])
+        s.eye(np.zeros(3), 12.0, port)
+        goal = np.array([0.0, 0.0, -11.0])
+        s.task({"plans": [], "path": []}, goal, port)
+        shift = np.array([0.2, -0.1, 0.05])
+        s.eye_at(shift, port + shift)
+        nodes = s.scene._handle_from_node_name
+        assert np.allclose(nodes["/task"].position + nodes["/task/goal"].position, goal + shift)
+        s.task({"plans": [], "path": []}, goal + shift, port + shift)  # drawn again, where it is now
+        assert np.allclose(nodes["/task"].position, 0.0) and np.allclose(
+            nodes["/task/goal"].position, goal + shift
+        )
     finally:
         s.close()
 
