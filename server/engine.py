@@ -456,9 +456,8 @@ class Engine:
         self._draw(draw)
 
     def _scene_pose(self, scene: Scene3D) -> None:
-        """The eye and the tool where the simulator has them now, and the fit where it rides on the port."""
-        fit = self.runner.current_eye()
-        scene.eye_at(self.sim.eye_center, self.sim.port, None if fit is None else fit.centre)
+        """The eye, and all that rides on it, and the tool where the simulator has them now."""
+        scene.eye_at(self.sim.eye_center, self.sim.port)
         scene.tool(self.sim.state.p, self.sim.state.axis)
 
     def _scene_task(self, scene: Scene3D, rec: TaskRecord, ended: bool = False) -> None:
@@ -472,9 +471,8 @@ class Engine:
         if ended and fit is not None and fit is not self._fit_drawn:
             self._fit_drawn = fit
             r = rec.result if rec.kind == "localize" and rec.status == "done" else {}
-            scene.fit(
-                fit.centre, fit.radius, np.array(r.get("points", [])), np.array(r.get("inlier_mask", []))
-            )
+            points, inliers = np.array(r.get("points", [])), np.array(r.get("inlier_mask", []))
+            scene.fit(fit.centre, fit.radius, points, inliers, self.runner.eye_port)  # as it was fitted
         self._scene_pose(scene)
 
     def close(self) -> None:

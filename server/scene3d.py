@@ -35,12 +35,11 @@ class Scene3D:
         self.server.initial_camera.look_at = (0.0, 0.0, -8.0)
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self._eye: tuple[Any, Any] | None = None  # the true eye's and the port's handles
-        self._fit: tuple[Any, Any, Array] | None = None  # the fit's and its points' handles, and its centre
         self._tool: Array | None = None  # the (tip, axis) last drawn
-        # the task's goal, plan and path hang from one frame, moved by the port's travel since they were
-        # drawn: on a moving eye they stay on the retina they were drawn on
-        self._task = self.scene.add_frame("/task", show_axes=False)
-        self._task_port: Array | None = None  # where the port was when they were drawn
+        # what rides on the eye, by group: its nodes with their positions as drawn, and where the port was
+        # then; each moves by the port's travel since (on a moving eye it stays where it was drawn on it)
+        self._riders: dict[str, tuple[list[tuple[Any, Array]], Array]] = {}
+        self._task = self.scene.add_frame("/task", show_axes=False)  # the task's goal, plan and path
 
     def close(self) -> None:
         self.server.stop()
@@ -49,7 +48,8 @@ class Scene3D:
         """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go."""
         for name in ("/eye/fit", "/eye/points", "/task/goal", "/task/plan", "/task/path"):
             self.scene.remove_by_name(name)
-        self._fit, self._task_port, self._task.position = None, None, (0.0, 0.0, 0.0)
+        self._riders.clear()
+        self._task.position = (0.0, 0.0, 0.0)
         self._eye = (
             self.scene.add_icosphere(
                 "/eye/true",
@@ -62,28 +62,29 @@ class Scene3D:
             self.scene.add_icosphere("/eye/port", radius=0.4, color=(255, 255, 0), position=tuple(port)),
         )
 
-    def eye_at(self, centre: Array, port: Array, fit_centre: Array | None = None) -> None:
+    def _ride(self, group: str, nodes: list[Any], port: Array) -> None:
+        """``nodes`` ride on the eye from here, drawn with the port at ``port``."""
+        self._riders[group] = ([(h, np.array(h.position, float)) for h in nodes], np.array(port, float))
+
+    def eye_at(self, centre: Array, port: Array) -> None:
         """The eye where it is now: a moving eye's sphere and port move in the view as in the simulator, and
-        the fit, with its points, where the localization is now (``fit_centre``: it rides on the port), and
-        the last task's goal, plan and path moved as the port has since they were drawn."""
+        all that rides on it (the fit and its points, the last task's goal, plan and path) as the port has
+        since it was drawn."""
         if self._eye is not None:
             self._eye[0].position, self._eye[1].position = tuple(centre), tuple(port)
-        if self._task_port is not None:
-            self._task.position = tuple(np.asarray(port, float) - self._task_port)
-        if self._fit is not None and fit_centre is not None:
-            sphere, cloud, c0 = self._fit
-            sphere.position = tuple(fit_centre)
-            if cloud is not None:
-                cloud.position = tuple(np.asarray(fit_centre) - c0)
+        for nodes, port0 in self._riders.values():
+            travel = np.asarray(port, float) - port0
+            for h, drawn in nodes:
+                h.position = tuple(drawn + travel)
 
     def shown(self) -> dict[str, Array | None]:
         """Where the view shows the true eye's centre and the tool's tip (None before the first)."""
         eye = None if self._eye is None else np.array(self._eye[0].position, float)  # a copy: viser
         return {"eye": eye, "tip": None if self._tool is None else self._tool[0:3].copy()}  # updates in place
 
-    def fit(self, centre: Array, radius: float, points: Array, inliers: Array) -> None:
+    def fit(self, centre: Array, radius: float, points: Array, inliers: Array, port: Array) -> None:
         """The fitted sphere, with the survey's points (inliers blue) where there are any (a vessel task's
-        own localization does not keep them)."""
+        own localization does not keep them), as fitted with the port at ``port``."""
         sphere = self.scene.add_icosphere(
             "/eye/fit",
             radius=radius,
@@ -99,7 +100,7 @@ class Scene3D:
             cloud = self.scene.add_point_cloud("/eye/points", P, colors.astype(np.uint8), point_size=0.3)
         else:
             self.scene.remove_by_name("/eye/points")
-        self._fit = (sphere, cloud, np.asarray(centre, float).copy())
+        self._ride("fit", [sphere] if cloud is None else [sphere, cloud], port)
 
     def tool(self, tip: Array, axis: Array, shaft_mm: float = 14.0) -> None:
         pose = np.concatenate([tip, axis]).astype(float)
@@ -126,7 +127,8 @@ class Scene3D:
     def task(self, record: dict[str, Any], goal: Array | None, port: Array) -> None:
         """A task's goal, last plan and flown path, in the world as they are with the port at ``port``;
         what it has none of yet, the last task's goes."""
-        self._task.position, self._task_port = (0.0, 0.0, 0.0), np.array(port, float)
+        self._task.position = (0.0, 0.0, 0.0)
+        self._ride("task", [self._task], port)
         self.goal(goal)
         plans = record.get("plans") or []
         path = record.get("path") or []

@@ -43,7 +43,9 @@ def test_a_new_eye_clears_the_last_ones_fit_and_tasks() -> None:
     s = Scene3D(free_port())
     try:
         s.eye(np.zeros(3), 12.0, np.array([0.0, -5.0, 10.0]))
-        s.fit(np.array([0.1, 0.0, 0.0]), 12.05, np.ones((4, 3)), np.ones(4, bool))
+        s.fit(
+            np.array([0.1, 0.0, 0.0]), 12.05, np.ones((4, 3)), np.ones(4, bool), np.array([0.0, -5.0, 10.0])
+        )
         line = [[0.0, 0.0, 0.0], [0.0, 0.0, -11.0]]
         port = np.array([0.0, -5.0, 10.0])
         s.task({"plans": [{"tip": line}], "path": [[0.0, *p] for p in line]}, np.array(line[1]), port)
@@ -62,9 +64,10 @@ def test_the_fit_and_its_points_move_as_the_localization_rides_on_the_port() -> 
     try:
         s.eye(np.zeros(3), 12.0, np.array([0.0, -5.0, 10.0]))
         c0 = np.array([0.1, 0.0, 0.0])
-        s.fit(c0, 12.05, np.ones((4, 3)), np.ones(4, bool))
+        port = np.array([0.0, -5.0, 10.0])
+        s.fit(c0, 12.05, np.ones((4, 3)), np.ones(4, bool), port)
         shift = np.array([0.2, -0.1, 0.05])
-        s.eye_at(shift, np.array([0.0, -5.0, 10.0]) + shift, c0 + shift)
+        s.eye_at(shift, port + shift)
         nodes = s.scene._handle_from_node_name
         # positions as viser holds them (its setter skips changes within np.allclose's defaults)
         assert np.allclose(nodes["/eye/fit"].position, c0 + shift)
