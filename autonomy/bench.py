@@ -4,14 +4,15 @@ Navigation: ``--points`` targets on a pixel grid over the visible retina, spread
 seeds; each target is a fresh episode (its own randomization) with the tip started 1.5–3 mm above a pixel
 near it, its shaft not over the target, as a surgeon would bring it. Errors are the landed tip minus the
 ray cast of the clicked pixel (world axes: z is the microscope's optical axis, i.e. depth), in mm and in
-displayed pixels. The same with the forceps in view (distractor). Localization: one frame per eye, the
-grid of predictions fitted with RANSAC. Vessel: waypoints along a curve on each eye, flown at
-``hover_mm`` above the localized retina; hover error against the true retina along the flight. Near:
-what a surgeon at the service does, ``--points`` fresh episodes with the tip at the service's start
-(``NEAR_START_MM`` above the retina) and a click ``NEAR_PX`` from it, away from the port. Localized:
-navigation's targets and starts on an eye localized first, as at the service (one episode per eye, the
-localization's; the tool brought to each start in turn). Writes DIR/bench.json, DIR/BENCH.md and PNG
-figures.
+displayed pixels. Distractor: the same episodes, targets and starts with the forceps in view, so that the
+two differ only by the forceps (``vs_navigate`` compares them on the targets both flew). Localization:
+the runner's, once per eye (a survey where one frame's grid is too uncertain), fitted with RANSAC.
+Vessel: waypoints along a curve on each eye, flown at ``hover_mm`` above the localized retina; hover
+error against the true retina along the flight. Near: what a surgeon at the service does, ``--points``
+fresh episodes with the tip at the service's start (``NEAR_START_MM`` above the retina) and a click
+``NEAR_PX`` from it, away from the port. Localized: navigation's targets and starts on an eye localized
+first, as at the service (one episode per eye, the localization's; the tool brought to each start in
+turn). Writes DIR/bench.json, DIR/BENCH.md and PNG figures.
 """
 
 from __future__ import annotations
@@ -226,8 +227,8 @@ class Bench:
                 self.robot.reset(eye, 20_000 + i % n_eyes, False)
                 loc = self.runner.localize()
                 fitted[eye] = "" if loc.status == "done" else f"localization {loc.status}: {loc.reason}"
-            elif not localized:
-                self.robot.reset(eye, 20_000 * int(near) + 10_000 * int(distractor) + i, distractor)
+            elif not localized:  # the distractor's episode is navigate's, the forceps added
+                self.robot.reset(eye, 20_000 * int(near) + i, distractor)
             if eye not in self.images:
                 self.images[eye] = self.sim.render_without_tool()
             if near:
@@ -235,7 +236,7 @@ class Bench:
                 uv = np.array(near_target(i, *self.sim.tip_and_port_pixels(), (w, h)))
             else:
                 uv = grid[i]
-                self._start_near(uv, np.random.default_rng([eye, i, int(distractor)]))
+                self._start_near(uv, np.random.default_rng([eye, i, 0]))  # 0: the starts of before
             g_eye = (
                 self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
             )  # the target moves with the eye
@@ -433,6 +434,37 @@ class Bench:
         return 1e3 * float(np.median(ts))
 
 
+def paired_errors(
+    base: list[dict[str, Any]], other: list[dict[str, Any]], resamples: int = 4000
+) -> dict[str, Any]:
+    """Mean absolute error per axis of two runs of the same targets, over the targets both landed, and
+    their ratio (other / base): the difference that the runs' one change makes, without the difference
+    in which targets each flew. ``ratio_90``: the ratio's 5th and 95th percentiles over ``resamples``
+    bootstrap draws of those targets (seeded: a run repeats), which says how far a few dozen flights can
+    tell a 10 % difference."""
+    theirs = {r["i"]: r for r in other if r["status"] == "done"}
+    both = [(r, theirs[r["i"]]) for r in base if r["status"] == "done" and r["i"] in theirs]
+    if not both:
+        return {"n": 0}
+    E = np.abs(np.array([[a["err"], b["err"]] for a, b in both]))  # (n, 2, 3)
+    m = E.mean(axis=0)
+    draws = E[np.random.default_rng(0).integers(len(both), size=(resamples, len(both)))].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a base of 0: no ratio (None)
+        r = m[1] / m[0]
+        lo, hi = np.percentile(draws[:, 1] / draws[:, 0], [5, 95], axis=0)
+
+    def num(v: float) -> float | None:
+        return float(v) if np.isfinite(v) else None
+
+    return {
+        "n": len(both),
+        "base_mm": dict(zip("xyz", m[0].tolist(), strict=True)),
+        "other_mm": dict(zip("xyz", m[1].tolist(), strict=True)),
+        "ratio": {ax: num(r[k]) for k, ax in enumerate("xyz")},
+        "ratio_90": {ax: [num(lo[k]), num(hi[k])] for k, ax in enumerate("xyz")},
+    }
+
+
 def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     b = Bench(args)
     out: dict[str, Any] = {}
@@ -447,6 +479,8 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
             out[task], rows[task] = b.localize()
         elif task == "vessel":
             out[task], rows[task] = b.vessel()
+    if "navigate" in rows and "distractor" in rows:
+        out["distractor"]["vs_navigate"] = paired_errors(rows["navigate"], rows["distractor"])
     pred = [t for r in b.records for t in r.timings["predict_ms"]]
     plan = [t for r in b.records for t in r.timings["plan_ms"]]
     p_ms = _stats(np.array(pred), ("median",))["median"]
@@ -517,6 +551,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
     nav, dis, near = b.get("navigate", {}), b.get("distractor", {}), b.get("near", {})
     lzd = b.get("localized", {})
     loc, ves = b.get("localize", {}), b.get("vessel", {})
+    vs = dis.get("vs_navigate", {})
 
     def nav_cell(s: dict[str, Any], ax: str) -> str:
         if not s:
@@ -553,8 +588,17 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"{f(nav.get('err3d_mm', {}).get('p95'))}, max {f(nav.get('err3d_mm', {}).get('max'))}; "
         f"max penetration {f(nav.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
         f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
-        f"- distractor: 3-D error mean {f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate "
-        f"{f(dis.get('success_rate'), 2)}",
+        f"- distractor (navigation's episodes, the forceps added): 3-D error mean "
+        f"{f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate {f(dis.get('success_rate'), 2)}; on the "
+        f"{vs.get('n', '—')} targets both landed, x / y / z mean "
+        + " / ".join(f(vs.get("other_mm", {}).get(ax)) for ax in "xyz")
+        + " mm against navigation's "
+        + " / ".join(f(vs.get("base_mm", {}).get(ax)) for ax in "xyz")
+        + " (ratio "
+        + " / ".join(f(vs.get("ratio", {}).get(ax), 2) for ax in "xyz")
+        + "; 90 % bootstrap interval "
+        + " / ".join("–".join(f(v, 2) for v in vs.get("ratio_90", {}).get(ax, [None, None])) for ax in "xyz")
+        + ")",
         f"- near the tip ({NEAR_PX:g} px from it, the tip {NEAR_START_MM:g} mm up, as at the service): flown "
         f"{near.get('done', '—')} of {near.get('n', '—')}; x / y / z mean "
         + " / ".join(f(near.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")

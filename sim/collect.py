@@ -297,6 +297,12 @@ def main(argv: list[str]) -> int:
         "--past-contact-frames", type=int, default=c.past_contact_frames, help="frames past contact (0: none)"
     )
     ap.add_argument("--past-contact-mm", type=float, default=c.past_contact_mm, help="how far past contact")
+    ap.add_argument(
+        "--distractor-prob",
+        type=float,
+        default=c.distractor_prob,
+        help="fraction of episodes with the forceps in view (%(default)s)",
+    )
     a = ap.parse_args(argv)
     card = collect(
         a.split,
@@ -308,6 +314,7 @@ def main(argv: list[str]) -> int:
             render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa, shell_shadows=a.shell_shadows),
             past_contact_frames=a.past_contact_frames,
             past_contact_mm=a.past_contact_mm,
+            distractor_prob=a.distractor_prob,
         ),
         first=a.first_episode,
     )

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autonomy.bench import estimate_error_bins, estimate_errors, main, parse_task_set
+from autonomy.bench import estimate_error_bins, estimate_errors, main, paired_errors, parse_task_set
 
 KEYS = {
     "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
@@ -31,6 +31,12 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
         assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
         assert set(b[task]["xy_px"]) == {"x", "y"} and b[task]["n"] == 2
         assert b[task]["success_rate"] == 1.0 and b[task]["penetration_mm"]["max"] <= 0.0
+    # the distractor flies navigation's episodes with the forceps added, which the oracle does not see
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert [r["err"] for r in rows["distractor"]] == [r["err"] for r in rows["navigate"]]
+    vs = b["distractor"]["vs_navigate"]
+    assert vs["n"] == 2 and vs["base_mm"] == vs["other_mm"] and vs["ratio"] == {"x": 1.0, "y": 1.0, "z": 1.0}
+    assert vs["ratio_90"] == {ax: [1.0, 1.0] for ax in "xyz"}
     assert set(b["localize"]["center_error_mm"]) == {"x", "y", "z"}
     assert set(b["vessel"]["tracking_error_mm"]) == {"x", "y", "z"}
     assert b["vessel"]["hover_error_mm"]["max"] <= 0.01
@@ -151,3 +157,44 @@ def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytes
         assert b.perception.threads is None  # type: ignore[attr-defined]
     finally:
         b.sim.close()
+
+
+def test_paired_errors_compare_only_the_targets_both_runs_landed() -> None:
+    def row(i: int, status: str, err: tuple[float, float, float]) -> dict[str, object]:
+        return {"i": i, "status": status, "err": list(err)}
+
+    base = [row(0, "done", (0.01, -0.02, 0.03)), row(1, "done", (0.5, 0.5, 0.5))]
+    base.append(row(2, "refused", (0, 0, 0)))
+    other = [row(0, "done", (-0.02, 0.02, 0.0)), row(1, "refused", (9, 9, 9)), row(2, "done", (7, 7, 7))]
+    p = paired_errors(base, other)
+    assert p["n"] == 1
+    assert np.allclose(list(p["base_mm"].values()), [0.01, 0.02, 0.03])
+    assert np.allclose(list(p["other_mm"].values()), [0.02, 0.02, 0.0])
+    assert p["ratio"]["x"] == pytest.approx(2.0) and p["ratio"]["z"] == 0.0
+    assert paired_errors(base, [row(0, "stopped", (0, 0, 0))]) == {"n": 0}
+    exact = paired_errors([row(0, "done", (0.0, 0.1, 0.1))], [row(0, "done", (0.1, 0.1, 0.1))])
+    assert exact["ratio"]["x"] is None and exact["ratio_90"]["x"] == [None, None]
+
+
+def test_the_paired_ratio_s_interval_narrows_with_more_targets() -> None:
+    """The bootstrap interval holds the ratio, is seeded, and its width falls about as 1/√n."""
+    rng = np.random.default_rng(7)
+
+    def runs(n: int) -> tuple[list[dict[str, object]], list[dict[str, object]]]:
+        e = rng.exponential(0.02, size=(n, 3))
+        base = [{"i": i, "status": "done", "err": e[i].tolist()} for i in range(n)]
+        noisy = e * rng.uniform(0.8, 1.6, size=(n, 3))  # the change makes it 1.2 times worse, on average
+        return base, [{"i": i, "status": "done", "err": noisy[i].tolist()} for i in range(n)]
+
+    few, many = runs(15), runs(240)
+    small, large = paired_errors(*few), paired_errors(*many)
+    assert paired_errors(*few) == small  # seeded: the same flights give the same interval
+    for p in (small, large):
+        for ax in "xyz":
+            lo, hi = p["ratio_90"][ax]
+            assert lo < p["ratio"][ax] < hi
+    for ax in "xyz":
+        w_small = np.subtract(*small["ratio_90"][ax][::-1])
+        w_large = np.subtract(*large["ratio_90"][ax][::-1])
+        assert 2.0 < w_small / w_large < 8.0  # √(240/15) = 4
+        assert large["ratio_90"][ax][0] > 1.0  # 240 pairs tell a 20 % change; 15 need not

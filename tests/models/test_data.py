@@ -159,3 +159,19 @@ def test_cached_views_give_the_same_samples(tiny_data: Path) -> None:
     assert not b.blobs  # the JPEG bytes are freed once decoded
     with pytest.raises(RuntimeError, match="cached"):
         b.frame(0)
+
+
+def test_the_share_of_episodes_with_the_forceps_is_set_on_the_command_line(
+    tmp_path: Path, tiny_data: Path
+) -> None:
+    """`--distractor-prob`: 1 puts the forceps in every episode, 0 in none; nothing else changes."""
+    for prob in (0.0, 1.0):
+        out = tmp_path / f"forceps-{prob}"
+        args = ["--split", "train", "--episodes", "2", "--out", str(out), "--frames-per-episode", "4"]
+        assert collect_main([*args, "--distractor-prob", str(prob)]) == 0
+        for i in (0, 1):
+            name = f"ep-00000{i}.npz"
+            with np.load(out / name) as a, np.load(tiny_data / "train" / name) as b:
+                assert bool(a["distractor"]) is bool(prob)
+                assert np.array_equal(a["seeds"], b["seeds"]) and np.array_equal(a["d"], b["d"])
+        assert json.loads((out / "card.json").read_text())["config"]["distractor_prob"] == prob
