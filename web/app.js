@@ -60,9 +60,9 @@ function connect() {
 function onText(msg) {
   if (msg.type === "state") { state = msg; showState(); }
   else if (msg.type === "task") { message(`task ${msg.id} started`); }
-  else if (msg.type === "error") { message(`${msg.status}: ${typeof msg.detail === "string" ? msg.detail : JSON.stringify(msg.detail)}`); }
+  else if (msg.type === "error") { forcepsPending = false; message(`${msg.status}: ${typeof msg.detail === "string" ? msg.detail : JSON.stringify(msg.detail)}`); }
   else if (msg.type === "stopped") { message("stopped"); }
-  else if (msg.type === "reset") { message(`ready (episode ${msg.episode})`); }
+  else if (msg.type === "reset") { forcepsPending = false; message(`ready (episode ${msg.episode})`); }
 }
 
 // The 3-D view from another site than the page, where the page is on loopback: the browser then runs it in
@@ -90,6 +90,7 @@ async function showState() {
   $("eye").textContent = s.eye_estimate ? `r = ${fmt(s.eye_estimate.radius)} mm` : "not localized";
   $("stop").classList.toggle("latched", s.stopped);
   $("role").textContent = token ? "controller" : "viewer (read-only)";
+  if (!forcepsPending) $("forceps").checked = Boolean(s.distractor);  // whoever set it, API clients too
   if (s.active_task) {
     lastTaskId = s.active_task.id;
     $("task-status").textContent = `${s.active_task.kind} ${s.active_task.id}: running`;
@@ -164,8 +165,9 @@ function nearest(p) {
 }
 
 function send(msg) {
-  if (!ws || ws.readyState !== WebSocket.OPEN) { message("not connected"); return; }
+  if (!ws || ws.readyState !== WebSocket.OPEN) { message("not connected"); return false; }
   ws.send(JSON.stringify(msg));
+  return true;
 }
 
 canvas.addEventListener("mousedown", (ev) => {
@@ -209,11 +211,21 @@ function stopNow() {
 $("stop").onclick = stopNow;
 window.addEventListener("keydown", (ev) => { if (ev.key === "Escape") stopNow(); });
 // Resets go over the socket: this page holds control through it (one controller at a time).
+let forcepsPending = false;  // until the reset is answered, the box shows what was asked, not the state
+function startOver(body, note) {
+  goal = null; waypoints = []; draw();
+  forcepsPending = send({ type: "reset", distractor: $("forceps").checked, ...body });
+  if (forcepsPending) message(note);
+}
 $("new-eye").onclick = () => {
   const eye = 3000 + Math.floor(Math.random() * 50);
-  goal = null; waypoints = []; draw();
-  send({ type: "reset", eye_seed: eye, episode_seed: Math.floor(Math.random() * 1e6) });
-  message(`new eye ${eye}…`);
+  startOver({ eye_seed: eye, episode_seed: Math.floor(Math.random() * 1e6) }, `new eye ${eye}…`);
+};
+// the same eye and episode with the forceps in view or out, as the benchmark's distractor
+$("forceps").onchange = () => {
+  if (!state) { $("forceps").checked = !$("forceps").checked; return; }
+  startOver({ eye_seed: state.eye_seed, episode_seed: state.episode_seed },
+    `forceps ${$("forceps").checked ? "in view" : "out"}…`);
 };
 $("reset").onclick = () => { send({ type: "reset" }); message("reset…"); };
 

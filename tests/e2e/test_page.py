@@ -107,3 +107,28 @@ def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
     assert s1["tool"]["tip"] == s2["tool"]["tip"] and s2["tool"]["speed_mm_s"] == 0.0
     assert s2["stopped"] is True
     page.screenshot(path=str(SHOTS / "5-stopped.png"))
+
+
+def test_the_forceps_box_shows_the_same_episode_with_the_forceps_and_without(server: str, page: Any) -> None:
+    def reset_to(distractor: bool, after: dict[str, Any]) -> dict[str, Any]:
+        t0 = time.time()
+        while time.time() - t0 < 20:
+            s = get_json(server + "/api/v1/state")
+            if s["distractor"] is distractor and s["episode"] > after["episode"]:
+                assert (s["eye_seed"], s["episode_seed"]) == (after["eye_seed"], after["episode_seed"])
+                return s  # the same eye and episode: what changed is the forceps alone
+            time.sleep(0.1)
+        raise AssertionError(f"no reset to distractor={distractor}: {page.text_content('#message')}")
+
+    before = get_json(server + "/api/v1/state")
+    page.check("#forceps")
+    s = reset_to(True, before)
+    assert s["stopped"] is False  # a reset clears the STOP latched before
+    assert s["tip_to_retina_mm"] > 1.5, s["tip_to_retina_mm"]  # the needle starts over, 2 mm up
+    page.wait_for_function("() => document.querySelector('#message').textContent.startsWith('ready')")
+    page.wait_for_function("() => parseFloat(document.querySelector('#distance').textContent) > 1.5")
+    assert page.is_checked("#forceps")
+    page.screenshot(path=str(SHOTS / "6-forceps.png"))
+    page.uncheck("#forceps")
+    reset_to(False, s)
+    page.wait_for_function("() => !document.querySelector('#forceps').checked")
