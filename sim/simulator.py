@@ -177,14 +177,12 @@ class EyeSim:
         self._remap = self.lens.remap_grids()
         self.model.light_pos[self._light] = ep.light_pos
         self.model.light_dir[self._light] = ep.light_dir
-        self.set_stage(np.asarray(ep.eye_offset))
-        fp = PARKED
-        fq = np.array([1.0, 0.0, 0.0, 0.0])
+        f = self._mocap["forceps"]
+        self.data.mocap_pos[f] = PARKED
+        self.data.mocap_quat[f] = np.array([1.0, 0.0, 0.0, 0.0])
         if ep.distractor:
-            fp = self.eye_center + np.asarray(ep.forceps_pos)
-            fq = _quat(geometry.look_rotation(np.asarray(ep.forceps_axis)))
-        self.data.mocap_pos[self._mocap["forceps"]] = fp
-        self.data.mocap_quat[self._mocap["forceps"]] = fq
+            self.data.mocap_quat[f] = _quat(geometry.look_rotation(np.asarray(ep.forceps_axis)))
+        self.set_stage(np.asarray(ep.eye_offset))  # the forceps, in view, goes with the eye
         self.place_tip_at_start()
         return ep
 
@@ -226,11 +224,14 @@ class EyeSim:
         return self.eye_center + geometry.wall_point(self.semi_axes, ep.port_azimuth, ep.port_elevation)
 
     def set_stage(self, position: Array) -> None:
-        """Place the eye stage (eye centre) in world; the port, light and retina move with it."""
+        """Place the eye stage (eye centre) in world; the port, light and retina move with it, and so does
+        the forceps in view: a second instrument through its own port in the sclera, as the needle is."""
         pos = np.asarray(position, float)
         if not np.all(np.isfinite(pos)):
             raise SimFault(f"non-finite stage position {pos}")
         self.data.mocap_pos[self._mocap["eye_stage"]] = pos
+        if self.episode.distractor:
+            self.data.mocap_pos[self._mocap["forceps"]] = pos + np.asarray(self.episode.forceps_pos)
         self._forward()
 
     def insert_tool(self, tip: Array) -> None:

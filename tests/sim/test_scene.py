@@ -64,3 +64,19 @@ def test_stage_moves_the_eye_port_and_retina_together(nominal_sim: EyeSim) -> No
     assert abs(np.linalg.norm(g1 - nominal_sim.eye_center) - 12.7) < 1e-9
     assert not np.allclose(g0, g1)
     nominal_sim.reset()
+
+
+def test_the_forceps_in_view_moves_with_the_eye(nominal_sim: EyeSim) -> None:
+    """It passes through a port of its own in the sclera: a stage that moves the eye and left the forceps
+    in the world would drag that port through the forceps' shaft."""
+    forceps = nominal_sim.model.body("forceps").id
+    for distractor in (True, False):
+        nominal_sim.reset(distractor=distractor)
+        c0, f0 = nominal_sim.eye_center, nominal_sim.data.xpos[forceps].copy()
+        shift = np.array([0.3, -0.2, 0.1])
+        nominal_sim.set_stage(c0 + shift)
+        f1 = nominal_sim.data.xpos[forceps]
+        assert np.allclose(f1, f0 + shift if distractor else f0, atol=1e-12)  # parked, out of view: still
+        if distractor:
+            assert np.allclose(f1 - nominal_sim.eye_center, nominal_sim.episode.forceps_pos, atol=1e-12)
+    nominal_sim.reset(distractor=False)
