@@ -450,7 +450,7 @@ class Engine:
 
     def _new_episode_scene(self) -> None:
         def draw(scene: Scene3D) -> None:
-            scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port)
+            scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port, self.sim.forceps)
             scene.tool(self.sim.state.p, self.sim.state.axis)
 
         self._draw(draw)

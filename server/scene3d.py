@@ -44,11 +44,20 @@ class Scene3D:
     def close(self) -> None:
         self.server.stop()
 
-    def eye(self, centre: Array, radius: float, port: Array) -> None:
-        """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go."""
-        for name in ("/eye/fit", "/eye/points", "/task/goal", "/task/plan", "/task/path"):
+    def eye(
+        self, centre: Array, radius: float, port: Array, forceps: tuple[Array, Array] | None = None
+    ) -> None:
+        """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go.
+        ``forceps`` (its tip and axis), when in view: drawn as the simulator has it (a 30 mm shaft, 3 mm
+        jaws), riding on the eye as it does there."""
+        for name in ("/eye/fit", "/eye/points", "/eye/forceps", "/task/goal", "/task/plan", "/task/path"):
             self.scene.remove_by_name(name)
         self._riders.clear()
+        if forceps is not None:
+            tip, axis = (np.asarray(v, float) for v in forceps)
+            seg = np.array([[tip - 33.0 * axis, tip]], np.float32)
+            line = self.scene.add_line_segments("/eye/forceps", seg, (140, 143, 155), thickness=0.5)
+            self._ride("forceps", [line], port)
         self._task.position = (0.0, 0.0, 0.0)
         self._eye = (
             self.scene.add_icosphere(

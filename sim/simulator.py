@@ -223,6 +223,14 @@ class EyeSim:
         ep = self.episode
         return self.eye_center + geometry.wall_point(self.semi_axes, ep.port_azimuth, ep.port_elevation)
 
+    @property
+    def forceps(self) -> tuple[Array, Array] | None:
+        """The forceps' jaw tip and shaft axis (toward the tip) in world, when it is in view; else None."""
+        ep = self.episode
+        if not ep.distractor:
+            return None
+        return self.eye_center + np.asarray(ep.forceps_pos), np.asarray(ep.forceps_axis, float)
+
     def set_stage(self, position: Array) -> None:
         """Place the eye stage (eye centre) in world; the port, light and retina move with it, and so does
         the forceps in view: a second instrument through its own port in the sclera, as the needle is."""
@@ -230,8 +238,9 @@ class EyeSim:
         if not np.all(np.isfinite(pos)):
             raise SimFault(f"non-finite stage position {pos}")
         self.data.mocap_pos[self._mocap["eye_stage"]] = pos
-        if self.episode.distractor:
-            self.data.mocap_pos[self._mocap["forceps"]] = pos + np.asarray(self.episode.forceps_pos)
+        forceps = self.forceps
+        if forceps is not None:
+            self.data.mocap_pos[self._mocap["forceps"]] = forceps[0]
         self._forward()
 
     def insert_tool(self, tip: Array) -> None:

@@ -189,3 +189,29 @@ def test_a_vessel_tasks_own_localization_is_drawn(tmp_path: Path) -> None:
         assert now is not None and np.linalg.norm(fit - now.centre) < 1e-4  # where the localization is now
     finally:
         e.close()
+
+
+def test_the_forceps_in_view_is_drawn_and_rides_on_the_eye(tmp_path: Path) -> None:
+    """With the forceps in view (the distractor) the view draws it where the simulator has it, moving with a
+    moving eye as it does there; an episode without it removes it."""
+    e = _engine(tmp_path)
+    try:
+        e.reset(3003, 11, True)
+        scene = e.scene
+        assert scene is not None and "/eye/forceps" in e._call(lambda: _nodes(scene))
+        _idle(e, 1.5)
+
+        def where() -> tuple[Any, Any, Any]:  # on the simulator thread, between ticks
+            line = scene.scene._handle_from_node_name["/eye/forceps"]
+            f = e.sim.forceps
+            assert f is not None
+            return np.array(line.points, float), np.array(line.position, float), f
+
+        points, offset, (tip, axis) = e._call(where)
+        assert np.allclose(points[0, 1] + offset, tip, atol=1e-4)  # drawn at its tip as it is now …
+        assert np.allclose(points[0, 0] + offset, tip - 33.0 * axis, atol=1e-4)  # … its shaft behind
+        assert np.linalg.norm(offset) > 0.05  # and the eye, with it, has moved since it was drawn
+        e.reset(3003, 11, False)
+        assert "/eye/forceps" not in e._call(lambda: _nodes(scene))
+    finally:
+        e.close()

@@ -77,6 +77,9 @@ def test_the_forceps_in_view_moves_with_the_eye(nominal_sim: EyeSim) -> None:
         nominal_sim.set_stage(c0 + shift)
         f1 = nominal_sim.data.xpos[forceps]
         assert np.allclose(f1, f0 + shift if distractor else f0, atol=1e-12)  # parked, out of view: still
-        if distractor:
-            assert np.allclose(f1 - nominal_sim.eye_center, nominal_sim.episode.forceps_pos, atol=1e-12)
+        f = nominal_sim.forceps
+        assert (f is not None) is distractor
+        if f is not None:  # what the simulator says of it is where it is
+            assert np.allclose(f[0], f1, atol=1e-12)
+            assert np.allclose(f[0] - nominal_sim.eye_center, nominal_sim.episode.forceps_pos, atol=1e-12)
     nominal_sim.reset(distractor=False)
