@@ -1,7 +1,8 @@
 """``retinav bench-soak``: a bounded soak on loopback. For ``--seconds``, at once: a controller issuing
-random tasks (clicks, vessels, localize) with STOP/reset now and then, viewers connecting and leaving,
-REST pollers. Reports tasks run and their outcomes, faults, server memory (RSS) at the start and the end,
-control-loop jitter, and whether every task the controller was given an id for has its record. JSON."""
+random tasks (clicks, vessels, localize) with STOP/reset now and then (half the resets with the forceps
+in view), viewers connecting and leaving, REST pollers. Reports tasks run and their outcomes, faults,
+server memory (RSS) at the start and the end, control-loop jitter, and whether every task the controller
+was given an id for has its record. JSON."""
 
 from __future__ import annotations
 
@@ -67,7 +68,8 @@ async def _controller(
                 await ws.send(json.dumps(msg))
                 if msg["type"] == "stop" or _get(base, "/api/v1/state")["stopped"]:
                     await asyncio.sleep(0.3)
-                    await ws.send(json.dumps({"type": "reset", "eye_seed": rng.randrange(3000, 3050)}))
+                    eye, forceps = rng.randrange(3000, 3050), rng.random() < 0.5  # half with the forceps
+                    await ws.send(json.dumps({"type": "reset", "eye_seed": eye, "distractor": forceps}))
                 next_cmd = time.time() + rng.uniform(0.5, 3.0)
             await asyncio.sleep(0.2)
         rt.cancel()
