@@ -441,7 +441,7 @@ def paired_errors(
     their ratio (other / base): the difference that the runs' one change makes, without the difference
     in which targets each flew. ``ratio_90``: the ratio's 5th and 95th percentiles over ``resamples``
     bootstrap draws of those targets (seeded: a run repeats), which says how far a few dozen flights can
-    tell a 10 % difference."""
+    tell a 10 % difference; None under 2 targets, where a resample tells nothing."""
     theirs = {r["i"]: r for r in other if r["status"] == "done"}
     both = [(r, theirs[r["i"]]) for r in base if r["status"] == "done" and r["i"] in theirs]
     if not both:
@@ -453,15 +453,15 @@ def paired_errors(
         r = m[1] / m[0]
         lo, hi = np.percentile(draws[:, 1] / draws[:, 0], [5, 95], axis=0)
 
-    def num(v: float) -> float | None:
-        return float(v) if np.isfinite(v) else None
+    def num(v: float, needs: int = 1) -> float | None:  # needs: targets it rests on, at least
+        return float(v) if len(both) >= needs and np.isfinite(v) else None
 
     return {
         "n": len(both),
         "base_mm": dict(zip("xyz", m[0].tolist(), strict=True)),
         "other_mm": dict(zip("xyz", m[1].tolist(), strict=True)),
         "ratio": {ax: num(r[k]) for k, ax in enumerate("xyz")},
-        "ratio_90": {ax: [num(lo[k]), num(hi[k])] for k, ax in enumerate("xyz")},
+        "ratio_90": {ax: [num(lo[k], 2), num(hi[k], 2)] for k, ax in enumerate("xyz")},
     }
 
 
@@ -589,16 +589,21 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"max penetration {f(nav.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
         f"{f(nav.get('success_rate'), 2)}; sclera max {f(nav.get('sclera_error_mm', {}).get('max'), 4)} mm",
         f"- distractor (navigation's episodes, the forceps added): 3-D error mean "
-        f"{f(dis.get('err3d_mm', {}).get('mean'))} mm; success rate {f(dis.get('success_rate'), 2)}; on the "
-        f"{vs.get('n', '—')} targets both landed, x / y / z mean "
-        + " / ".join(f(vs.get("other_mm", {}).get(ax)) for ax in "xyz")
-        + " mm against navigation's "
-        + " / ".join(f(vs.get("base_mm", {}).get(ax)) for ax in "xyz")
-        + " (ratio "
-        + " / ".join(f(vs.get("ratio", {}).get(ax), 2) for ax in "xyz")
-        + "; 90 % bootstrap interval "
-        + " / ".join("–".join(f(v, 2) for v in vs.get("ratio_90", {}).get(ax, [None, None])) for ax in "xyz")
-        + ")",
+        f"{f(dis.get('err3d_mm', {}).get('mean'))} mm; max penetration "
+        f"{f(dis.get('penetration_mm', {}).get('max'), 4)} mm; success rate {f(dis.get('success_rate'), 2)}"
+        + (
+            f"; on the {vs['n']} targets both landed, x / y / z mean "
+            + " / ".join(f(vs["other_mm"][ax]) for ax in "xyz")
+            + " mm against navigation's "
+            + " / ".join(f(vs["base_mm"][ax]) for ax in "xyz")
+            + " (ratio "
+            + " / ".join(f(vs["ratio"][ax], 2) for ax in "xyz")
+            + "; 90 % bootstrap interval "
+            + " / ".join("–".join(f(v, 2) for v in vs["ratio_90"][ax]) for ax in "xyz")
+            + ")"
+            if vs.get("n")
+            else ""
+        ),
         f"- near the tip ({NEAR_PX:g} px from it, the tip {NEAR_START_MM:g} mm up, as at the service): flown "
         f"{near.get('done', '—')} of {near.get('n', '—')}; x / y / z mean "
         + " / ".join(f(near.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")

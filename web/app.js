@@ -17,6 +17,7 @@ let goal = null;         // [u, v] of the last navigation click
 let waypoints = [];      // [[u, v], ...] in vessel mode
 let dragging = -1;
 let state = null;
+let forcepsAsked = null;  // {episode, until}: a reset asked for with the Forceps box's setting, not yet seen
 const history = [];      // [t, distance]
 
 function mode() { return document.querySelector("input[name=mode]:checked").value; }
@@ -33,6 +34,7 @@ function connect() {
     shownFrame = null; shownTime = null;
   };
   ws.onclose = () => {
+    forcepsAsked = null;  // a reset asked for may never be answered: show the state again
     $("conn").textContent = "disconnected"; $("conn").className = "pill bad";
     setTimeout(connect, 1000);
   };
@@ -60,9 +62,9 @@ function connect() {
 function onText(msg) {
   if (msg.type === "state") { state = msg; showState(); }
   else if (msg.type === "task") { message(`task ${msg.id} started`); }
-  else if (msg.type === "error") { forcepsPending = false; message(`${msg.status}: ${typeof msg.detail === "string" ? msg.detail : JSON.stringify(msg.detail)}`); }
+  else if (msg.type === "error") { message(`${msg.status}: ${typeof msg.detail === "string" ? msg.detail : JSON.stringify(msg.detail)}`); }
   else if (msg.type === "stopped") { message("stopped"); }
-  else if (msg.type === "reset") { forcepsPending = false; message(`ready (episode ${msg.episode})`); }
+  else if (msg.type === "reset") { message(`ready (episode ${msg.episode})`); }
 }
 
 // The 3-D view from another site than the page, where the page is on loopback: the browser then runs it in
@@ -90,7 +92,10 @@ async function showState() {
   $("eye").textContent = s.eye_estimate ? `r = ${fmt(s.eye_estimate.radius)} mm` : "not localized";
   $("stop").classList.toggle("latched", s.stopped);
   $("role").textContent = token ? "controller" : "viewer (read-only)";
-  if (!forcepsPending) $("forceps").checked = Boolean(s.distractor);  // whoever set it, API clients too
+  // the box shows the state (whoever set it, API clients too), but what was asked until a newer episode
+  // comes or the ask is 5 s old (a reset refused, e.g. to a viewer, leaves the episode as it was)
+  if (forcepsAsked && (s.episode > forcepsAsked.episode || performance.now() > forcepsAsked.until)) forcepsAsked = null;
+  if (!forcepsAsked) $("forceps").checked = Boolean(s.distractor);
   if (s.active_task) {
     lastTaskId = s.active_task.id;
     $("task-status").textContent = `${s.active_task.kind} ${s.active_task.id}: running`;
@@ -211,11 +216,11 @@ function stopNow() {
 $("stop").onclick = stopNow;
 window.addEventListener("keydown", (ev) => { if (ev.key === "Escape") stopNow(); });
 // Resets go over the socket: this page holds control through it (one controller at a time).
-let forcepsPending = false;  // until the reset is answered, the box shows what was asked, not the state
 function startOver(body, note) {
   goal = null; waypoints = []; draw();
-  forcepsPending = send({ type: "reset", distractor: $("forceps").checked, ...body });
-  if (forcepsPending) message(note);
+  if (!send({ type: "reset", distractor: $("forceps").checked, ...body })) return;
+  forcepsAsked = { episode: state ? state.episode : -1, until: performance.now() + 5000 };
+  message(note);
 }
 $("new-eye").onclick = () => {
   const eye = 3000 + Math.floor(Math.random() * 50);

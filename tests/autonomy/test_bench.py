@@ -172,8 +172,9 @@ def test_paired_errors_compare_only_the_targets_both_runs_landed() -> None:
     assert np.allclose(list(p["other_mm"].values()), [0.02, 0.02, 0.0])
     assert p["ratio"]["x"] == pytest.approx(2.0) and p["ratio"]["z"] == 0.0
     assert paired_errors(base, [row(0, "stopped", (0, 0, 0))]) == {"n": 0}
-    exact = paired_errors([row(0, "done", (0.0, 0.1, 0.1))], [row(0, "done", (0.1, 0.1, 0.1))])
-    assert exact["ratio"]["x"] is None and exact["ratio_90"]["x"] == [None, None]
+    one = paired_errors([row(0, "done", (0.0, 0.1, 0.1))], [row(0, "done", (0.1, 0.1, 0.2))])
+    assert one["ratio"]["x"] is None and one["ratio"]["z"] == pytest.approx(2.0)  # no ratio to a base of 0
+    assert one["ratio_90"] == {ax: [None, None] for ax in "xyz"}  # one target: no interval
 
 
 def test_the_paired_ratio_s_interval_narrows_with_more_targets() -> None:

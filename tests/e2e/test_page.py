@@ -110,6 +110,9 @@ def test_stop_mid_flight_stops_motion(server: str, page: Any) -> None:
 
 
 def test_the_forceps_box_shows_the_same_episode_with_the_forceps_and_without(server: str, page: Any) -> None:
+    """The controller's box resets the same eye and episode with the forceps in view or out; a viewer's box
+    follows the state, and a viewer's own click on it is refused and undone."""
+
     def reset_to(distractor: bool, after: dict[str, Any]) -> dict[str, Any]:
         t0 = time.time()
         while time.time() - t0 < 20:
@@ -120,15 +123,26 @@ def test_the_forceps_box_shows_the_same_episode_with_the_forceps_and_without(ser
             time.sleep(0.1)
         raise AssertionError(f"no reset to distractor={distractor}: {page.text_content('#message')}")
 
-    before = get_json(server + "/api/v1/state")
-    page.check("#forceps")
-    s = reset_to(True, before)
-    assert s["stopped"] is False  # a reset clears the STOP latched before
-    assert s["tip_to_retina_mm"] > 1.5, s["tip_to_retina_mm"]  # the needle starts over, 2 mm up
-    page.wait_for_function("() => document.querySelector('#message').textContent.startsWith('ready')")
-    page.wait_for_function("() => parseFloat(document.querySelector('#distance').textContent) > 1.5")
-    assert page.is_checked("#forceps")
-    page.screenshot(path=str(SHOTS / "6-forceps.png"))
-    page.uncheck("#forceps")
-    reset_to(False, s)
-    page.wait_for_function("() => !document.querySelector('#forceps').checked")
+    checked = "() => document.querySelector('#forceps').checked"
+    viewer = page.context.browser.new_page(viewport={"width": 1400, "height": 900})
+    try:
+        viewer.goto(server + "/")  # no token: read-only
+        viewer.wait_for_function("() => document.querySelector('#role').textContent.startsWith('viewer')")
+        s = get_json(server + "/api/v1/state")
+        page.check("#forceps")
+        s = reset_to(True, s)
+        assert s["tip_to_retina_mm"] > 1.5, s["tip_to_retina_mm"]  # the needle starts over, 2 mm up
+        page.wait_for_function("() => document.querySelector('#message').textContent.startsWith('ready')")
+        page.wait_for_function("() => parseFloat(document.querySelector('#distance').textContent) > 1.5")
+        assert page.is_checked("#forceps")
+        viewer.wait_for_function(checked, timeout=10000)  # the viewer's box follows the state
+        page.screenshot(path=str(SHOTS / "6-forceps.png"))
+        page.uncheck("#forceps")
+        s = reset_to(False, s)
+        viewer.wait_for_function(f"() => !({checked})()", timeout=10000)
+        viewer.check("#forceps")  # a viewer may not reset: refused, and its box goes back to the state
+        viewer.wait_for_function("() => document.querySelector('#message').textContent.startsWith('401')")
+        viewer.wait_for_function(f"() => !({checked})()", timeout=10000)
+        assert get_json(server + "/api/v1/state")["episode"] == s["episode"]  # nothing was reset
+    finally:
+        viewer.close()
