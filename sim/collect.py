@@ -304,19 +304,16 @@ def main(argv: list[str]) -> int:
         help="fraction of episodes with the forceps in view (%(default)s)",
     )
     a = ap.parse_args(argv)
-    card = collect(
-        a.split,
-        a.episodes,
-        a.out,
-        a.workers,
-        CollectConfig(
+    try:
+        cfg = CollectConfig(
             frames_per_episode=a.frames_per_episode,
             render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa, shell_shadows=a.shell_shadows),
             past_contact_frames=a.past_contact_frames,
             past_contact_mm=a.past_contact_mm,
             distractor_prob=a.distractor_prob,
-        ),
-        first=a.first_episode,
-    )
+        )
+    except ValueError as e:  # a setting out of range: say so as the other bad arguments are said
+        ap.error(str(e))
+    card = collect(a.split, a.episodes, a.out, a.workers, cfg, first=a.first_episode)
     print(json.dumps({k: v for k, v in card.items() if k != "eye_seeds"}))
     return 0

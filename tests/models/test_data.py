@@ -175,3 +175,8 @@ def test_the_share_of_episodes_with_the_forceps_is_set_on_the_command_line(
                 assert bool(a["distractor"]) is bool(prob)
                 assert np.array_equal(a["seeds"], b["seeds"]) and np.array_equal(a["d"], b["d"])
         assert json.loads((out / "card.json").read_text())["config"]["distractor_prob"] == prob
+    with pytest.raises(SystemExit):  # out of range: a usage error, nothing collected
+        collect_main(
+            ["--split", "train", "--episodes", "1", "--out", str(tmp_path / "bad"), "--distractor-prob", "2"]
+        )
+    assert not (tmp_path / "bad").exists()
