@@ -551,7 +551,16 @@ def bench_markdown(b: dict[str, Any]) -> str:
     nav, dis, near = b.get("navigate", {}), b.get("distractor", {}), b.get("near", {})
     lzd = b.get("localized", {})
     loc, ves = b.get("localize", {}), b.get("vessel", {})
-    vs = dis.get("vs_navigate", {})
+
+    def paired(vs: dict[str, Any]) -> str:  # the distractor against navigation, on the targets both landed
+        if not vs.get("n"):
+            return ""
+        xyz = lambda key, nd=4: " / ".join(f(vs[key][ax], nd) for ax in "xyz")  # noqa: E731
+        interval = " / ".join("–".join(f(v, 2) for v in vs["ratio_90"][ax]) for ax in "xyz")
+        return (
+            f"; on the {vs['n']} targets both landed, x / y / z mean {xyz('other_mm')} mm against "
+            f"navigation's {xyz('base_mm')} (ratio {xyz('ratio', 2)}; 90 % bootstrap interval {interval})"
+        )
 
     def nav_cell(s: dict[str, Any], ax: str) -> str:
         if not s:
@@ -591,19 +600,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"- distractor (navigation's episodes, the forceps added): 3-D error mean "
         f"{f(dis.get('err3d_mm', {}).get('mean'))} mm; max penetration "
         f"{f(dis.get('penetration_mm', {}).get('max'), 4)} mm; success rate {f(dis.get('success_rate'), 2)}"
-        + (
-            f"; on the {vs['n']} targets both landed, x / y / z mean "
-            + " / ".join(f(vs["other_mm"][ax]) for ax in "xyz")
-            + " mm against navigation's "
-            + " / ".join(f(vs["base_mm"][ax]) for ax in "xyz")
-            + " (ratio "
-            + " / ".join(f(vs["ratio"][ax], 2) for ax in "xyz")
-            + "; 90 % bootstrap interval "
-            + " / ".join("–".join(f(v, 2) for v in vs["ratio_90"][ax]) for ax in "xyz")
-            + ")"
-            if vs.get("n")
-            else ""
-        ),
+        + paired(dis.get("vs_navigate", {})),
         f"- near the tip ({NEAR_PX:g} px from it, the tip {NEAR_START_MM:g} mm up, as at the service): flown "
         f"{near.get('done', '—')} of {near.get('n', '—')}; x / y / z mean "
         + " / ".join(f(near.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from planning.lie import Array
+from sim.scene import FORCEPS_JAW_MM, FORCEPS_SHAFT_MM
 
 
 def _no_share(*_: Any, **__: Any) -> None:
@@ -48,14 +49,14 @@ class Scene3D:
         self, centre: Array, radius: float, port: Array, forceps: tuple[Array, Array] | None = None
     ) -> None:
         """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go.
-        ``forceps`` (its tip and axis), when in view: drawn as the simulator has it (a 30 mm shaft, 3 mm
-        jaws), riding on the eye as it does there."""
+        ``forceps`` (its tip and axis), when in view: drawn as the simulator has it (jaws and shaft as one
+        line), riding on the eye as it does there."""
         for name in ("/eye/fit", "/eye/points", "/eye/forceps", "/task/goal", "/task/plan", "/task/path"):
             self.scene.remove_by_name(name)
         self._riders.clear()
         if forceps is not None:
             tip, axis = (np.asarray(v, float) for v in forceps)
-            seg = np.array([[tip - 33.0 * axis, tip]], np.float32)
+            seg = np.array([[tip - (FORCEPS_JAW_MM + FORCEPS_SHAFT_MM) * axis, tip]], np.float32)
             line = self.scene.add_line_segments("/eye/forceps", seg, (140, 143, 155), thickness=0.5)
             self._ride("forceps", [line], port)
         self._task.position = (0.0, 0.0, 0.0)

@@ -17,6 +17,8 @@ from numpy.typing import NDArray
 from sim.config import CameraConfig, EyeConfig, SimConfig, ToolConfig
 
 PARKED = np.array([0.0, 0.0, -500.0])  # where hidden bodies (the forceps when off) wait, out of view
+FORCEPS_JAW_MM = 3.0  # the forceps: jaws ending at its body's origin (the tip), a shaft behind them
+FORCEPS_SHAFT_MM = 30.0
 # Geom group the microscope's render leaves out (MuJoCo's default scene option shows groups 0–2 only).
 # The sclera is in it: the microscope never sees it (it is behind the retina and outside the view) and,
 # seen from the chandelier inside the eye, it lies wholly behind the retina, so it casts no shadow:
@@ -185,20 +187,20 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
     forceps.add_geom(
         name="forceps_shaft",
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[0.3, 15.0, 0.0],
-        pos=[-18.0, 0.0, 0.0],
+        size=[0.3, FORCEPS_SHAFT_MM / 2, 0.0],
+        pos=[-(FORCEPS_JAW_MM + FORCEPS_SHAFT_MM / 2), 0.0, 0.0],
         quat=_Z_TO_X,
         material="forceps",
     )
-    for side in (-1.0, 1.0):  # two jaws opening by ±8°, 3 mm long, ending at the body origin
+    for side in (-1.0, 1.0):  # two jaws opening by ±8°, ending at the body origin
         ang = side * math.radians(8.0)
         q = [math.cos(ang / 2), 0.0, 0.0, math.sin(ang / 2)]
-        jaw = forceps.add_body(name=f"forceps_jaw{'lr'[side > 0]}", pos=[-3.0, 0.0, 0.0], quat=q)
+        jaw = forceps.add_body(name=f"forceps_jaw{'lr'[side > 0]}", pos=[-FORCEPS_JAW_MM, 0.0, 0.0], quat=q)
         jaw.add_geom(
             name=f"forceps_jaw{'lr'[side > 0]}",
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-            size=[0.12, 1.5, 0.0],
-            pos=[1.5, 0.0, 0.0],
+            size=[0.12, FORCEPS_JAW_MM / 2, 0.0],
+            pos=[FORCEPS_JAW_MM / 2, 0.0, 0.0],
             quat=_Z_TO_X,
             material="forceps",
         )
