@@ -372,14 +372,12 @@ class TaskRunner:
         simulator's eye translates). Held still in the world instead, a moving eye slides its port off the
         shaft (up to 0.48 mm of sclera error within 5 s at 0.3 mm and 0.2 Hz; riding, 0.007) and its
         retina under a tip that landed (0.5 mm across it, 0.16 mm into it: ``benchmarks.idle_ride``). On a
-        still eye the wrench is zero (to round-off). A stop brakes the tool where it is. Moved by anything
-        else since its last step (a task, a reset), it rides on from where it is now."""
+        still eye the wrench is zero (to round-off). A latched stop does not end the ride: it halts a task,
+        and what is left at rest on the eye stays at rest on it (braked in the world, the tool would do the
+        harm above; the service brakes in the world only on a fault). Moved by anything else since its last
+        step (a task, a reset), it rides on from where it is now."""
         robot = self.robot
         for _ in range(steps):
-            if self.stop():
-                robot.hold()
-                self._rest = None
-                return
             if not self.cfg.ride_idle:
                 robot.apply(np.zeros(6))
                 continue

@@ -209,11 +209,11 @@ class Engine:
     def _idle_tick(self) -> None:
         try:
             n = max(1, round(1.0 / self.settings.idle_fps / self.robot.config.dt))
-            if self.stopped:  # braked where it stopped, however the latch came (a moving eye keeps moving)
+            if "fault" in self._snapshot:  # a fault while idle: braked in the world, the eye moving or not
                 self.robot.hold()
                 for _ in range(n):
                     self.robot.apply(np.zeros(6))
-            else:  # at rest on the eye: a moving eye's port carries the tool along
+            else:  # at rest on the eye, STOP latched or not: a moving eye's port carries the tool along
                 self.runner.ride(n)
             self.robot.camera()
             self._update_snapshot()
@@ -347,10 +347,9 @@ class Engine:
         return self._done.wait(timeout)
 
     def stop(self) -> None:
-        """Latch STOP: the running task halts at its next control step; nothing new starts until reset."""
+        """Latch STOP: the running task halts at its next control step; nothing new starts until reset.
+        Idle, the tool is already at rest on the eye, and stays so (a moving eye carries it along)."""
         self.stopped = True
-        if self.active is None:
-            self._jobs.put(self.robot.hold)
 
     def reset(self, eye_seed: int | None, episode_seed: int | None, distractor: bool | None) -> None:
         self.stopped = True  # a running task stops first

@@ -10,7 +10,7 @@ import pytest
 
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskConfig, TaskRecord
+from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
 from autonomy.tracking import PixelTracker, TrackerConfig, retina_features
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
@@ -127,18 +127,26 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     the sclera error stays under 0.01 mm and the tip within 0.01 mm of its point in the eye (it starts at
     rest as the eye moves at 0.38 mm/s: a lag of 0.007 mm for 0.1 s, then 0.001). Held still
     in the world, the eye slides the port off the shaft by over 0.1 mm. On a still eye riding moves
-    nothing, and a stop brakes it at once."""
+    nothing. A latched stop does not end the ride (before 2026-12-20, session 24, it braked the tool in
+    the world, as above)."""
+
+    def ride_3s(run: TaskRunner) -> tuple[float, float]:
+        """Ride 3 s from 1 mm above a point: the worst sclera error and drift from the point in the eye."""
+        run.robot.reset(3003, 11, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
+        tip_eye, t0 = sim.state.p - sim.eye_center, run.robot.time
+        sclera, off = [], []
+        for _ in range(60):
+            run.ride(5)
+            sclera.append(sim.sclera_error())
+            off.append(float(np.linalg.norm(sim.state.p - sim.eye_center - tip_eye)))
+        assert run.robot.time - t0 == pytest.approx(300 * sim.cfg.robot.dt)  # the eye moved on meanwhile
+        return max(sclera), max(off)
+
     run = make_runner(sim, EyeMotion())
     robot = run.robot
-    robot.reset(3003, 11, False)
-    sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
-    tip_eye = sim.state.p - sim.eye_center
-    sclera, off = [], []
-    for _ in range(60):
-        run.ride(5)
-        sclera.append(sim.sclera_error())
-        off.append(float(np.linalg.norm(sim.state.p - sim.eye_center - tip_eye)))
-    assert max(sclera) < 0.01 and max(off) < 0.01, (max(sclera), max(off))
+    sclera_max, off_max = ride_3s(run)
+    assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
     # the robot kept the port's track while idle: a task's first plan leads the port at its speed
     v = robot.sclera_velocity()
     lead = run._port_path(20)[-1] - robot.sclera_point()
@@ -160,10 +168,8 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     x0 = still.robot.state()
     still.ride(50)
     assert np.abs(still.robot.state() - x0).max() < 1e-12
-    stopped = make_runner(sim, EyeMotion(), stop=lambda: True)
-    t0 = stopped.robot.time
-    stopped.ride(50)
-    assert stopped.robot.time == t0
+    sclera_max, off_max = ride_3s(make_runner(sim, EyeMotion(), stop=lambda: True))
+    assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
 
 
 def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> None:

@@ -189,7 +189,9 @@ def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None
     """The service's idle ticks on a moving eye keep the tool at rest in the eye's frame: the port rides on
     the eye and the tool with it. Held still in the world (before session 21), the sclera error grew to
     0.2 mm within 3 s here (0.48 mm within 5 s in ``benchmarks.idle_ride``), and a tip that had landed
-    stayed where the retina had been. A fault while idle brakes the tool: it does not coast on."""
+    stayed where the retina had been. A latched STOP keeps it riding (before 2026-12-20, session 24, STOP
+    braked it in the world, and the eye slid under it as above). A fault while idle brakes the tool: it
+    does not coast on."""
     from tests.server.conftest import make_settings
 
     e = Engine(make_settings(tmp_path / "tasks.db").model_copy(update={"moving_eye": True}))
@@ -201,6 +203,14 @@ def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None
             worst = max(worst, float(e.state()["sclera_error_mm"]))
             time.sleep(0.02)
         assert e.sim.time - t0 >= 3.0 and worst < 0.01, (e.sim.time - t0, worst)
+        e.stop()
+        t0, wall0, worst, speeds = e.sim.time, time.time(), 0.0, []
+        while e.sim.time - t0 < 3.0 and time.time() - wall0 < 60.0:
+            s = e.state()
+            worst, speeds = max(worst, float(s["sclera_error_mm"])), [*speeds, s["tool"]["speed_mm_s"]]
+            time.sleep(0.02)
+        assert e.stopped and e.sim.time - t0 >= 3.0 and worst < 0.01, (e.sim.time - t0, worst)
+        assert max(speeds) > 0.1  # it moved, with the eye
 
         def fault(_: object) -> None:  # a fault while idle (here in a frame's listener) latches STOP …
             e.remove_listener(fault)
