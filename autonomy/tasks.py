@@ -322,7 +322,8 @@ class TaskRunner:
         self.eye_port = np.zeros(3)
         self._hold = PoseHold(rc.mass, rc.inertia)
         # (episode, the state its last step left, tip − port, R) that ``ride`` keeps
-        self._rest: tuple[int, Array, Array, Array] | None = None
+        # riding: (episode, the state it left, where the tip rests and its rotation, the port then)
+        self._rest: tuple[int, Array, Array, Array, Array] | None = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -372,21 +373,25 @@ class TaskRunner:
         simulator's eye translates). Held still in the world instead, a moving eye slides its port off the
         shaft (up to 0.48 mm of sclera error within 5 s at 0.3 mm and 0.2 Hz; riding, 0.007) and its
         retina under a tip that landed (0.5 mm across it, 0.16 mm into it: ``benchmarks.idle_ride``). On a
-        still eye the wrench is zero (to round-off). A latched stop does not end the ride: it halts a task,
-        and what is left at rest on the eye stays at rest on it (braked in the world, the tool would do the
-        harm above; the service brakes in the world only on a fault). Moved by anything else since its last
-        step (a task, a reset), it rides on from where it is now."""
+        still eye the wrench is exactly zero. A latched stop does not end the ride: it halts a task, and
+        what is left at rest on the eye stays at rest on it (braked in the world, the tool would do the
+        harm above; the service brakes in the world only on a fault while idle). Moved by anything else
+        since its last step (a task, a reset), it rides on from where it is now."""
         robot = self.robot
         for _ in range(steps):
             if not self.cfg.ride_idle:
                 robot.apply(np.zeros(6))
                 continue
-            x, port = robot.state(), robot.sclera_point()
+            x, port, v_port = robot.state(), robot.sclera_point(), robot.sclera_velocity()
             r = self._rest
             if r is None or r[0] != robot.episode or not np.array_equal(r[1], x):  # moved by another since
-                r = (robot.episode, x, x[0:3] - port, x[3:12].reshape(3, 3).copy())
-            u = self._hold.control(x, port + r[2], robot.sclera_velocity(), r[3])
-            self._rest = (r[0], robot.apply(self.clamp(u, x)), r[2], r[3])
+                r = (robot.episode, x, x[0:3].copy(), x[3:12].reshape(3, 3).copy(), port.copy())
+            # at rest on a still eye: exactly no wrench (the PD law's round-off would set it creeping)
+            if np.array_equal(port, r[4]) and not np.any(v_port) and not np.any(x[12:18]):
+                u = np.zeros(6)
+            else:
+                u = self._hold.control(x, r[2] + (port - r[4]), v_port, r[3])
+            self._rest = (r[0], robot.apply(self.clamp(u, x)), r[2], r[3], r[4])
 
     def _hold_quietly(self) -> None:
         try:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +24,12 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
+# the edges inside fall between the depths of a collection's frames past contact (0.025 mm apart in the
+# example above), so that float round-off does not split one depth between two bands
 BANDS_MM = (
-    (-0.16, -0.1),
-    (-0.1, -0.04),
-    (-0.04, -0.001),
+    (-0.16, -0.1125),
+    (-0.1125, -0.0375),
+    (-0.0375, -0.001),
     (-0.001, 0.001),
     (0.001, 0.05),
     (0.05, 0.1),
@@ -35,7 +38,18 @@ BANDS_MM = (
 MARGINS_MM = (0.0, 0.01, 0.02, 0.03, 0.04)
 
 
-def progress_table(true: Array, pred: Array, bands: Any = BANDS_MM, margins: Any = MARGINS_MM) -> list[dict]:
+def progress(d: Array, R: Array, line: Array) -> float:
+    """How far a tool-frame vector to the goal d (3,) = R_tipᵀ (p_goal − p_tip) reaches along the world unit
+    ``line`` (3,): R d is the world vector."""
+    return float((np.asarray(R) @ np.asarray(d)) @ np.asarray(line))
+
+
+def progress_table(
+    true: Array,
+    pred: Array,
+    bands: Sequence[tuple[float, float]] = BANDS_MM,
+    margins: Sequence[float] = MARGINS_MM,
+) -> list[dict[str, Any]]:
     """Per band [lo, hi) of true progress (mm): the network's progress and how often it says "past"."""
     out = []
     for lo, hi in bands:
@@ -69,14 +83,14 @@ def main(argv: list[str] | None = None) -> None:
     net = GoalPredictor(a.checkpoint, DEFAULT_THREADS)
     true, pred = [], []
     for f in sorted(a.data.glob("ep-*.npz")):
-        z = np.load(f)
+        z = dict(np.load(f))  # each read of an npz member decompresses it again
         line = z["goal_p"] - z["tip_p"][0]
         line = line / np.linalg.norm(line)  # the approach, in the world
         for i in np.flatnonzero(z["clearance"] <= a.near_mm):
             R = z["tip_R"][i]
             d = net.predict(decode_frame(z["jpeg"], z["offsets"], int(i)), z["goal_uv"][i][None], R).d[0]
-            true.append(float(z["d"][i] @ R.T @ line))  # d is in the tool frame: R d is the world vector
-            pred.append(float(d @ R.T @ line))
+            true.append(progress(z["d"][i], R, line))
+            pred.append(progress(d, R, line))
     print(
         json.dumps({"frames": len(true), "bands": progress_table(np.array(true), np.array(pred))}, indent=1)
     )

@@ -348,7 +348,8 @@ class Engine:
 
     def stop(self) -> None:
         """Latch STOP: the running task halts at its next control step; nothing new starts until reset.
-        Idle, the tool is already at rest on the eye, and stays so (a moving eye carries it along)."""
+        Idle, the tool is already at rest on the eye, and stays so (a moving eye carries it along), unless a
+        fault while idle has braked it in the world."""
         self.stopped = True
 
     def reset(self, eye_seed: int | None, episode_seed: int | None, distractor: bool | None) -> None:

@@ -167,7 +167,7 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
     x0 = still.robot.state()
     still.ride(50)
-    assert np.abs(still.robot.state() - x0).max() < 1e-12
+    assert np.array_equal(still.robot.state(), x0)  # exactly: a resting tool on a still eye never creeps
     sclera_max, off_max = ride_3s(make_runner(sim, EyeMotion(), stop=lambda: True))
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
 

@@ -2,7 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.past_contact import progress_table
+from benchmarks.past_contact import progress, progress_table
+from planning.lie import so3_exp
 
 
 def test_the_table_counts_each_band_and_how_often_the_network_says_past() -> None:
@@ -17,3 +18,13 @@ def test_the_table_counts_each_band_and_how_often_the_network_says_past() -> Non
     assert 0 < inside["past_by"]["0.05"] < 1
     assert above["past_by"] == {"0": 0.0, "0.01": 0.0, "0.05": 0.0}
     assert np.isclose(inside["pred_median_mm"], np.median(true[:30]) + 0.02)
+
+
+def test_progress_turns_the_tool_frame_label_into_the_world_before_projecting() -> None:
+    """d = R_tipᵀ (p_goal − p_tip): with a tilted tool, R d (not Rᵀ d) is the world vector to the goal."""
+    R = so3_exp(np.array([0.3, -0.5, 0.2]))
+    world = np.array([0.1, -0.2, -0.4])
+    line = np.array([0.0, 0.6, -0.8])
+    d = R.T @ world
+    assert np.isclose(progress(d, R, line), world @ line)
+    assert not np.isclose(progress(d, R.T, line), world @ line)

@@ -139,8 +139,9 @@ def test_on_a_moving_eye_the_view_moves_the_eye_and_the_tool_between_tasks(tmp_p
 
 
 def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(tmp_path: Path) -> None:
-    """The view only shows. A fault in it had latched STOP from an idle tick, and on a moving eye STOP
-    brakes the tool in the world: the sclera error grows (0.48 mm in 5 s) and a landed tip slides."""
+    """The view only shows. A fault in it, raised in an idle tick, had latched there as the tick's own fault,
+    and on a moving eye a fault while idle brakes the tool in the world: the sclera error grows (0.48 mm in
+    5 s) and a landed tip slides."""
     e = _engine(tmp_path)
     try:
         e.reset(3003, 11, False)

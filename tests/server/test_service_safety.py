@@ -217,7 +217,7 @@ def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None
             raise RuntimeError("injected idle fault")
 
         e.add_listener(fault)
-        _until(lambda: e.stopped, 30.0)
+        _until(lambda: "fault" in e.state(), 30.0)
         t1 = e.sim.time
         _until(lambda: e.sim.time - t1 > 0.2, 60.0)  # a tick's snapshot since
         s1, t1 = e.state(), e.sim.time
