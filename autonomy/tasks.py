@@ -321,8 +321,8 @@ class TaskRunner:
         self.eye_episode = -1
         self.eye_port = np.zeros(3)
         self._hold = PoseHold(rc.mass, rc.inertia)
-        # (episode, the state its last step left, tip − port, R) that ``ride`` keeps
-        # riding: (episode, the state it left, where the tip rests and its rotation, the port then)
+        # what ``ride`` keeps: (episode, the state its last step left, where the tip rests and its rotation,
+        # the port then)
         self._rest: tuple[int, Array, Array, Array, Array] | None = None
         self._warm_up()
 
