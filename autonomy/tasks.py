@@ -386,11 +386,9 @@ class TaskRunner:
             r = self._rest
             if r is None or r[0] != robot.episode or not np.array_equal(r[1], x):  # moved by another since
                 r = (robot.episode, x, x[0:3].copy(), x[3:12].reshape(3, 3).copy(), port.copy())
-            # at rest on a still eye: exactly no wrench (the PD law's round-off would set it creeping)
-            if np.array_equal(port, r[4]) and not np.any(v_port) and not np.any(x[12:18]):
-                u = np.zeros(6)
-            else:
-                u = self._hold.control(x, r[2] + (port - r[4]), v_port, r[3])
+            # the rest moved as the port has since: exactly the rest itself on a still eye, where the hold's
+            # wrench is then exactly zero (port + (tip − port) is not: round-off set a stopped tool creeping)
+            u = self._hold.control(x, r[2] + (port - r[4]), v_port, r[3])
             self._rest = (r[0], robot.apply(self.clamp(u, x)), r[2], r[3], r[4])
 
     def _hold_quietly(self) -> None:
