@@ -56,6 +56,11 @@ class TaskConfig:
     replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
     min_replan_nodes: int = 10  # the last steps of a landing fly the plan as it is
     freeze_depth_mm: float = 0.1  # within this depth of the goal the goal estimate is no longer updated
+    # a landing brakes evenly, no harder than this, to rest on its goal: each of its plans takes at least
+    # sqrt(2 d / a) for the distance d left, so the tool nears the retina at sqrt(2 a d) at most, and between
+    # two frames (``replan_every``) it cannot be carried far by one confident estimate too deep (0: the
+    # nominal speed to the end, 6 mm/s 0.9 mm from the goal and a hard brake)
+    land_decel_mm_s2: float = 2.0
     # navigate replans from the tool to the newest goal at the nominal speed each time (the paper's
     # Algorithm 2), so it slows as it closes in and lands on estimates made near the goal, where the
     # network is most accurate; False: the first plan's duration is kept and only its goal updated
@@ -697,7 +702,16 @@ class TaskRunner:
                 "localized eye may be flown from afar), or retract the tool and click again"
             )
 
-    def _receding_horizon(self, goal: Array, x: Array) -> int:
+    def _approach_nodes(self, d: float, landing: bool) -> int:
+        """Nodes of a plan over distance d at the nominal speed; a landing's at least those of braking
+        evenly at ``land_decel_mm_s2`` from d to rest."""
+        n = self.horizon(d, self.cfg.speed_mm_s)
+        if landing and self.cfg.land_decel_mm_s2 > 0:
+            t = math.sqrt(2.0 * d / self.cfg.land_decel_mm_s2)
+            n = min(max(n, math.ceil(t / self.robot.config.dt)), self.cfg.max_nodes)
+        return n
+
+    def _receding_horizon(self, goal: Array, x: Array, landing: bool = False) -> int:
         """Nodes of a replan from state x to ``goal``: the nominal speed's duration, but short enough that
         the least-effort flight does not overshoot. Arriving at rest after T from distance d at speed v
         towards the goal passes the goal when v·T > 3d (the cubic of a double integrator); the retina lies
@@ -706,7 +720,7 @@ class TaskRunner:
         p, R, v, _ = unpack_state(x)
         to_goal = goal - p
         d = float(np.linalg.norm(to_goal))
-        n = self.horizon(d, self.cfg.speed_mm_s)
+        n = self._approach_nodes(d, landing)
         v_to = float((R @ v) @ to_goal) / max(d, 1e-12)
         if v_to > 0:
             n = min(n, max(self.cfg.min_landing_nodes, int(2.0 * d / v_to / self.robot.config.dt)))
@@ -880,10 +894,13 @@ class TaskRunner:
         def wall(goal: Array, now: SphereFit | None) -> SphereFit | None:
             """The retina a plan is validated on, the sphere ``now`` where the eye is: on the localized eye a
             landing may go as deep as its goal (fused from estimates within ``eye_outlier_mm`` of the
-            sphere, and the sphere's point)."""
+            sphere, and the sphere's point), and a micron beyond: the plan's last node reaches its aim only
+            to the solver's tolerance, either side (a goal exactly on the wall refused a plan ending 1e-5 mm
+            past it)."""
             if now is None or not on_eye:
                 return eye
-            return dataclasses.replace(now, radius=max(now.radius, float(np.linalg.norm(goal - now.centre))))
+            reach = float(np.linalg.norm(goal - now.centre)) + 1e-3
+            return dataclasses.replace(now, radius=max(now.radius, reach))
 
         def wall_now() -> SphereFit | None:  # the wall for the goal flown to, where the eye is now
             return wall(ahead, self.current_eye() if on_eye else None)
@@ -895,7 +912,7 @@ class TaskRunner:
             return goal + self._port_ahead(nodes * robot.config.dt)
 
         x = robot.state()
-        N = self.horizon(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), cfg.speed_mm_s)
+        N = self._approach_nodes(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), hover_mm == 0)
         limits = cfg.limits
         # the goal flown to: as it is now for the first plan, led by the replans (leading the first plans
         # too moved a survey's points enough to put a later vessel waypoint 0.032 mm off, not 0.019; left)
@@ -957,20 +974,24 @@ class TaskRunner:
             x, aim = robot.state(), aim_at(goal, est)
             # a landing freezes on depth; a hover may start at its height, so it freezes on distance
             gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
-            if gap < cfg.freeze_depth_mm and standoff(est) == 0:
+            # at a standoff (an estimate too uncertain to land on, or the localized sphere's point with no
+            # estimate agreeing yet) the tool keeps looking as it settles there, and is refused below if none
+            # will do: a frame there may be the first to agree (the braked landing, which arrives slowly and
+            # may look last just before the standoff, would otherwise rest there blind)
+            at_standoff = standoff(est) > 0 or not vouched
+            if gap < cfg.freeze_depth_mm and not at_standoff:
                 frozen = True
-            elif gap < cfg.freeze_depth_mm:  # at the standoff of an estimate too uncertain: look again there
+            elif gap < cfg.freeze_depth_mm:
                 looks += 1
                 if looks > cfg.land_looks:
-                    robot.hold()
-                    raise too_uncertain_to_land(est, "stopped short of the estimate")
+                    break
             # near a plan's end a replan is not worth its cost, unless the plan would end off the newest aim
             # (the first estimate to agree with a localized eye's sphere, or the first sharp enough to land
             # on, may come at a standoff, and freeze the goal there: replanned once to it)
             ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - aim_at(led(goal, remaining), est)))
             if remaining < cfg.min_replan_nodes and ends_off <= cfg.freeze_depth_mm:
                 continue
-            n = self._receding_horizon(aim, x) if cfg.receding else remaining
+            n = self._receding_horizon(aim, x, hover_mm == 0) if cfg.receding else remaining
             # A led goal lies off the sphere where the eye is now, as far as the lead's travel crosses it
             # (0.02 mm on the slope of a benchmark landing), but on it when the plan ends: the wall checked
             # takes it in (as a localized landing's goal on the sphere's inside)

@@ -303,8 +303,13 @@ def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
     run = _localized(sim, 23, EyeMotion())
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "done", rec.reason
-    now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
-    assert np.linalg.norm(now - run.robot.eye_centre_at(0.0)) > 0.05  # type: ignore[attr-defined]
+    c0 = run.robot.eye_centre_at(0.0)  # type: ignore[attr-defined]
+    for _ in range(50):  # at rest on the eye until it is well away from where it was fitted (≤ 5 s)
+        now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
+        if np.linalg.norm(now - c0) > 0.05:
+            break
+        run.ride(10)
+    assert np.linalg.norm(now - c0) > 0.05
     eye = run.current_eye()
     assert eye is not None and np.linalg.norm(eye.centre - now) < 0.02
 
@@ -497,6 +502,51 @@ def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(
     assert np.array_equal(sim.state.p, p0)
 
 
+def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry_it_in(sim: EyeSim) -> None:
+    """Exact estimates but one, made 0.3–0.7 mm from the goal: 0.25 mm too deep, with a spread that passes the
+    landing bound; every later one too vague to land on. Braking evenly (``land_decel_mm_s2``), the tool
+    nears the retina no faster than sqrt(2 a d), so before the next frame it has covered little of the way
+    to that deep goal, and it comes to rest above the retina, refused. At the nominal speed to the end the
+    same estimate takes it 0.09 mm in. On exact estimates alone the braked landing is as exact."""
+    uv = np.array([320.0, 260.0])
+    deeper = np.array([0.0, 0.0, -0.25])  # world z is up, towards the microscope
+    default = TaskConfig().land_decel_mm_s2
+    assert default > 0
+    clear, speed = {}, {}
+    for a, one_deep in ((default, True), (0.0, True), (default, False)):
+        run = make_runner(sim, cfg=TaskConfig(land_decel_mm_s2=a))
+        run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(uv + np.array([50.0, -40.0]), 2.5)
+        goal = sim.pixel_to_retina(uv[None])[0]
+        seen: list[bool] = []
+
+        def edit(e: Estimate, seen: list[bool] = seen, one_deep: bool = one_deep) -> Estimate:
+            if one_deep and seen:  # after the deep one: too vague to land on
+                return dataclasses.replace(e, spread=np.full_like(e.d, 0.15))
+            if one_deep and 0.3 < np.linalg.norm(e.d[0]) < 0.7:
+                seen.append(True)
+                return dataclasses.replace(e, world=e.world + deeper, spread=np.full_like(e.d, 0.05))
+            return e
+
+        run.perception = Tampered(run.perception, edit)
+        rec = run.navigate(*uv)
+        clear[a, one_deep] = float(np.array(rec.truth)[:, 1].min())
+        path = np.array(rec.path)
+        d = np.linalg.norm(path[:, 1:4] - goal, axis=1)
+        v = np.linalg.norm(np.diff(path[:, 1:4], axis=0), axis=1) / run.robot.config.dt
+        near = (d[1:] > 0.05) & (d[1:] < 1.0)
+        speed[a, one_deep] = float(np.max(v[near] / np.sqrt(2.0 * default * d[1:][near])))
+        if one_deep:
+            assert seen and rec.status == "refused" and "for a landing" in rec.reason, rec.reason
+        else:
+            assert rec.status == "done", rec.reason
+            assert np.linalg.norm(sim.state.p - goal) <= 0.02
+        assert np.linalg.norm(sim.state.v) == 0.0
+    assert clear[default, True] > 0.1 and clear[0.0, True] < -0.05
+    assert clear[default, False] >= 0.0
+    assert speed[default, False] < 1.2 and speed[0.0, True] > 3.0  # v against sqrt(2 a d), 0.05–1 mm out
+
+
 def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
     """Estimates that err deep in proportion to the tip's distance (as the network's do) with a spread that
     does not show it: fused as they are, the early ones keep the goal too deep until the landing; widened by
@@ -508,7 +558,9 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
         dist = np.linalg.norm(e.d, axis=1, keepdims=True)
         return dataclasses.replace(e, world=e.world + dist * deep, spread=np.full_like(e.d, 0.1))
 
-    cfg = TaskConfig(land_spread_mm=0.0)  # fusion alone decides where a landing on a 0.1 mm spread ends
+    # fusion alone decides where a landing on a 0.1 mm spread ends; at the nominal speed to the end, which
+    # makes few estimates near the goal (braked, the many made near it outweigh the far ones either way)
+    cfg = TaskConfig(land_spread_mm=0.0, land_decel_mm_s2=0.0)
     assert cfg.fuse_distance_spread > 0
     run = make_runner(sim, cfg=cfg)
     table = ((2.0, 0.2, -0.3), (1.0, 0.1, -0.15), (0.2, 0.1, -0.03))  # distance, spread, goal depth
