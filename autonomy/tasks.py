@@ -92,8 +92,8 @@ class TaskConfig:
     land_spread_mm: float = 0.09
     # Within ``freeze_depth_mm`` of the standoff the tool keeps looking, up to this many frames more (one
     # every ``replan_every`` steps, while its plan there lasts) as it settles, and is refused if none is
-    # certain enough: on 2000–2004 that landed 5 more navigate flights and 4 more near the tip, none
-    # deeper (0: refused on the first frame there)
+    # certain enough (or, at a localized sphere's point, none agrees with it): on 2000–2004 that landed 5
+    # more navigate flights and 4 more near the tip, none deeper (0: refused on the first frame there)
     land_looks: int = 4
     # navigate from afar, opt-in: a first estimate too uncertain to land on still says roughly where the
     # goal is, and the network is sharper near the retina (its spread and error fall with distance). With
@@ -230,6 +230,7 @@ class TaskConfig:
         replanning = self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0
         replanning = replanning and self.fuse_distance_spread >= 0
         landing = 0 <= self.land_spread_mm <= self.max_spread_mm and self.land_looks >= 0
+        landing = landing and self.land_decel_mm_s2 >= 0  # (NaN fails too)
         if not (replanning and landing and self.max_goal_shift_mm > 0):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
@@ -899,7 +900,7 @@ class TaskRunner:
             past it)."""
             if now is None or not on_eye:
                 return eye
-            reach = float(np.linalg.norm(goal - now.centre)) + 1e-3
+            reach = float(np.linalg.norm(goal - now.centre)) + _SOLVER_REACH_MM
             return dataclasses.replace(now, radius=max(now.radius, reach))
 
         def wall_now() -> SphereFit | None:  # the wall for the goal flown to, where the eye is now
@@ -975,13 +976,14 @@ class TaskRunner:
             # a landing freezes on depth; a hover may start at its height, so it freezes on distance
             gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
             # at a standoff (an estimate too uncertain to land on, or the localized sphere's point with no
-            # estimate agreeing yet) the tool keeps looking as it settles there, and is refused below if none
-            # will do: a frame there may be the first to agree (the braked landing, which arrives slowly and
-            # may look last just before the standoff, would otherwise rest there blind)
+            # estimate agreeing yet) the tool never freezes: it keeps looking as it settles within
+            # ``freeze_depth_mm`` of it (in 3-D: a glide at the standoff's depth is not there yet), and is
+            # refused below if no frame will do. A frame there may be the first to agree, and the braked
+            # landing, arriving slowly, may look last just before the standoff
             at_standoff = standoff(est) > 0 or not vouched
             if gap < cfg.freeze_depth_mm and not at_standoff:
                 frozen = True
-            elif gap < cfg.freeze_depth_mm:
+            elif at_standoff and float(np.linalg.norm(aim - x[0:3])) < cfg.freeze_depth_mm:
                 looks += 1
                 if looks > cfg.land_looks:
                     break
@@ -1469,6 +1471,9 @@ class _Follow:
     def sphere(self) -> SphereFit:
         """The localized sphere moved with the eye since (its centre where the flight last put it)."""
         return dataclasses.replace(self.eye, centre=self.centre)
+
+
+_SOLVER_REACH_MM = 1e-3  # how far past its aim a plan's last node may end (the solver's tolerance: 1e-5)
 
 
 def _spread(est: Estimate) -> float:

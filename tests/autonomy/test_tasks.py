@@ -544,7 +544,14 @@ def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry
         assert np.linalg.norm(sim.state.v) == 0.0
     assert clear[default, True] > 0.1 and clear[0.0, True] < -0.05
     assert clear[default, False] >= 0.0
-    assert speed[default, False] < 1.2 and speed[0.0, True] > 3.0  # v against sqrt(2 a d), 0.05–1 mm out
+    # v against sqrt(2 a d), 0.05–1 mm out
+    assert max(speed[default, False], speed[default, True]) < 1.2 and speed[0.0, True] > 3.0
+
+
+@pytest.mark.parametrize("a", [-1.0, float("nan")])
+def test_a_landing_brake_below_zero_or_nan_is_refused_not_switched_off(a: float) -> None:
+    with pytest.raises(ValueError):
+        TaskConfig(land_decel_mm_s2=a)
 
 
 def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
