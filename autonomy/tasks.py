@@ -977,13 +977,15 @@ class TaskRunner:
             gap = float(np.linalg.norm(aim - x[0:3])) if hover_mm > 0 else abs(aim[2] - x[2])
             # at a standoff (an estimate too uncertain to land on, or the localized sphere's point with no
             # estimate agreeing yet) the tool never freezes: it keeps looking as it settles within
-            # ``freeze_depth_mm`` of it (in 3-D: a glide at the standoff's depth is not there yet), and is
-            # refused below if no frame will do. A frame there may be the first to agree, and the braked
-            # landing, arriving slowly, may look last just before the standoff
+            # ``freeze_depth_mm`` of it in depth, and is refused below if no frame will do. A frame there may
+            # be the first to agree, and the braked landing, arriving slowly, may look last just before the
+            # standoff. (Counted in 3-D, the looks began later and more flights landed from their standoff,
+            # some deep: 13 of 450 validation flights over 0.05 mm in, not 10. A glide at the standoff's
+            # depth may so be refused on the way, braked at once)
             at_standoff = standoff(est) > 0 or not vouched
             if gap < cfg.freeze_depth_mm and not at_standoff:
                 frozen = True
-            elif at_standoff and float(np.linalg.norm(aim - x[0:3])) < cfg.freeze_depth_mm:
+            elif gap < cfg.freeze_depth_mm:
                 looks += 1
                 if looks > cfg.land_looks:
                     break
