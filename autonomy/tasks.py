@@ -57,9 +57,10 @@ class TaskConfig:
     min_replan_nodes: int = 10  # the last steps of a landing fly the plan as it is
     freeze_depth_mm: float = 0.1  # within this depth of the goal the goal estimate is no longer updated
     # a landing brakes evenly, no harder than this, to rest on its goal: each of its plans takes at least
-    # sqrt(2 d / a) for the distance d left, so the tool nears the retina at sqrt(2 a d) at most, and between
-    # two frames (``replan_every``) it cannot be carried far by one confident estimate too deep (0: the
-    # nominal speed to the end, 6 mm/s 0.9 mm from the goal and a hard brake)
+    # sqrt(2 d / a) for the distance d left (up to ``max_nodes``), so the tool nears the retina at about
+    # sqrt(2 a d) at most, and between two frames (``replan_every``) one confident estimate too deep cannot
+    # carry it far (0: the nominal speed to the end, 6 mm/s 0.9 mm from the goal and a hard brake. Of 450
+    # validation flights 18 went over 0.05 mm into the retina so, 10 braked: `docs/BENCHMARKS.md`)
     land_decel_mm_s2: float = 2.0
     # navigate replans from the tool to the newest goal at the nominal speed each time (the paper's
     # Algorithm 2), so it slows as it closes in and lands on estimates made near the goal, where the
