@@ -713,7 +713,7 @@ class TaskRunner:
             n = min(max(n, math.ceil(t / self.robot.config.dt)), self.cfg.max_nodes)
         return n
 
-    def _receding_horizon(self, goal: Array, x: Array, landing: bool = False) -> int:
+    def _receding_horizon(self, goal: Array, x: Array, landing: bool) -> int:
         """Nodes of a replan from state x to ``goal``: the nominal speed's duration, but short enough that
         the least-effort flight does not overshoot. Arriving at rest after T from distance d at speed v
         towards the goal passes the goal when v·T > 3d (the cubic of a double integrator); the retina lies
@@ -824,8 +824,9 @@ class TaskRunner:
             return np.zeros(3) if riding is None else riding.shift()
 
         eye = self.current_eye()
+        landing = hover_mm == 0  # not a hover: braked, and checked against a localized eye
         # a landing on a localized eye: the sphere is an estimate too, and uncertain ones are left out
-        on_eye = eye is not None and cfg.eye_prior_mm > 0 and hover_mm == 0
+        on_eye = eye is not None and cfg.eye_prior_mm > 0 and landing
         if on_eye:
             assert eye is not None
             self.check_off_the_needle(uv)
@@ -864,7 +865,7 @@ class TaskRunner:
         goal0 = goal_then.copy()  # the guard below counts perception's drift, not the eye's travel
 
         start = robot.state()[0:3] - travel()  # as of the click (staging may have flown while the eye moved)
-        careful = hover_mm == 0 and not on_eye and cfg.land_spread_mm > 0  # a landing on the network alone
+        careful = landing and not on_eye and cfg.land_spread_mm > 0  # a landing on the network alone
 
         def standoff(newest: Estimate) -> float:
             """How far short of the goal a landing on the network alone stays, along the line from the
@@ -914,7 +915,7 @@ class TaskRunner:
             return goal + self._port_ahead(nodes * robot.config.dt)
 
         x = robot.state()
-        N = self._approach_nodes(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), hover_mm == 0)
+        N = self._approach_nodes(float(np.linalg.norm(aim_at(goal, est) - x[0:3])), landing)
         limits = cfg.limits
         # the goal flown to: as it is now for the first plan, led by the replans (leading the first plans
         # too moved a survey's points enough to put a later vessel waypoint 0.032 mm off, not 0.019; left)
@@ -996,7 +997,7 @@ class TaskRunner:
             ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - aim_at(led(goal, remaining), est)))
             if remaining < cfg.min_replan_nodes and ends_off <= cfg.freeze_depth_mm:
                 continue
-            n = self._receding_horizon(aim, x, hover_mm == 0) if cfg.receding else remaining
+            n = self._receding_horizon(aim, x, landing) if cfg.receding else remaining
             # A led goal lies off the sphere where the eye is now, as far as the lead's travel crosses it
             # (0.02 mm on the slope of a benchmark landing), but on it when the plan ends: the wall checked
             # takes it in (as a localized landing's goal on the sphere's inside)
