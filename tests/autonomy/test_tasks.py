@@ -298,6 +298,28 @@ def test_a_frozen_approach_on_a_moving_eye_keeps_the_shaft_in_the_port(sim: EyeS
     assert np.array(rec.truth)[:, 2].max() <= 0.05
 
 
+def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: EyeSim) -> None:
+    """A glide 40 px sideways at 0.06 mm above the retina is within ``freeze_depth_mm`` of its goal in depth
+    from the first frame. Estimates made from further than 1 mm are 0.3 mm off sideways, nearer ones
+    exact: the landing keeps looking until it is within ``freeze_reach_mm`` (0.5 mm) of the goal in 3-D,
+    so the near ones correct it. (Frozen on depth alone it flew the whole glide blind, to the first
+    estimate: as the moving-eye bench's distractor target 8 flew 0.86 mm sideways into a steep wall, 0.196
+    mm in.)"""
+    run = make_runner(sim)
+    run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
+    goal = sim.pixel_to_retina(np.array([[340.0, 250.0]]))[0]
+    off = np.array([0.0, 0.3, 0.0])
+    run.perception = Tampered(
+        run.perception,
+        lambda e: e if np.linalg.norm(e.d[0]) < 1.0 else dataclasses.replace(e, world=e.world + off),
+    )
+    rec = run.navigate(340.0, 250.0)
+    assert rec.status == "done", rec.reason
+    assert rec.result["frames"] >= 3
+    assert np.linalg.norm(sim.state.p - goal) <= 0.02 and np.array(rec.truth)[:, 1].min() > -0.01
+
+
 def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
     """On a moving eye the localization is kept where the eye is now: the fit moved by the port's travel."""
     run = _localized(sim, 23, EyeMotion())
@@ -552,6 +574,12 @@ def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry
 def test_a_landing_brake_below_zero_or_nan_is_refused_not_switched_off(a: float) -> None:
     with pytest.raises(ValueError):
         TaskConfig(land_decel_mm_s2=a)
+
+
+@pytest.mark.parametrize("r", [0.0, -0.5, float("nan")])
+def test_a_freeze_reach_of_zero_or_less_or_nan_is_refused(r: float) -> None:
+    with pytest.raises(ValueError):  # 0 would never freeze a landing, NaN would never either
+        TaskConfig(freeze_reach_mm=r)
 
 
 def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
