@@ -56,13 +56,10 @@ class TaskConfig:
     replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
     min_replan_nodes: int = 10  # the last steps of a landing fly the plan as it is
     freeze_depth_mm: float = 0.1  # within this depth of the goal the goal estimate is no longer updated
-    # … and, for a landing, within this of it in 3-D as well: the last stretch is flown blind, and an approach
-    # coming in level (a goal high on the periphery's steep wall) is within ``freeze_depth_mm`` in depth while
-    # still far off sideways. Frozen on depth alone, the moving-eye bench's distractor target 8 (eye 3003)
-    # flew its last 0.86 mm blind, sideways into the wall, on an estimate 0.34 mm too deep, and went
-    # 0.196 mm in. 0.25 mm, tried, also kept ordinary landings looking for their last 0.25–0.45 mm, whose
-    # nearer estimates were deeper as often as not (validation 2005–2014: 3 of 6 changed flights deeper,
-    # 4 over 0.05 mm in, not 3; `docs/BENCHMARKS.md`). inf: depth alone, as before 2026-12-20
+    # … and within this of it in 3-D as well (≥ ``freeze_depth_mm``): the last stretch is flown blind, and an
+    # approach coming in level, to a goal high on the periphery's steep wall, is that near in depth while
+    # still far off sideways (frozen 0.86 mm off, one went 0.196 mm into the wall; 0.25, tried, made ordinary
+    # landings look on and land deeper: `docs/BENCHMARKS.md`). inf: depth alone, as before 2026-12-20
     freeze_reach_mm: float = 0.5
     # a landing brakes evenly, no harder than this, to rest on its goal: each of its plans takes at least
     # sqrt(2 d / a) for the distance d left (up to ``max_nodes``), so the tool nears the retina at about
@@ -239,7 +236,8 @@ class TaskConfig:
         replanning = self.replan_every >= 1 and self.fuse_window >= 1 and self.max_spread_mm > 0
         replanning = replanning and self.fuse_distance_spread >= 0
         landing = 0 <= self.land_spread_mm <= self.max_spread_mm and self.land_looks >= 0
-        landing = landing and self.land_decel_mm_s2 >= 0 and self.freeze_reach_mm > 0  # (NaN fails too)
+        landing = landing and self.land_decel_mm_s2 >= 0  # (NaN fails too)
+        landing = landing and self.freeze_reach_mm >= self.freeze_depth_mm > 0
         if not (replanning and landing and self.max_goal_shift_mm > 0):
             raise ValueError(f"bad replanning settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_estimate_age_s > 0):
@@ -937,7 +935,9 @@ class TaskRunner:
             k, flown = k + steps, flown + steps
             if not frozen and flown * robot.config.dt > cfg.max_navigate_s:
                 raise TaskFault(
-                    "timeout", f"not within {cfg.freeze_depth_mm} mm of the goal after {cfg.max_navigate_s} s"
+                    "timeout",
+                    f"not within {cfg.freeze_depth_mm} mm of the goal in depth and {cfg.freeze_reach_mm} mm "
+                    f"in 3-D after {cfg.max_navigate_s} s",
                 )
             remaining = plan.U.shape[0] - k
             if remaining == 0:
@@ -985,8 +985,8 @@ class TaskRunner:
             x, aim = robot.state(), aim_at(goal, est)
             # a landing freezes on depth, once near in 3-D too; a hover may start at its height, so it freezes
             # on distance
-            reach = float(np.linalg.norm(aim - x[0:3]))
-            gap = reach if hover_mm > 0 else abs(aim[2] - x[2])
+            dist = float(np.linalg.norm(aim - x[0:3]))
+            gap = dist if hover_mm > 0 else abs(aim[2] - x[2])
             # at a standoff (an estimate too uncertain to land on, or the localized sphere's point with no
             # estimate agreeing yet) the tool never freezes: it keeps looking as it settles within
             # ``freeze_depth_mm`` of it in depth, and is refused below if no frame will do. A frame there may
@@ -995,12 +995,13 @@ class TaskRunner:
             # some deep: 13 of 450 validation flights over 0.05 mm in, not 10. A glide at the standoff's
             # depth may so be refused on the way, braked at once)
             at_standoff = standoff(est) > 0 or not vouched
-            if gap < cfg.freeze_depth_mm and at_standoff:
-                looks += 1
-                if looks > cfg.land_looks:
-                    break
-            elif gap < cfg.freeze_depth_mm and reach < cfg.freeze_reach_mm:
-                frozen = True
+            if gap < cfg.freeze_depth_mm:
+                if at_standoff:
+                    looks += 1
+                    if looks > cfg.land_looks:
+                        break
+                elif dist < cfg.freeze_reach_mm:
+                    frozen = True
             # near a plan's end a replan is not worth its cost, unless the plan would end off the newest aim
             # (the first estimate to agree with a localized eye's sphere, or the first sharp enough to land
             # on, may come at a standoff, and freeze the goal there: replanned once to it)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -286,9 +287,9 @@ def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_
 
 def test_a_frozen_approach_on_a_moving_eye_keeps_the_shaft_in_the_port(sim: EyeSim) -> None:
     """A glide 40 px sideways at 0.06 mm above the retina is within ``freeze_depth_mm`` of its goal in depth
-    from the first frame, so the goal freezes at once; the eye still carries the port along (0.3 mm at
-    0.2 Hz), and the flight is replanned about the port where it is (it kept to the port of its first
-    plans, and the sclera error grew to 0.14 mm)."""
+    from the first frame, so the goal freezes once it is within ``freeze_reach_mm`` in 3-D; the eye still
+    carries the port along (0.3 mm at 0.2 Hz), and the frozen flight is replanned about the port where it
+    is (it kept to the port of its first plans, and the sclera error grew to 0.14 mm)."""
     run = make_runner(sim, EyeMotion())
     run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
@@ -302,22 +303,25 @@ def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: Eye
     """A glide 40 px sideways at 0.06 mm above the retina is within ``freeze_depth_mm`` of its goal in depth
     from the first frame. Estimates made from further than 1 mm are 0.3 mm off sideways, nearer ones
     exact: the landing keeps looking until it is within ``freeze_reach_mm`` (0.5 mm) of the goal in 3-D,
-    so the near ones correct it. (Frozen on depth alone it flew the whole glide blind, to the first
-    estimate: as the moving-eye bench's distractor target 8 flew 0.86 mm sideways into a steep wall, 0.196
-    mm in.)"""
-    run = make_runner(sim)
-    run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
-    sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
-    goal = sim.pixel_to_retina(np.array([[340.0, 250.0]]))[0]
+    so the near ones correct it. Frozen on depth alone (``freeze_reach_mm`` inf, the rule before
+    2026-12-20) it flies the whole glide blind and lands on the first estimate, 0.3 mm off: as the
+    moving-eye bench's distractor target 8 flew 0.86 mm sideways into a steep wall, 0.196 mm in."""
     off = np.array([0.0, 0.3, 0.0])
-    run.perception = Tampered(
-        run.perception,
-        lambda e: e if np.linalg.norm(e.d[0]) < 1.0 else dataclasses.replace(e, world=e.world + off),
-    )
-    rec = run.navigate(340.0, 250.0)
-    assert rec.status == "done", rec.reason
-    assert rec.result["frames"] >= 3
-    assert np.linalg.norm(sim.state.p - goal) <= 0.02 and np.array(rec.truth)[:, 1].min() > -0.01
+    miss = {}
+    for reach in (TaskConfig().freeze_reach_mm, math.inf):
+        run = make_runner(sim, cfg=TaskConfig(freeze_reach_mm=reach))
+        run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
+        goal = sim.pixel_to_retina(np.array([[340.0, 250.0]]))[0]
+        run.perception = Tampered(
+            run.perception,
+            lambda e: e if np.linalg.norm(e.d[0]) < 1.0 else dataclasses.replace(e, world=e.world + off),
+        )
+        rec = run.navigate(340.0, 250.0)
+        assert rec.status == "done", rec.reason
+        assert np.array(rec.truth)[:, 1].min() > -0.01
+        miss[reach] = float(np.linalg.norm(sim.state.p - goal))
+    assert miss[TaskConfig().freeze_reach_mm] <= 0.02 and miss[math.inf] > 0.25
 
 
 def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
@@ -576,9 +580,9 @@ def test_a_landing_brake_below_zero_or_nan_is_refused_not_switched_off(a: float)
         TaskConfig(land_decel_mm_s2=a)
 
 
-@pytest.mark.parametrize("r", [0.0, -0.5, float("nan")])
-def test_a_freeze_reach_of_zero_or_less_or_nan_is_refused(r: float) -> None:
-    with pytest.raises(ValueError):  # 0 would never freeze a landing, NaN would never either
+@pytest.mark.parametrize("r", [0.05, 0.0, -0.5, float("nan")])
+def test_a_freeze_reach_below_the_freeze_depth_or_nan_is_refused(r: float) -> None:
+    with pytest.raises(ValueError):  # the 3-D distance is never below the depth gap: the depth bound moot
         TaskConfig(freeze_reach_mm=r)
 
 
