@@ -44,6 +44,8 @@ from planning.tracking import PoseHold, TrackingController
 from planning.validation import PlanLimits, validate_plan
 from sim.simulator import SimFault
 
+_SOLVER_REACH_MM = 1e-3  # how far past its aim a plan's last node may end (the solver's tolerance: 1e-5)
+
 
 @dataclass(frozen=True)
 class TaskConfig:
@@ -989,11 +991,9 @@ class TaskRunner:
             gap = dist if hover_mm > 0 else abs(aim[2] - x[2])
             # at a standoff (an estimate too uncertain to land on, or the localized sphere's point with no
             # estimate agreeing yet) the tool never freezes: it keeps looking as it settles within
-            # ``freeze_depth_mm`` of it in depth, and is refused below if no frame will do. A frame there may
-            # be the first to agree, and the braked landing, arriving slowly, may look last just before the
-            # standoff. (Counted in 3-D, the looks began later and more flights landed from their standoff,
-            # some deep: 13 of 450 validation flights over 0.05 mm in, not 10. A glide at the standoff's
-            # depth may so be refused on the way, braked at once)
+            # ``freeze_depth_mm`` of it in depth (counted in 3-D, more validation flights went in:
+            # `docs/BENCHMARKS.md`), and is refused below if no frame will do; a frame there may be the
+            # first to agree, and the braked landing, arriving slowly, may look last just before it
             at_standoff = standoff(est) > 0 or not vouched
             if gap < cfg.freeze_depth_mm:
                 if at_standoff:
@@ -1486,9 +1486,6 @@ class _Follow:
     def sphere(self) -> SphereFit:
         """The localized sphere moved with the eye since (its centre where the flight last put it)."""
         return dataclasses.replace(self.eye, centre=self.centre)
-
-
-_SOLVER_REACH_MM = 1e-3  # how far past its aim a plan's last node may end (the solver's tolerance: 1e-5)
 
 
 def _spread(est: Estimate) -> float:

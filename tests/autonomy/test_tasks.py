@@ -11,6 +11,7 @@ import pytest
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion
 from autonomy.tasks import TaskConfig, TaskRunner
+from planning.lie import Array
 from planning.validation import PlanLimits
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
@@ -285,15 +286,25 @@ def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_
     assert np.linalg.norm(sim.state.p - goal) <= 0.02 and np.array(rec.truth)[:, 1].min() > -0.01
 
 
+GLIDE_GOAL_UV = (340.0, 250.0)
+
+
+def _start_glide(run: TaskRunner, sim: EyeSim) -> Array:
+    """The tip 0.06 mm above the retina 40 px beside ``GLIDE_GOAL_UV``, on eye 3000: within
+    ``freeze_depth_mm`` of that goal in depth from the first frame, ~1.6 mm off sideways. Returns the goal."""
+    run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
+    return sim.pixel_to_retina(np.array([GLIDE_GOAL_UV]))[0]
+
+
 def test_a_frozen_approach_on_a_moving_eye_keeps_the_shaft_in_the_port(sim: EyeSim) -> None:
     """A glide 40 px sideways at 0.06 mm above the retina is within ``freeze_depth_mm`` of its goal in depth
     from the first frame, so the goal freezes once it is within ``freeze_reach_mm`` in 3-D; the eye still
     carries the port along (0.3 mm at 0.2 Hz), and the frozen flight is replanned about the port where it
     is (it kept to the port of its first plans, and the sclera error grew to 0.14 mm)."""
     run = make_runner(sim, EyeMotion())
-    run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
-    sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
-    rec = run.navigate(340.0, 250.0)
+    _start_glide(run, sim)
+    rec = run.navigate(*GLIDE_GOAL_UV)
     assert rec.status == "done", rec.reason
     assert any(p["label"] == "port" for p in rec.plans)
     assert np.array(rec.truth)[:, 2].max() <= 0.05
@@ -310,14 +321,12 @@ def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: Eye
     miss = {}
     for reach in (TaskConfig().freeze_reach_mm, math.inf):
         run = make_runner(sim, cfg=TaskConfig(freeze_reach_mm=reach))
-        run.robot.reset(3000, 30, False)  # type: ignore[attr-defined]
-        sim.place_tip_above(np.array([300.0, 250.0]), 0.06)
-        goal = sim.pixel_to_retina(np.array([[340.0, 250.0]]))[0]
+        goal = _start_glide(run, sim)
         run.perception = Tampered(
             run.perception,
             lambda e: e if np.linalg.norm(e.d[0]) < 1.0 else dataclasses.replace(e, world=e.world + off),
         )
-        rec = run.navigate(340.0, 250.0)
+        rec = run.navigate(*GLIDE_GOAL_UV)
         assert rec.status == "done", rec.reason
         assert np.array(rec.truth)[:, 1].min() > -0.01
         miss[reach] = float(np.linalg.norm(sim.state.p - goal))
@@ -574,16 +583,16 @@ def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry
     assert max(speed[default, False], speed[default, True]) < 1.2 and speed[0.0, True] > 3.0
 
 
-@pytest.mark.parametrize("a", [-1.0, float("nan")])
-def test_a_landing_brake_below_zero_or_nan_is_refused_not_switched_off(a: float) -> None:
+# a brake below zero or NaN is refused, not switched off; a freeze reach below the freeze depth would make
+# the depth bound moot (the 3-D distance is never below the depth gap)
+@pytest.mark.parametrize(
+    "bad",
+    [{"land_decel_mm_s2": a} for a in (-1.0, math.nan)]
+    + [{"freeze_reach_mm": r} for r in (0.05, 0.0, -0.5, math.nan)],
+)
+def test_bad_landing_settings_are_refused(bad: dict[str, float]) -> None:
     with pytest.raises(ValueError):
-        TaskConfig(land_decel_mm_s2=a)
-
-
-@pytest.mark.parametrize("r", [0.05, 0.0, -0.5, float("nan")])
-def test_a_freeze_reach_below_the_freeze_depth_or_nan_is_refused(r: float) -> None:
-    with pytest.raises(ValueError):  # the 3-D distance is never below the depth gap: the depth bound moot
-        TaskConfig(freeze_reach_mm=r)
+        TaskConfig(**bad)  # type: ignore[arg-type]
 
 
 def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
