@@ -176,7 +176,8 @@ class Bench:
         )
         self.args = args
         self.records: list[TaskRecord] = []
-        self.images: dict[int, Any] = {}  # one frame per eye (tool removed) for the figures
+        # one frame per eye for the figures, the needle removed: (eye, forceps in view) → image
+        self.images: dict[tuple[int, bool], Any] = {}
 
     def _start_near(self, uv: Array, rng: np.random.Generator) -> None:
         w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
@@ -229,8 +230,8 @@ class Bench:
                 fitted[eye] = "" if loc.status == "done" else f"localization {loc.status}: {loc.reason}"
             elif not localized:  # the distractor's episode is navigate's, the forceps added
                 self.robot.reset(eye, 20_000 * int(near) + i, distractor)
-            if eye not in self.images:
-                self.images[eye] = self.sim.render_without_tool()
+            if (eye, distractor) not in self.images:  # the distractor's: its first episode's forceps
+                self.images[eye, distractor] = self.sim.render_without_tool()
             if near:
                 self.sim.place_tip_at_start(NEAR_START_MM)
                 uv = np.array(near_target(i, *self.sim.tip_and_port_pixels(), (w, h)))
@@ -328,10 +329,17 @@ class Bench:
                 )
                 if "survey" in rec.result:
                     row["look_bias_mm"] = self._look_bias(rec.result)
+                ell = rec.result["ellipsoid"]
+                if "centre" in ell:  # against the true semi-axes, both ascending
+                    row.update(
+                        ellipsoid_centre_err=(np.array(ell["centre"]) - self.sim.eye_center).tolist(),
+                        ellipsoid_radii_err=(np.sort(ell["radii"]) - np.sort(self.sim.semi_axes)).tolist(),
+                    )
             rows.append(row)
         done = [r for r in rows if r["status"] == "done"]
         looked = [r["look_bias_mm"] for r in done if "look_bias_mm" in r]
         anchors = [r["result"]["port_anchor"] for r in done if "port_anchor" in r["result"]]
+        ells = [r for r in done if "ellipsoid_radii_err" in r]
         summary = {
             "n": len(rows),
             "done": len(done),
@@ -339,6 +347,12 @@ class Bench:
             "radius_error_mm": _stats(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
             "penetration_mm": {"max": max([r.get("penetration", 0.0) for r in rows], default=0.0)},
             "closest_mm": min([r["closest_mm"] for r in rows if "closest_mm" in r], default=None),
+            # the ellipsoid fitted beside the sphere to the same points (the tasks fly on the sphere)
+            "ellipsoid": {
+                "fitted": len(ells),
+                "center_error_mm": _axis_means(np.abs([r["ellipsoid_centre_err"] for r in ells])),
+                "radii_error_mm": _stats(np.abs([r["ellipsoid_radii_err"] for r in ells]), ("mean", "max")),
+            },
             # the fits anchored at the sclera port, and the most the port moved a fitted retina where its
             # points lie (None: no anchor asked)
             "port_anchor": {
@@ -373,8 +387,8 @@ class Bench:
         rows = []
         for j, eye in enumerate(a.eye_seeds):
             self.robot.reset(eye, 30_000 + j, False)
-            if eye not in self.images:
-                self.images[eye] = self.sim.render_without_tool()
+            if (eye, False) not in self.images:
+                self.images[eye, False] = self.sim.render_without_tool()
             uv = vessel_pixels(w, h, 5, phase=0.7 * j)
             self._start_before(uv)
             # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
@@ -636,6 +650,15 @@ def bench_markdown(b: dict[str, Any]) -> str:
             else f"; anchored at the sclera port in {loc['port_anchor']['used']} of {loc.get('done', 0)}, "
             f"which moved the fitted retina where its points lie by at most "
             f"{f(loc['port_anchor']['bend_mm_max'], 3)} mm"
+        )
+        + (
+            f"; the ellipsoid fitted beside the sphere to the same points ({ell['fitted']} of "
+            f"{loc.get('done', 0)} fits): centre "
+            + " / ".join(f(ell["center_error_mm"][ax], 3) for ax in "xyz")
+            + f" mm, semi-axes {f(ell['radii_error_mm']['mean'], 3)} mm mean, "
+            f"{f(ell['radii_error_mm']['max'], 3)} max (unused: the tasks fly on the sphere)"
+            if (ell := loc.get("ellipsoid"))
+            else ""
         ),
         "- vessel: the table's tracking error is the tip's at each waypoint against the true hover point "
         "there; against the plan's waypoint (the paper's trajectory tracking) it is x / y / z "

@@ -17,17 +17,25 @@ from numpy.typing import NDArray  # noqa: E402
 
 
 def bench_figures(
-    args: argparse.Namespace, rows: dict[str, Any], images: dict[int, NDArray[np.uint8]], out: Path
+    args: argparse.Namespace,
+    rows: dict[str, Any],
+    images: dict[tuple[int, bool], NDArray[np.uint8]],
+    out: Path,
 ) -> None:
+    """``images``: (eye, forceps in view) → a frame of that eye with the needle removed."""
+
+    def of(forceps: bool) -> dict[int, NDArray[np.uint8]]:
+        return {eye: im for (eye, f), im in images.items() if f == forceps}
+
     for task in ("navigate", "distractor", "localized"):
         if task in rows:
-            _landings(rows[task], images, out / f"{task}.png", task)
+            _landings(rows[task], of(task == "distractor"), out / f"{task}.png", task)
     if any(task in rows for task in ("navigate", "distractor")):
         _estimates(rows, out / "estimates.png", args.max_spread_mm)
     if "localize" in rows:
         _sphere(rows["localize"], out / "localize.png")
     if "vessel" in rows:
-        _vessel(rows["vessel"], images, args.hover_mm, out / "vessel.png")
+        _vessel(rows["vessel"], of(False), args.hover_mm, out / "vessel.png")
 
 
 def _landings(
@@ -50,7 +58,8 @@ def _landings(
         ax.set_title(f"eye {eye}: mean 3-D error {np.mean(e) if e else float('nan'):.3f} mm", fontsize=9)
         ax.axis("off")
     axs[0][0].legend(loc="lower left", fontsize=7)
-    fig.suptitle(f"{title}: targets (white) and landings (blue)")
+    seen = "; the forceps as in each eye's first episode (it lies elsewhere in the others)"
+    fig.suptitle(f"{title}: targets (white) and landings (blue){seen if title == 'distractor' else ''}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

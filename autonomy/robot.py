@@ -33,7 +33,11 @@ class Frame:
 
 
 class Robot(Protocol):
-    """What the tasks need from a robot (the simulator here; a hardware driver could implement it)."""
+    """What the tasks need from a robot (the simulator here; a hardware driver could implement it).
+
+    A plan is executed and tracked above this protocol, by ``TaskRunner.execute``: its feedback gains, the
+    limits' clamp, STOP and the tracking watch run between every two ``apply`` steps, the same for any
+    robot, so a driver only gives the servo step and the brake (``hold``)."""
 
     @property
     def config(self) -> RobotConfig: ...

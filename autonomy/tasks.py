@@ -1206,10 +1206,10 @@ class TaskRunner:
             sphere = fit_sphere_ransac(pts, cfg.ransac, anchor)
         except ValueError as e:
             raise TaskRefused(f"no sphere fits the predicted retina points ({what}): {e}") from e
-        try:
-            ell: EllipsoidFit | None = fit_ellipsoid(pts, self.cfg.ransac)
-        except ValueError:
-            ell = None
+        try:  # beside the sphere, which the tasks fly on; a failure is recorded, not a refusal
+            ell: EllipsoidFit | str = fit_ellipsoid(pts, self.cfg.ransac)
+        except ValueError as e:
+            ell = str(e)
         rec.timings["fit_ms"] = [1e3 * (time.perf_counter() - t0)]
         lo, hi = self.cfg.radius_range_mm
         if not lo <= sphere.radius <= hi:
@@ -1236,7 +1236,9 @@ class TaskRunner:
             }
         if survey is not None:
             out["survey"] = {"retina": survey["retina"], "visits": survey["visits"]}
-        if ell is not None:
+        if isinstance(ell, str):
+            out["ellipsoid"] = {"error": ell}
+        else:
             out["ellipsoid"] = {
                 "centre": ell.centre.tolist(),
                 "radii": ell.radii.tolist(),

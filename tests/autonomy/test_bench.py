@@ -4,28 +4,71 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from autonomy.bench import estimate_error_bins, estimate_errors, main, paired_errors, parse_task_set
 
-KEYS = {
-    "navigate": ["n", "x_error_mm", "y_error_mm", "z_error_mm", "xy_px", "err3d_mm", "sclera_error_mm",
-                 "penetration_mm", "success_rate"],
-    "localize": ["center_error_mm", "radius_error_mm"],
-    "vessel": ["tracking_error_mm", "plan_tracking_error_mm", "hover_error_mm", "sclera_error_mm",
-               "penetration_mm"],
-    "timing": ["predict_ms", "plan_ms", "loop_hz"],
+XYZ = {"x", "y", "z"}
+STATS = {"mean", "median", "p95", "max"}
+_LANDING = {
+    "n": None,
+    "x_error_mm": STATS,
+    "y_error_mm": STATS,
+    "z_error_mm": STATS,
+    "xy_px": {"x", "y"},
+    "err3d_mm": {"mean", "p95", "max"},
+    "sclera_error_mm": {"mean", "max"},
+    "penetration_mm": {"max"},
+    "success_rate": None,
+}
+# the issue's keys (and plan_tracking_error_mm, the paper's tracking error): each task's key maps to
+# None (the value is a number) or to the sub-keys its dict must hold, numbers each
+KEYS: dict[str, dict[str, set[str] | None]] = {
+    "navigate": _LANDING,
+    "distractor": _LANDING,
+    "localize": {"center_error_mm": XYZ, "radius_error_mm": None},
+    "vessel": {"tracking_error_mm": XYZ, "plan_tracking_error_mm": XYZ, "hover_error_mm": {"mean", "max"},
+               "sclera_error_mm": {"mean", "max"}, "penetration_mm": {"max"}},
+    "timing": {"predict_ms": None, "plan_ms": None, "loop_hz": None},
 }  # fmt: skip
+
+
+def missing_keys(b: dict[str, Any]) -> list[str]:
+    """The issue's keys that ``b`` lacks, or holds as something other than a finite number."""
+
+    def num(x: Any) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+    bad = []
+    for task, keys in KEYS.items():
+        for k, sub in keys.items():
+            v = b.get(task, {}).get(k)
+            if sub is None and not num(v):
+                bad.append(f"{task}.{k}")
+            elif sub is not None:
+                bad += [f"{task}.{k}.{s}" for s in sorted(sub) if not (isinstance(v, dict) and num(v.get(s)))]
+    return bad
+
+
+def test_the_key_check_finds_a_missing_or_bad_key() -> None:
+    b = {t: {k: (dict.fromkeys(sub, 0.1) if sub else 0.1) for k, sub in ks.items()} for t, ks in KEYS.items()}
+    assert missing_keys(b) == []
+    del b["distractor"]["sclera_error_mm"]["max"]
+    b["vessel"]["hover_error_mm"]["mean"] = float("nan")
+    b["timing"]["loop_hz"] = None
+    bad = ["distractor.sclera_error_mm.max", "vessel.hover_error_mm.mean", "timing.loop_hz"]
+    assert missing_keys(b) == bad
 
 
 def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     main(["--perception", "oracle", "--points", "2", "--eye-seeds", "3003", "--out", str(tmp_path)])
     b = json.loads((tmp_path / "bench.json").read_text())
-    for task, keys in KEYS.items():
-        assert all(k in b[task] for k in keys), (task, set(keys) - set(b[task]))
+    assert missing_keys(b) == []
     # near: from the service's start, a click beside the tip; localized: the targets on an eye localized first
     for task in ("navigate", "distractor", "near", "localized"):
         assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
@@ -64,14 +107,30 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
-    main(["--perception", "oracle", "--tasks", "navigate,localize", "--points", "1", "--eye-seeds", "3040",
-          "--eye-diameter-mm", "22", "--set", "approach_stages=1", "--out", str(tmp_path)])  # fmt: skip
+    main(["--perception", "oracle", "--tasks", "navigate,localize,vessel", "--points", "1",
+          "--eye-seeds", "3040", "--eye-diameter-mm", "22", "--set", "approach_stages=1",
+          "--out", str(tmp_path)])  # fmt: skip
     b = json.loads((tmp_path / "bench.json").read_text())
     assert b["config"]["eye_diameter_mm"] == 22.0
     assert b["config"]["task_set"] == {"approach_stages": 1}
     assert b["config"]["task_config"]["approach_stages"] == 1
-    assert b["navigate"]["success_rate"] == 1.0
-    assert b["localize"]["radius_error_mm"] <= 0.02 and "vessel" not in b
+    assert b["navigate"]["success_rate"] == 1.0 and b["navigate"]["penetration_mm"]["max"] <= 0.0
+    loc = b["localize"]
+    assert loc["radius_error_mm"] <= 0.02 and "distractor" not in b
+    assert loc["ellipsoid"]["fitted"] == 1 and loc["ellipsoid"]["radii_error_mm"]["max"] <= 0.02
+    assert b["vessel"]["done"] == 1 and b["vessel"]["hover_error_mm"]["max"] <= 0.01
+    assert b["vessel"]["penetration_mm"]["max"] <= 0.0
+
+
+def test_bench_runs_on_a_moving_eye(tmp_path: Path) -> None:
+    main(["--perception", "oracle", "--tasks", "navigate", "--points", "1", "--eye-seeds", "3003",
+          "--moving-eye", "--out", str(tmp_path)])  # fmt: skip
+    b = json.loads((tmp_path / "bench.json").read_text())
+    motion = {"amplitude_mm": 0.3, "frequency_hz": 0.2, "direction": [1.0, 1.0, 0.0]}
+    assert b["config"]["moving_eye"] == motion
+    nav = b["navigate"]
+    assert nav["success_rate"] == 1.0 and nav["err3d_mm"]["max"] <= 0.02  # on the goal where it went
+    assert "moving eye: True" in (tmp_path / "BENCH.md").read_text()
 
 
 def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> None:

@@ -13,6 +13,7 @@ from autonomy.robot import EyeMotion
 from autonomy.tasks import TaskConfig, TaskRunner
 from planning.lie import Array
 from planning.validation import PlanLimits
+from sim.config import EyeConfig, SimConfig
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
 
@@ -28,8 +29,12 @@ def test_navigate_lands_on_the_clicked_retina_point(sim: EyeSim, uv: tuple[float
     assert np.linalg.norm(sim.state.p - goal) <= 0.02
     clear = np.array(rec.truth)[:, 1]
     assert clear.min() >= 0.0  # zero penetration along the whole flight
-    assert np.linalg.norm(sim.state.v) == 0.0  # landed at rest
-    dist = np.linalg.norm(np.array(rec.path)[:, 1:4] - goal, axis=1)
+    # landed at rest: it slowed to a stop by itself (the last step's speed), before the brake held it
+    P = np.array(rec.path)
+    speed = np.linalg.norm(np.diff(P[:, 1:4], axis=0), axis=1) / np.diff(P[:, 0])
+    assert speed[-1] <= 1e-3 and np.all(np.diff(speed[-5:]) < 0)  # [mm/s]
+    assert np.linalg.norm(sim.state.v) == 0.0
+    dist = np.linalg.norm(P[:, 1:4] - goal, axis=1)
     near = dist[int(np.argmax(dist < 0.5)) :]
     assert np.all(np.diff(near) <= 1e-6)  # closes in without ever passing the goal (receding replans)
     assert len(rec.plans) >= 2  # it replanned as new frames arrived
@@ -41,12 +46,41 @@ def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
     run.robot.reset(3001, 7, False)  # type: ignore[attr-defined]
     rec = run.localize()
     assert rec.status == "done", rec.reason
-    assert np.all(np.abs(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02)
+    assert np.linalg.norm(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02
     assert abs(rec.result["radius"] - sim.radius) <= 0.02
     assert rec.result["inliers"] == len(rec.result["points"]) >= 40
     assert run.current_eye() is not None
     run.robot.reset()  # type: ignore[attr-defined]
     assert run.current_eye() is None  # an eye fit from before a reset is never used
+
+
+def test_localize_fits_the_ellipsoid_of_an_ellipsoidal_eye_beside_its_sphere() -> None:
+    """The ellipsoid fitted to the same points recovers an eye that is not a sphere (12.2 × 12.9 × 11.8 mm),
+    where the best sphere through the back of it lies 0.8 mm off."""
+    s = EyeSim(SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8))), eye_seed=3001, episode_seed=7)
+    try:
+        rec = make_runner(s).localize()
+        assert rec.status == "done", rec.reason
+        ell = rec.result["ellipsoid"]
+        assert np.linalg.norm(np.array(ell["centre"]) - s.eye_center) <= 0.02
+        assert np.all(np.abs(np.sort(ell["radii"]) - np.sort(s.semi_axes)) <= 0.02)
+        assert np.linalg.norm(np.array(rec.result["centre"]) - s.eye_center) > 0.5  # the sphere cannot
+    finally:
+        s.close()
+
+
+def test_a_failed_ellipsoid_fit_is_recorded_and_the_sphere_still_used(
+    sim: EyeSim, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def fail(*_: object) -> None:
+        raise ValueError("the fitted quadric is not an ellipsoid")
+
+    monkeypatch.setattr("autonomy.tasks.fit_ellipsoid", fail)
+    run = make_runner(sim)
+    run.robot.reset(3001, 7, False)  # type: ignore[attr-defined]
+    rec = run.localize()
+    assert rec.status == "done" and run.current_eye() is not None
+    assert rec.result["ellipsoid"] == {"error": "the fitted quadric is not an ellipsoid"}
 
 
 def _vaguer_far(e: Estimate) -> Estimate:
@@ -68,7 +102,7 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
     p0 = sim.state.p.copy()
     rec = run.localize()
     assert rec.status == "done", rec.reason
-    assert np.all(np.abs(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02)
+    assert np.linalg.norm(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02
     assert abs(rec.result["radius"] - sim.radius) <= 0.02
     visits = rec.result["survey"]["visits"]
     assert len(visits) == 12 and sum(v["status"] == "done" for v in visits) >= 10
@@ -150,7 +184,7 @@ def test_a_survey_on_a_moving_eye_fits_the_eye_where_it_is_now(sim: EyeSim) -> N
     now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
     travel = np.ptp([run.robot.eye_centre_at(t) for t, *_ in rec.path], axis=0)  # type: ignore[attr-defined]
     assert np.linalg.norm(travel) > 0.3  # the eye did move during the survey
-    assert np.all(np.abs(np.array(rec.result["centre"]) - now) <= 0.02)
+    assert np.linalg.norm(np.array(rec.result["centre"]) - now) <= 0.02
     assert abs(rec.result["radius"] - sim.radius) <= 0.02
     assert np.array(rec.truth)[:, 1].min() > 0.0
 
