@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import itertools
 import json
 import math
 import os
@@ -116,6 +117,15 @@ def _mean_or_none(a: Array) -> float | None:
     return float(a.mean()) if a.size else None
 
 
+def ellipsoid_axis_errors(radii: Array, axes: Array, semi_axes: Array) -> Array:
+    """Each fitted radius (3,) less the eye's semi-axis along the world axis its direction (a column of
+    ``axes``) matches: the simulator's eye is axis-aligned, and the matching is the permutation that
+    aligns the directions best (a sphere's directions are arbitrary, and any permutation then fits)."""
+    A = np.abs(np.asarray(axes, float))
+    perm = max(itertools.permutations(range(3)), key=lambda q: sum(A[q[i], i] for i in range(3)))
+    return np.asarray(radii, float) - np.asarray(semi_axes, float)[list(perm)]
+
+
 def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:
     """n pixels (n, 2) on a near-square grid over the image inside ``margin`` (row-major, truncated)."""
     cols = int(np.ceil(np.sqrt(n * width / height)))
@@ -179,6 +189,11 @@ class Bench:
         # one frame per eye for the figures, the needle removed: (eye, forceps in view) → image
         self.images: dict[tuple[int, bool], Any] = {}
 
+    def _keep_frame(self, eye: int, forceps: bool) -> None:
+        """The figures' frame of ``eye``, the needle removed: the first episode's of each eye and forceps."""
+        if (eye, forceps) not in self.images:
+            self.images[eye, forceps] = self.sim.render_without_tool()
+
     def _start_near(self, uv: Array, rng: np.random.Generator) -> None:
         w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
         for _ in range(50):
@@ -230,8 +245,7 @@ class Bench:
                 fitted[eye] = "" if loc.status == "done" else f"localization {loc.status}: {loc.reason}"
             elif not localized:  # the distractor's episode is navigate's, the forceps added
                 self.robot.reset(eye, 20_000 * int(near) + i, distractor)
-            if (eye, distractor) not in self.images:  # the distractor's: its first episode's forceps
-                self.images[eye, distractor] = self.sim.render_without_tool()
+            self._keep_frame(eye, distractor)
             if near:
                 self.sim.place_tip_at_start(NEAR_START_MM)
                 uv = np.array(near_target(i, *self.sim.tip_and_port_pixels(), (w, h)))
@@ -241,7 +255,7 @@ class Bench:
             g_eye = (
                 self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
             )  # the target moves with the eye
-            p0 = self.sim.state.p.copy()
+            p0, c0 = self.sim.state.p.copy(), self.robot.eye_centre_at(self.robot.time)
             if fitted.get(eye):  # no eye to navigate on: recorded as refused, nothing flown
                 rec = TaskRecord("navigate", {"u": float(uv[0]), "v": float(uv[1])}, "refused", fitted[eye])
             else:
@@ -259,6 +273,11 @@ class Bench:
                     "status": rec.status,
                     "reason": rec.reason,
                     "err": (p - g).tolist(),
+                    # the most the eye moved from where it was when the task began (0 on a still eye)
+                    "eye_travel_mm": max(
+                        (float(np.linalg.norm(self.robot.eye_centre_at(q[0]) - c0)) for q in rec.path),
+                        default=0.0,
+                    ),
                     "err_px": px.tolist(),
                     "landing_px": self.sim.project(p[None])[0].tolist(),
                     "sclera_mean": float(tr[:, 2].mean()) if len(tr) else 0.0,
@@ -330,10 +349,12 @@ class Bench:
                 if "survey" in rec.result:
                     row["look_bias_mm"] = self._look_bias(rec.result)
                 ell = rec.result["ellipsoid"]
-                if "centre" in ell:  # against the true semi-axes, both ascending
+                if "centre" in ell:
                     row.update(
                         ellipsoid_centre_err=(np.array(ell["centre"]) - self.sim.eye_center).tolist(),
-                        ellipsoid_radii_err=(np.sort(ell["radii"]) - np.sort(self.sim.semi_axes)).tolist(),
+                        ellipsoid_radii_err=ellipsoid_axis_errors(
+                            ell["radii"], ell["axes"], self.sim.semi_axes
+                        ).tolist(),
                     )
             rows.append(row)
         done = [r for r in rows if r["status"] == "done"]
@@ -387,8 +408,7 @@ class Bench:
         rows = []
         for j, eye in enumerate(a.eye_seeds):
             self.robot.reset(eye, 30_000 + j, False)
-            if (eye, False) not in self.images:
-                self.images[eye, False] = self.sim.render_without_tool()
+            self._keep_frame(eye, False)
             uv = vessel_pixels(w, h, 5, phase=0.7 * j)
             self._start_before(uv)
             # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
@@ -565,6 +585,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
     nav, dis, near = b.get("navigate", {}), b.get("distractor", {}), b.get("near", {})
     lzd = b.get("localized", {})
     loc, ves = b.get("localize", {}), b.get("vessel", {})
+    ell = loc.get("ellipsoid")
 
     def paired(vs: dict[str, Any]) -> str:  # the distractor against navigation, on the targets both landed
         if not vs.get("n"):
@@ -657,7 +678,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
             + " / ".join(f(ell["center_error_mm"][ax], 3) for ax in "xyz")
             + f" mm, semi-axes {f(ell['radii_error_mm']['mean'], 3)} mm mean, "
             f"{f(ell['radii_error_mm']['max'], 3)} max (unused: the tasks fly on the sphere)"
-            if (ell := loc.get("ellipsoid"))
+            if ell
             else ""
         ),
         "- vessel: the table's tracking error is the tip's at each waypoint against the true hover point "

@@ -58,7 +58,7 @@ def _landings(
         ax.set_title(f"eye {eye}: mean 3-D error {np.mean(e) if e else float('nan'):.3f} mm", fontsize=9)
         ax.axis("off")
     axs[0][0].legend(loc="lower left", fontsize=7)
-    seen = "; the forceps as in each eye's first episode (it lies elsewhere in the others)"
+    seen = "; forceps, lens and light as in each eye's first episode (each episode draws its own)"
     fig.suptitle(f"{title}: targets (white) and landings (blue){seen if title == 'distractor' else ''}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -37,7 +37,7 @@ class Robot(Protocol):
 
     A plan is executed and tracked above this protocol, by ``TaskRunner.execute``: its feedback gains, the
     limits' clamp, STOP and the tracking watch run between every two ``apply`` steps, the same for any
-    robot, so a driver only gives the servo step and the brake (``hold``)."""
+    robot, so of the motion a driver gives only the servo step and the brake (``hold``)."""
 
     @property
     def config(self) -> RobotConfig: ...

@@ -1242,6 +1242,7 @@ class TaskRunner:
             out["ellipsoid"] = {
                 "centre": ell.centre.tolist(),
                 "radii": ell.radii.tolist(),
+                "axes": ell.axes.tolist(),  # the radii's directions, as columns
                 "rms_mm": ell.rms_mm,
             }
         return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -11,7 +12,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from autonomy.bench import estimate_error_bins, estimate_errors, main, paired_errors, parse_task_set
+from autonomy.bench import (
+    ellipsoid_axis_errors,
+    estimate_error_bins,
+    estimate_errors,
+    main,
+    paired_errors,
+    parse_task_set,
+)
+from autonomy.robot import EyeMotion
 
 XYZ = {"x", "y", "z"}
 STATS = {"mean", "median", "p95", "max"}
@@ -104,6 +113,7 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     assert "0.072" in md  # the paper's numbers beside ours
     assert "near the tip (40 px from it, the tip 2 mm up" in md
     assert "navigation on an eye localized first" in md
+    assert "the ellipsoid fitted beside the sphere to the same points (1 of 1 fits)" in md
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
@@ -118,6 +128,7 @@ def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
     loc = b["localize"]
     assert loc["radius_error_mm"] <= 0.02 and "distractor" not in b
     assert loc["ellipsoid"]["fitted"] == 1 and loc["ellipsoid"]["radii_error_mm"]["max"] <= 0.02
+    assert max(loc["ellipsoid"]["center_error_mm"].values()) <= 0.02
     assert b["vessel"]["done"] == 1 and b["vessel"]["hover_error_mm"]["max"] <= 0.01
     assert b["vessel"]["penetration_mm"]["max"] <= 0.0
 
@@ -126,10 +137,11 @@ def test_bench_runs_on_a_moving_eye(tmp_path: Path) -> None:
     main(["--perception", "oracle", "--tasks", "navigate", "--points", "1", "--eye-seeds", "3003",
           "--moving-eye", "--out", str(tmp_path)])  # fmt: skip
     b = json.loads((tmp_path / "bench.json").read_text())
-    motion = {"amplitude_mm": 0.3, "frequency_hz": 0.2, "direction": [1.0, 1.0, 0.0]}
-    assert b["config"]["moving_eye"] == motion
+    assert b["config"]["moving_eye"] == json.loads(json.dumps(dataclasses.asdict(EyeMotion())))
     nav = b["navigate"]
     assert nav["success_rate"] == 1.0 and nav["err3d_mm"]["max"] <= 0.02  # on the goal where it went
+    (row,) = json.loads((tmp_path / "rows.json").read_text())["navigate"]
+    assert row["eye_travel_mm"] > 0.05  # the eye moved under the flight
     assert "moving eye: True" in (tmp_path / "BENCH.md").read_text()
 
 
@@ -143,6 +155,14 @@ def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> N
     assert loc["look_bias_mm"]["applied"] == [0.0, 0.0]
     assert np.allclose(loc["look_bias_mm"]["residual"], 0.0, atol=1e-3)
     assert loc["port_anchor"]["used"] == 1 and loc["port_anchor"]["bend_mm_max"] < 1e-3  # exact: no bend
+
+
+def test_ellipsoid_axis_errors_match_each_radius_to_its_axis() -> None:
+    semi = np.array([12.2, 12.9, 11.8])  # the eye's semi-axes along world x, y, z
+    zxy = np.column_stack([[0.0, 0.1, 1.0], [1.0, 0.0, -0.1], [0.1, 1.0, 0.0]])  # ascending radii: z, x, y
+    assert np.allclose(ellipsoid_axis_errors([11.81, 12.2, 12.95], zxy, semi), [0.01, 0.0, 0.05])
+    # the right lengths along the wrong directions are errors, not a fit
+    assert np.allclose(ellipsoid_axis_errors([11.8, 12.2, 12.9], np.eye(3), semi), [-0.4, -0.7, 1.1])
 
 
 def test_estimate_bins_split_by_distance_and_keep_the_sign() -> None:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from autonomy.bench import ellipsoid_axis_errors
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion
 from autonomy.tasks import TaskConfig, TaskRunner
@@ -56,14 +57,14 @@ def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
 
 def test_localize_fits_the_ellipsoid_of_an_ellipsoidal_eye_beside_its_sphere() -> None:
     """The ellipsoid fitted to the same points recovers an eye that is not a sphere (12.2 × 12.9 × 11.8 mm),
-    where the best sphere through the back of it lies 0.8 mm off."""
+    each semi-axis along its own direction, where the best sphere through the back of it lies 0.8 mm off."""
     s = EyeSim(SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8))), eye_seed=3001, episode_seed=7)
     try:
         rec = make_runner(s).localize()
         assert rec.status == "done", rec.reason
         ell = rec.result["ellipsoid"]
         assert np.linalg.norm(np.array(ell["centre"]) - s.eye_center) <= 0.02
-        assert np.all(np.abs(np.sort(ell["radii"]) - np.sort(s.semi_axes)) <= 0.02)
+        assert np.all(np.abs(ellipsoid_axis_errors(ell["radii"], ell["axes"], s.semi_axes)) <= 0.02)
         assert np.linalg.norm(np.array(rec.result["centre"]) - s.eye_center) > 0.5  # the sphere cannot
     finally:
         s.close()
