@@ -25,7 +25,6 @@ from planning import costs
 from planning.ddp import DDPConfig, DDPResult, WarmStart, shift_warm_start, solve
 from planning.dynamics import RigidBodyDynamics
 from planning.fitting import (
-    EllipsoidFit,
     RansacConfig,
     SphereFit,
     SurfaceAnchor,
@@ -1207,9 +1206,15 @@ class TaskRunner:
         except ValueError as e:
             raise TaskRefused(f"no sphere fits the predicted retina points ({what}): {e}") from e
         try:  # beside the sphere, which the tasks fly on; a failure is recorded, not a refusal
-            ell: EllipsoidFit | str = fit_ellipsoid(pts, self.cfg.ransac)
+            fit = fit_ellipsoid(pts, self.cfg.ransac)
+            ell: dict[str, Any] = {
+                "centre": fit.centre.tolist(),
+                "radii": fit.radii.tolist(),
+                "axes": fit.axes.tolist(),  # the radii's directions, as columns
+                "rms_mm": fit.rms_mm,
+            }
         except ValueError as e:
-            ell = str(e)
+            ell = {"error": str(e)}
         rec.timings["fit_ms"] = [1e3 * (time.perf_counter() - t0)]
         lo, hi = self.cfg.radius_range_mm
         if not lo <= sphere.radius <= hi:
@@ -1236,15 +1241,7 @@ class TaskRunner:
             }
         if survey is not None:
             out["survey"] = {"retina": survey["retina"], "visits": survey["visits"]}
-        if isinstance(ell, str):
-            out["ellipsoid"] = {"error": ell}
-        else:
-            out["ellipsoid"] = {
-                "centre": ell.centre.tolist(),
-                "radii": ell.radii.tolist(),
-                "axes": ell.axes.tolist(),  # the radii's directions, as columns
-                "rms_mm": ell.rms_mm,
-            }
+        out["ellipsoid"] = ell
         return out
 
     def _fly_vessel(

@@ -1,11 +1,13 @@
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 from autonomy.perception import Estimate, OraclePerception
 from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskRunner
+from autonomy.tasks import TaskRecord, TaskRunner
+from planning.lie import Array
 from sim.simulator import EyeSim
 
 
@@ -24,6 +26,12 @@ def make_runner(sim: EyeSim, motion: EyeMotion | None = None, **kw: object) -> T
         truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
         **kw,  # type: ignore[arg-type]
     )
+
+
+def path_speeds(rec: TaskRecord) -> Array:
+    """The tip's speed (mm/s) over each step of a task record's executed path."""
+    P = np.array(rec.path)
+    return np.linalg.norm(np.diff(P[:, 1:4], axis=0), axis=1) / np.diff(P[:, 0])
 
 
 class Tampered:

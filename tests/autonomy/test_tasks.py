@@ -16,7 +16,7 @@ from planning.lie import Array
 from planning.validation import PlanLimits
 from sim.config import EyeConfig, SimConfig
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import Tampered, make_runner
+from tests.autonomy.conftest import Tampered, make_runner, path_speeds
 
 
 @pytest.mark.parametrize("uv", [(200.0, 150.0), (460.0, 330.0), (330.0, 260.0)])
@@ -31,11 +31,10 @@ def test_navigate_lands_on_the_clicked_retina_point(sim: EyeSim, uv: tuple[float
     clear = np.array(rec.truth)[:, 1]
     assert clear.min() >= 0.0  # zero penetration along the whole flight
     # landed at rest: it slowed to a stop by itself (the last step's speed), before the brake held it
-    P = np.array(rec.path)
-    speed = np.linalg.norm(np.diff(P[:, 1:4], axis=0), axis=1) / np.diff(P[:, 0])
+    speed = path_speeds(rec)
     assert speed[-1] <= 1e-3 and np.all(np.diff(speed[-5:]) < 0)  # [mm/s]
     assert np.linalg.norm(sim.state.v) == 0.0
-    dist = np.linalg.norm(P[:, 1:4] - goal, axis=1)
+    dist = np.linalg.norm(np.array(rec.path)[:, 1:4] - goal, axis=1)
     near = dist[int(np.argmax(dist < 0.5)) :]
     assert np.all(np.diff(near) <= 1e-6)  # closes in without ever passing the goal (receding replans)
     assert len(rec.plans) >= 2  # it replanned as new frames arrived
@@ -398,7 +397,7 @@ def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:
     at, Wp = np.array(res["tip_at_waypoints"]), np.array(res["waypoints"])
     assert np.max(np.linalg.norm(at - Wp, axis=1)) <= 0.005
     assert np.array_equal(res["planned_waypoints"], res["waypoints"])  # a still eye: never replanned
-    speeds = np.linalg.norm(np.diff(np.array(rec.path)[:, 1:4], axis=0), axis=1) / 0.01
+    speeds = path_speeds(rec)
     mid = np.array(res["nodes"][:-1]) + res["path_start"] - 1
     assert np.all(speeds[mid] > 0.5)  # flies through the waypoints without stopping
 
@@ -603,7 +602,7 @@ def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry
         clear[a, one_deep] = float(np.array(rec.truth)[:, 1].min())
         path = np.array(rec.path)
         d = np.linalg.norm(path[:, 1:4] - goal, axis=1)
-        v = np.linalg.norm(np.diff(path[:, 1:4], axis=0), axis=1) / run.robot.config.dt
+        v = path_speeds(rec)
         near = (d[1:] > 0.05) & (d[1:] < 1.0)
         speed[a, one_deep] = float(np.max(v[near] / np.sqrt(2.0 * default * d[1:][near])))
         if one_deep:
