@@ -224,8 +224,10 @@ class Engine:
             with contextlib.suppress(Exception):  # the robot itself may be what faulted
                 self.robot.hold()
 
-    def _call(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
-        """Run ``fn`` on the simulator thread and wait for its result."""
+    def call(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
+        """Run ``fn`` on the simulator thread and wait for its result. Whoever else touches the simulator
+        (a test placing the tool) goes through here: set from another thread, a pose lands between two of
+        the idle ride's steps, which then flies the tool back to its old rest."""
         fut: concurrent.futures.Future[Any] = concurrent.futures.Future()
 
         def job() -> None:
@@ -365,7 +367,7 @@ class Engine:
             self.robot.camera()
             self._update_snapshot()
 
-        self._call(do)
+        self.call(do)
 
     # ------------------------------------------------------------------ state
     def _update_snapshot(self) -> None:

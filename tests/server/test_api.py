@@ -179,7 +179,7 @@ def test_stale_frame_after_reset_is_refused(client: TestClient) -> None:
 
 
 def test_stop_latches_until_reset(client: TestClient, engine: Engine) -> None:
-    engine.sim.place_tip_above(np.array([500.0, 400.0]), 3.0)
+    engine.call(lambda: engine.sim.place_tip_above(np.array([500.0, 400.0]), 3.0))  # on its thread: at rest
     r = client.post(
         "/api/v1/tasks",
         json={"type": "navigate", "u": 120, "v": 100, "frame_id": _frame(client)},

@@ -126,10 +126,10 @@ def test_on_a_moving_eye_the_view_moves_the_eye_and_the_tool_between_tasks(tmp_p
         e.reset(3003, 11, False)
         scene = e.scene
         assert scene is not None
-        c0 = e._call(lambda: scene.shown()["eye"])
+        c0 = e.call(lambda: scene.shown()["eye"])
         _idle(e, 1.5)
         # read on the simulator thread, between ticks
-        shown, eye, tip = e._call(lambda: (scene.shown(), e.sim.eye_center, e.sim.state.p.copy()))
+        shown, eye, tip = e.call(lambda: (scene.shown(), e.sim.eye_center, e.sim.state.p.copy()))
         assert c0 is not None and shown["eye"] is not None and shown["tip"] is not None
         assert np.linalg.norm(eye - c0) > 0.05  # the eye has moved (0.3 mm at 0.2 Hz) …
         assert np.allclose(shown["eye"], eye, atol=1e-9)  # … and the view shows it where it is
@@ -151,7 +151,7 @@ def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(
         def broken(*_: Any) -> None:
             raise RuntimeError("injected view fault")
 
-        e._call(lambda: setattr(scene, "tool", broken))
+        e.call(lambda: setattr(scene, "tool", broken))
         _idle(e, 1.0)
         s = e.state()
         assert "injected view fault" in s["scene_fault"] and s["viser_port"] is None
@@ -179,9 +179,9 @@ def test_a_vessel_tasks_own_localization_is_drawn(tmp_path: Path) -> None:
             r.eye_episode, r.eye_port = e.robot.episode, e.robot.sclera_point().copy()
             e._scene_task(scene, TaskRecord("vessel", {}, status="done"), ended=True)
 
-        e._call(vessel_localized)
+        e.call(vessel_localized)
         assert "/eye/fit" in _nodes(scene) and "/eye/points" not in _nodes(scene)
-        fit, now = e._call(
+        fit, now = e.call(
             lambda: (
                 np.array(scene.scene._handle_from_node_name["/eye/fit"].position),
                 e.runner.current_eye(),
@@ -199,7 +199,7 @@ def test_the_forceps_in_view_is_drawn_and_rides_on_the_eye(tmp_path: Path) -> No
     try:
         e.reset(3003, 11, True)
         scene = e.scene
-        assert scene is not None and "/eye/forceps" in e._call(lambda: _nodes(scene))
+        assert scene is not None and "/eye/forceps" in e.call(lambda: _nodes(scene))
         _idle(e, 1.5)
 
         def where() -> tuple[Any, Any, Any]:  # on the simulator thread, between ticks
@@ -208,11 +208,11 @@ def test_the_forceps_in_view_is_drawn_and_rides_on_the_eye(tmp_path: Path) -> No
             assert f is not None
             return np.array(line.points, float), np.array(line.position, float), f
 
-        points, offset, (tip, axis) = e._call(where)
+        points, offset, (tip, axis) = e.call(where)
         assert np.allclose(points[0, 1] + offset, tip, atol=1e-4)  # drawn at its tip as it is now …
         assert np.allclose(points[0, 0] + offset, tip - 33.0 * axis, atol=1e-4)  # … its shaft behind
         assert np.linalg.norm(offset) > 0.05  # and the eye, with it, has moved since it was drawn
         e.reset(3003, 11, False)
-        assert "/eye/forceps" not in e._call(lambda: _nodes(scene))
+        assert "/eye/forceps" not in e.call(lambda: _nodes(scene))
     finally:
         e.close()
