@@ -283,9 +283,10 @@ def test_goals_refused_back_to_back_do_not_freeze_the_live_view(client: TestClie
                 started.append(r.json()["id"])
     finally:
         engine.remove_listener(published.append)
-    assert len(started) >= 10 and _wait(client, started[-1])["status"] == "refused"
-    # idle frames are due every 1 / idle_fps = 50 ms; rendering bounds the rate (about 15 fps here)
-    assert len(published) >= 0.25 * engine.settings.idle_fps * 2.0, (len(published), len(started))
+    assert len(started) >= 5 and _wait(client, started[-1])["status"] == "refused"
+    # idle frames are due every 1 / idle_fps = 50 ms; rendering bounds the rate (about 15 fps on two cores,
+    # 9 frames in the 2 s on one). Frozen, the view gave 1 frame in 2 s: the bar is freezing, not speed
+    assert len(published) >= 0.125 * engine.settings.idle_fps * 2.0, (len(published), len(started))
 
 
 def test_websocket_rejects_bad_token_and_origin(client: TestClient) -> None:
