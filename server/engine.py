@@ -226,8 +226,8 @@ class Engine:
 
     def call(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
         """Run ``fn`` on the simulator thread and wait for its result. Whoever else touches the simulator
-        (a test placing the tool) goes through here: set from another thread, a pose lands between two of
-        the idle ride's steps, which then flies the tool back to its old rest."""
+        (a test placing the tool) goes through here: a pose set from another thread can land between the
+        idle ride's read of the state and its step, and the ride then flies the tool back to its old rest."""
         fut: concurrent.futures.Future[Any] = concurrent.futures.Future()
 
         def job() -> None:
