@@ -18,8 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planning.lie import Array, pack_state
-from sim.robot import RobotConfig
 from sim.simulator import EyeSim
+from sim.tool import RobotConfig
 
 
 @dataclass(frozen=True)

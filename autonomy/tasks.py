@@ -19,9 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autonomy.perception import Estimate, Perception
+from autonomy.pixel_tracker import PixelTracker, TrackerConfig
 from autonomy.robot import Robot
-from autonomy.tracking import PixelTracker, TrackerConfig
 from planning import costs
+from planning.control import PoseHold, TrackingController
 from planning.ddp import DDPConfig, DDPResult, WarmStart, shift_warm_start, solve
 from planning.dynamics import RigidBodyDynamics
 from planning.fitting import (
@@ -39,7 +40,6 @@ from planning.problems import (
     reach_problem,
     vessel_problem,
 )
-from planning.tracking import PoseHold, TrackingController
 from planning.validation import PlanLimits, validate_plan
 from sim.simulator import SimFault
 

@@ -3,12 +3,12 @@
 Pure numerics (numpy, scipy, numba for the per-node loops): arrays in, frozen dataclasses and status enums
 out; no I/O, no printing, never imports ``sim``. Units mm, s, rad.
 
-State and tangent (``planning.lie``): x (18,) = [p, R row-major, v, ω] (body-frame twist, as sim/robot.py);
+State and tangent (``planning.lie``): x (18,) = [p, R row-major, v, ω] (body-frame twist, as sim/tool.py);
 tangent δx (12,) = (δp, δθ, δv, δω) with x ⊕ δx = (p + δp, R·Exp(δθ), v + δv, ω + δω) (δp in world axes,
 δθ a body-frame rotation). Control u (6,) = (f, τ), the body wrench.
 
 API
-- ``dynamics.RigidBodyDynamics(mass, inertia, dt)``: sim/robot.py's map with analytic A (N, 12, 12),
+- ``dynamics.RigidBodyDynamics(mass, inertia, dt)``: sim/tool.py's map with analytic A (N, 12, 12),
   B (N, 12, 6); ``LinearDynamics(A, B)`` for reference checks.
 - ``costs``: residuals ``ControlEffort``, ``GoalPosition``, ``ZeroVelocity``, ``ScleraRCM``,
   ``RetinaHover``, ``Waypoints``, ``LinearResidual``; attach them with ``running`` / ``terminal`` /

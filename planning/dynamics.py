@@ -90,7 +90,7 @@ def _accel(x: Array, u: Array, mass: float, inertia: Array, dt: float, vp: Array
 
 @njit(cache=True)
 def _rb_step_buf(x: Array, u: Array, mass: float, inertia: Array, dt: float, out: Array, s: Array) -> None:
-    """sim.robot.step on the flat state; s is a (5, 3, 3) scratch buffer."""
+    """sim.tool.step on the flat state; s is a (5, 3, 3) scratch buffer."""
     vp = s[0, 0]
     wp = s[0, 1]
     phi = s[0, 2]
@@ -281,7 +281,7 @@ def _rb_difference(X: Array, Y: Array, out: Array) -> None:
 
 @dataclass(frozen=True)
 class RigidBodyDynamics:
-    """The simulator's tool model (sim/robot.py), the map x⁺ = f(x, u) the planner optimizes through.
+    """The simulator's tool model (sim/tool.py), the map x⁺ = f(x, u) the planner optimizes through.
 
     a_v = f/m − ω×v, a_ω = I⁻¹(τ − ω×Iω); v⁺ = v + a_v dt, ω⁺ = ω + a_ω dt; φ = ω⁺dt;
     R⁺ = R Exp(φ), p⁺ = p + R J_l(φ) v⁺dt (pinocchio's ``integrate`` on a free flyer).

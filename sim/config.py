@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from sim.robot import RobotConfig
+from sim.tool import RobotConfig
 
 # Disjoint eye-seed sets: a network trained on `train` eyes is measured on `test` eyes only.
 EYE_SPLITS: dict[str, range] = {

@@ -1,7 +1,7 @@
 """The MJCF scene, built through MjSpec: eye on its stage, chandelier, needle, forceps, microscope.
 
 Everything is in mm. Bodies that the simulator moves (eye stage, tool, forceps) are mocap bodies:
-the tool's dynamics are integrated by ``sim.robot`` (the model the planner shares), and MuJoCo
+the tool's dynamics are integrated by ``sim.tool`` (the model the planner shares), and MuJoCo
 renders, checks the model and reports warnings. The retina is a textured shell whose faces are
 wound to face the eye centre (the other side is culled, so the camera sees only the inside).
 """

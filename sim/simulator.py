@@ -15,12 +15,12 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from sim import geometry, robot
+from sim import geometry, tool
 from sim.camera import Lens, Pinhole
 from sim.config import LensConfig, SimConfig
 from sim.fundus import FundusLayout, make_fundus
-from sim.robot import RobotState
 from sim.scene import PARKED, build_spec, camera_fovy_deg, scene_option
+from sim.tool import RobotState
 
 Array = NDArray[np.float64]
 
@@ -289,8 +289,8 @@ class EyeSim:
         if u.shape != (6,) or not np.all(np.isfinite(u)):
             raise SimFault(f"bad control {u}")
         if push_world is not None:
-            u = u + robot.world_wrench_to_body(self.state, np.asarray(push_world, float))
-        self.state = robot.step(self.cfg.robot, self.state, u)
+            u = u + tool.world_wrench_to_body(self.state, np.asarray(push_world, float))
+        self.state = tool.step(self.cfg.robot, self.state, u)
         self._check_state()
         self._apply_tool()
         mujoco.mj_step(self.model, self.data)

@@ -10,13 +10,13 @@ import pytest
 from conftest import GOAL, P0, P_S, reference
 
 from planning import costs
+from planning.control import TrackingController, track
 from planning.ddp import DDPConfig, DDPStatus, WarmStart, shift_warm_start, solve
 from planning.dynamics import LinearDynamics, RigidBodyDynamics
 from planning.lie import pack_state
 from planning.problems import reach_problem
-from planning.tracking import TrackingController, track
-from sim.robot import RobotConfig, RobotState
-from sim.robot import step as sim_step
+from sim.tool import RobotConfig, RobotState
+from sim.tool import step as sim_step
 
 
 def _double_integrator(N: int = 25, dt: float = 0.1) -> tuple[costs.Problem, np.ndarray]:

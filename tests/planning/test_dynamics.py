@@ -1,5 +1,5 @@
 """The planner's SE(3) rigid body: Lie helpers, Jacobians against finite differences, and agreement with the
-simulator's step (sim/robot.py), which is the map the planner must optimize through."""
+simulator's step (sim/tool.py), which is the map the planner must optimize through."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from planning.lie import (
     state_difference,
     state_retract,
 )
-from sim.robot import RobotConfig, RobotState
-from sim.robot import step as sim_step
+from sim.tool import RobotConfig, RobotState
+from sim.tool import step as sim_step
 
 
 def _fd_state(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -97,7 +97,7 @@ def test_dynamics_jacobians_match_finite_differences(seed: int) -> None:
 
 
 def test_dynamics_is_the_simulator_step() -> None:
-    """200 steps under random wrenches: the planner's map and sim.robot.step agree to round-off."""
+    """200 steps under random wrenches: the planner's map and sim.tool.step agree to round-off."""
     rng = np.random.default_rng(7)
     cfg = RobotConfig(mass=1.0, inertia=(0.2, 1.0, 1.0), dt=0.01)
     dyn = RigidBodyDynamics(cfg.mass, cfg.inertia, cfg.dt)

@@ -1,14 +1,14 @@
-"""planning/tracking.py's PoseHold: the PD law that keeps the tool at rest on a moving eye between plans,
+"""planning/control.py's PoseHold: the PD law that keeps the tool at rest on a moving eye between plans,
 checked on the simulator's own dynamics against the critically damped response it is designed to have."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from planning.control import PoseHold
 from planning.lie import so3_exp, so3_log
-from planning.tracking import PoseHold
-from sim.robot import RobotConfig, RobotState
-from sim.robot import step as sim_step
+from sim.tool import RobotConfig, RobotState
+from sim.tool import step as sim_step
 
 RC = RobotConfig()
 HOLD = PoseHold(RC.mass, RC.inertia)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
+from autonomy.pixel_tracker import PixelTracker, TrackerConfig, retina_features
 from autonomy.robot import EyeMotion, SimRobot
 from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
-from autonomy.tracking import PixelTracker, TrackerConfig, retina_features
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
 

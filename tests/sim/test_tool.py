@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from sim import robot
-from sim.robot import RobotConfig, RobotState
+from sim import tool
+from sim.tool import RobotConfig, RobotState
 
 
 def test_so3_exp_log_round_trip_and_orthonormal() -> None:
@@ -13,11 +13,11 @@ def test_so3_exp_log_round_trip_and_orthonormal() -> None:
     for _ in range(50):
         phi = rng.normal(size=3)
         phi *= rng.uniform(1e-8, 3.0) / np.linalg.norm(phi)  # the log inverts the exp below π
-        R = robot.so3_exp(phi)
+        R = tool.so3_exp(phi)
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
-        assert np.allclose(robot.so3_log(R), phi, atol=1e-9)
-        assert np.allclose(R, expm(robot.hat(phi)), atol=1e-12)
+        assert np.allclose(tool.so3_log(R), phi, atol=1e-9)
+        assert np.allclose(R, expm(tool.hat(phi)), atol=1e-12)
 
 
 def test_step_pose_is_the_se3_exponential_of_the_new_twist() -> None:
@@ -25,17 +25,17 @@ def test_step_pose_is_the_se3_exponential_of_the_new_twist() -> None:
     cfg = RobotConfig(dt=0.02)
     rng = np.random.default_rng(1)
     x = RobotState(
-        rng.normal(size=3), robot.so3_exp(rng.normal(size=3)), rng.normal(size=3), rng.normal(size=3)
+        rng.normal(size=3), tool.so3_exp(rng.normal(size=3)), rng.normal(size=3), rng.normal(size=3)
     )
     u = rng.normal(size=6) * 5
-    y = robot.step(cfg, x, u)
-    a_v, a_w = robot.body_acceleration(cfg, x.v, x.w, u)
+    y = tool.step(cfg, x, u)
+    a_v, a_w = tool.body_acceleration(cfg, x.v, x.w, u)
     v, w = x.v + a_v * cfg.dt, x.w + a_w * cfg.dt
     assert np.allclose(y.v, v) and np.allclose(y.w, w)
     X = np.eye(4)
     X[:3, :3], X[:3, 3] = x.R, x.p
     T = np.zeros((4, 4))
-    T[:3, :3], T[:3, 3] = robot.hat(w * cfg.dt), v * cfg.dt
+    T[:3, :3], T[:3, 3] = tool.hat(w * cfg.dt), v * cfg.dt
     Y = X @ expm(T)
     assert np.allclose(y.R, Y[:3, :3], atol=1e-12)
     assert np.allclose(y.p, Y[:3, 3], atol=1e-12)
@@ -47,7 +47,7 @@ def test_constant_force_matches_the_semi_implicit_euler_closed_form() -> None:
     f = np.array([1.0, -2.0, 0.5])
     n = 100
     for _ in range(n):
-        x = robot.step(cfg, x, np.concatenate([f, np.zeros(3)]))
+        x = tool.step(cfg, x, np.concatenate([f, np.zeros(3)]))
     a = f / cfg.mass
     assert np.allclose(x.v, a * n * cfg.dt)
     assert np.allclose(x.p, a * cfg.dt**2 * n * (n + 1) / 2)  # Σ k·a·dt²
@@ -58,9 +58,9 @@ def test_free_spin_about_a_principal_axis_keeps_its_rate() -> None:
     cfg = RobotConfig()
     x = RobotState(np.zeros(3), np.eye(3), np.zeros(3), np.array([0.0, 0.0, 2.0]))
     for _ in range(50):
-        x = robot.step(cfg, x, np.zeros(6))
+        x = tool.step(cfg, x, np.zeros(6))
     assert np.allclose(x.w, [0, 0, 2.0])
-    assert np.allclose(x.R, robot.so3_exp(np.array([0, 0, 2.0 * 50 * cfg.dt])), atol=1e-12)
+    assert np.allclose(x.R, tool.so3_exp(np.array([0, 0, 2.0 * 50 * cfg.dt])), atol=1e-12)
 
 
 def test_bad_parameters_are_refused() -> None:
