@@ -45,12 +45,10 @@ def _estimate(d: Array, spread: Array, frame: Frame, x: Array) -> Estimate:
     return Estimate(d, spread, p + d @ R.T, frame.frame_id, frame.time, frame.episode)
 
 
-# The shipped checkpoint's look bias: the median depth error of the survey's points on the validation eyes
-# 2000–2004 (`retinav bench --tasks localize --eye-seeds 2000,2001,2002,2003,2004`), with the survey's
-# default patch. For the patch of 12 pixels 11 px round the station (2026-12-17, later): the station
-# +0.015 mm, the pixels round it +0.029. (For 4 pixels 15 px round it, the patch before: +0.014 and +0.046 on
-# the validation eyes, +0.013 and +0.050 on the test eyes.) The bias depends on the patch: another patch
-# needs its own, measured as above (the bench reports what is left).
+# The shipped checkpoint's look bias (station, pixels round it) [mm, too shallow]: the median depth error of
+# the survey's points on the validation eyes 2000–2004 with the survey's default patch (12 pixels 11 px round
+# the station), from `retinav bench --tasks localize --eye-seeds 2000,2001,2002,2003,2004`. Another patch
+# needs its own, measured the same way (the bench reports what is left).
 SHIPPED_LOOK_BIAS_MM = (0.015, 0.029)
 
 

@@ -36,12 +36,7 @@ class TrackerConfig:
     grey_saturation: int = 90  # HSV saturation (0–255) below which a pixel is the needle or the disc
     dark_value: int = 12  # below this brightness: outside the fundus (the microscope's black border)
     fill_sigma_px: float = 6.0  # smoothness of the fill over masked pixels
-    # a point is reported at its click pixel until it has once moved farther: above the jitter the
-    # needle causes on a still eye (≤ 0.1 px in 72 test frames; in the 50 landings of the still-eye
-    # benchmark at most 0.56 px on the first render and 1.12 px on the cheap default one, target 17 near
-    # the fundus border, which a 1 px band let through: a 0.04 mm landing error with exact perception),
-    # well below the ~8 px of a 0.3 mm drift
-    still_px: float = 2.0
+    still_px: float = 2.0  # dead band: above the needle's jitter on a still eye, below a 0.3 mm drift (~8 px)
 
     def __post_init__(self) -> None:
         if self.template_px < 16 or self.search_margin_px < 1 or not (0 < self.min_score < 1):

@@ -1,6 +1,6 @@
 """``python -m benchmarks.idle_ride``: the tool at rest between tasks on a moving eye (0.3 mm at 0.2 Hz), as
-the service's idle ticks leave it, riding with the eye (``TaskConfig.ride_idle``) and, for reference in the
-same run, still in the world (zero wrench, as before 2026-12-18).
+the service's idle ticks leave it, riding with the eye (``TaskRunner.ride``) and, for reference in the
+same run, still in the world (zero wrench).
 
 On each eye (test eyes by default; the eye's look varies, its shape is the diameter's) the tip starts
 2.5 mm above a point beside that eye's clicked pixel (``CLICKS``, in turn), idles
@@ -27,11 +27,17 @@ CLICKS = np.array([[300.0, 220.0], [220.0, 160.0], [420.0, 300.0], [380.0, 160.0
 BESIDE = np.array([45.0, 35.0])
 
 
-def _idle(run: TaskRunner, sim: EyeSim, seconds: float, tip_eye: np.ndarray | None) -> dict[str, float]:
+def _idle(
+    run: TaskRunner, sim: EyeSim, seconds: float, tip_eye: np.ndarray | None, ride: bool
+) -> dict[str, float]:
     sclera, clear, slide = [], [], []
     steps = round(seconds / sim.cfg.robot.dt)
     for _ in range(0, steps, 5):  # the service rides in ticks of several steps
-        run.ride(5)
+        if ride:
+            run.ride(5)
+        else:
+            for _ in range(5):
+                run.robot.apply(np.zeros(6))
         sclera.append(sim.sclera_error())
         if tip_eye is not None:
             clear.append(sim.tip_clearance())
@@ -50,15 +56,15 @@ def main() -> None:
     sim = EyeSim()
     report: dict[str, object] = {"seconds": a.seconds, "motion": dataclasses.asdict(EyeMotion())}
     for ride in (True, False):
-        run = TaskRunner(SimRobot(sim, EyeMotion()), OraclePerception(sim), TaskConfig(ride_idle=ride))
+        run = TaskRunner(SimRobot(sim, EyeMotion()), OraclePerception(sim), TaskConfig())
         rows = []
         for j, seed in enumerate(int(s) for s in a.eye_seeds.split(",")):
             click = CLICKS[j % len(CLICKS)]
             run.robot.reset(seed, 11, False)  # type: ignore[attr-defined]
             sim.place_tip_above(click + BESIDE, 2.5)
-            before = _idle(run, sim, a.seconds, None)
+            before = _idle(run, sim, a.seconds, None, ride)
             rec = run.navigate(*click)
-            after = _idle(run, sim, a.seconds, sim.state.p - sim.eye_center)
+            after = _idle(run, sim, a.seconds, sim.state.p - sim.eye_center, ride)
             rows.append(
                 {
                     "eye_seed": seed,

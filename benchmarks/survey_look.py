@@ -7,7 +7,7 @@ point under each of a 4 × 3 grid of pixels inside the middle 40 % of the image,
 through the port and at rest, as a survey's look is; the network predicts the pixel under the tip and
 ``--dirs`` pixels evenly round it at each ``--radii`` offset. A pixel is scored by its depth error in world z
 (+: the estimate lies above the retina, too shallow) against the ray cast of that pixel. Pixels on the
-needle's image are left out, but near the tip (``TaskConfig.tool_clear_px``), as the survey does. Prints
+needle's image are left out, but near the tip (``GuardConfig.tool_clear_px``), as the survey does. Prints
 one JSON object: per height and offset the count, the median error, its robust spread (1.4826 × MAD) and
 the spread of each look's mean over the pixels at that offset.
 """
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     ring = np.concatenate([np.full(len(o), i) for i, o in enumerate(offsets)])  # (P,) which offset
     offs = np.vstack(offsets)  # (P, 2)
     w, h = sim.cfg.camera.width, sim.cfg.camera.height
-    clear = TaskConfig().tool_clear_px  # the survey keeps the pixels this near the tip, needle or not
+    clear = TaskConfig().guards.tool_clear_px  # the survey keeps the pixels this near the tip, needle or not
     errors: dict[tuple[float, int], list[np.ndarray]] = {}
     try:
         for j, eye in enumerate(eyes):

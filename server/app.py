@@ -35,7 +35,7 @@ FRAME_HEADER = struct.Struct("<Qdd")  # frame id, simulator time [s], publish wa
 MAX_WAYPOINTS = 32
 FRAME_WINDOW = 2  # frames in flight to a viewer that acknowledges them (two keep a remote one at full rate)
 MAX_BODY = 64 * 1024
-MAX_RETRACT_MM = TaskConfig().max_retract_mm
+MAX_RETRACT_MM = TaskConfig().guards.max_retract_mm
 BEARER = HTTPBearer(auto_error=False)
 
 # Strict scalars: "1" is not a number and true is not 1; JSON's NaN/Infinity are refused.

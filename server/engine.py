@@ -26,7 +26,7 @@ import numpy as np
 
 from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, Frame, SimRobot
-from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
+from autonomy.tasks import LandingConfig, TaskConfig, TaskRecord, TaskRunner, TaskStatus
 from server.settings import Settings
 from server.store import TaskStore
 from sim.config import RenderConfig, SimConfig, ToolConfig
@@ -123,7 +123,7 @@ class Engine:
         if perception is None:
             perception = OraclePerception(self.sim)
         self.perception = perception
-        self.task_config = TaskConfig(approach_stages=s.approach_stages)
+        self.task_config = TaskConfig(landing=LandingConfig(approach_stages=s.approach_stages))
         self.runner = TaskRunner(
             self.robot,
             perception,
@@ -317,7 +317,7 @@ class Engine:
         try:
             self._pace = (time.time(), self.sim.time)
             self._last_persist = 0
-            rec.status = "running"
+            rec.status = TaskStatus.RUNNING
             self.store.update(task_id, "running", rec.to_dict())
             p = rec.request
             if rec.kind == "navigate":
@@ -329,7 +329,7 @@ class Engine:
             elif rec.kind == "retract":
                 self.runner.retract(float(p["mm"]), rec)
             else:
-                rec.status, rec.reason = "failed", f"unknown task kind {rec.kind!r}"
+                rec.status, rec.reason = TaskStatus.FAILED, f"unknown task kind {rec.kind!r}"
         finally:
             self._pace = None
             self._prev_step = None

@@ -11,7 +11,7 @@ import pytest
 from autonomy.perception import Estimate
 from autonomy.pixel_tracker import PixelTracker, TrackerConfig, retina_features
 from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskConfig, TaskRecord, TaskRunner
+from autonomy.tasks import EyeMotionConfig, TaskConfig, TaskRecord, TaskRunner
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
 
@@ -149,8 +149,8 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
     # the robot kept the port's track while idle: a task's first plan leads the port at its speed
     v = robot.sclera_velocity()
-    lead = run._port_path(20)[-1] - robot.sclera_point()
-    assert np.linalg.norm(v) > 0.1 and np.linalg.norm(lead - v * float(run._lead_s(0.2))) < 1e-9, (v, lead)
+    lead = run.port_path(20)[-1] - robot.sclera_point()
+    assert np.linalg.norm(v) > 0.1 and np.linalg.norm(lead - v * float(run.lead_s(0.2))) < 1e-9, (v, lead)
     # moved within the episode by another (here the test itself), it rides on from there, not back
     sim.place_tip_above(np.array([250.0, 250.0]), 1.5)
     moved = sim.state.p - sim.eye_center
@@ -177,7 +177,9 @@ def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> Non
     clicked pixel shows now."""
     errors = {}
     for tracker in (TrackerConfig(), None):
-        rec, _, errors[tracker is not None], _ = _moving_landing(sim, TaskConfig(tracker=tracker))
+        rec, _, errors[tracker is not None], _ = _moving_landing(
+            sim, TaskConfig(eye_motion=EyeMotionConfig(tracker=tracker))
+        )
         if tracker is not None:
             assert np.array(rec.truth)[:, 1].min() >= -0.05
     assert errors[True] <= 0.05, errors
@@ -191,7 +193,9 @@ def test_navigate_on_a_moving_eye_rides_the_port_to_the_clicked_point(sim: EyeSi
     the last plans aim where the point was when they were made, and the landing lags it (0.044 mm)."""
     errors = {}
     for riding in (True, False):
-        rec, g_eye, errors[riding], robot = _moving_landing(sim, TaskConfig(navigate_port_motion=riding))
+        rec, g_eye, errors[riding], robot = _moving_landing(
+            sim, TaskConfig(eye_motion=EyeMotionConfig(navigate_port_motion=riding))
+        )
         assert np.array(rec.truth)[:, 1].min() >= -0.01
         if riding:
             for e in rec.predictions:  # each frame's pixel: the clicked point's, where the eye had it
@@ -204,7 +208,7 @@ def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
     """Replanned when the eye has moved, the flight keeps its hover height and its pivot at the port."""
     out = {}
     for tracker in (TrackerConfig(), None):
-        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(tracker=tracker))
+        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(eye_motion=EyeMotionConfig(tracker=tracker)))
         robot = run.robot
         robot.reset(3002, 9, False)
         W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
@@ -228,7 +232,9 @@ def test_a_moving_eyes_vessel_flight_moves_its_sphere_as_the_port_did(sim: EyeSi
     (``vessel_port_motion`` off), the flight takes the error in, or is refused for it."""
     hover: dict[bool, float] = {}
     for port_motion in (True, False):
-        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(vessel_port_motion=port_motion))
+        run = make_runner(
+            sim, EyeMotion(), cfg=TaskConfig(eye_motion=EyeMotionConfig(vessel_port_motion=port_motion))
+        )
         robot = run.robot
         robot.reset(3002, 9, False)
         calls = [0]

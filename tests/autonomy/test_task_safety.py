@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-import autonomy.tasks as tasks_mod
+import autonomy.tasks.runner as tasks_mod
 from autonomy.perception import Estimate
-from autonomy.tasks import TaskConfig, TaskRunner
+from autonomy.tasks import FlightConfig, GuardConfig, TaskConfig, TaskRunner
 from planning.ddp import DDPConfig
 from planning.validation import PlanLimits
 from sim.simulator import EyeSim, SimFault
@@ -41,7 +41,7 @@ def test_p1_a_stale_estimate_is_never_acted_on(sim: EyeSim) -> None:
 
 
 def test_p2_a_plan_breaking_the_sclera_limit_is_refused(sim: EyeSim) -> None:
-    cfg = dataclasses.replace(TaskConfig(), limits=PlanLimits(max_sclera_mm=1e-9))
+    cfg = TaskConfig(flight=FlightConfig(limits=PlanLimits(max_sclera_mm=1e-9)))
     run = make_runner(sim, cfg=cfg)
     _start(run, sim, 22)
     rec = run.navigate(*UV)
@@ -53,11 +53,12 @@ def test_p3_commands_are_clamped_and_no_executed_state_leaves_the_limits(sim: Ey
     run = make_runner(sim)
     _start(run, sim, 23)
     x = run.robot.state()
-    lim = run.cfg.limits
+    lim = run.cfg.flight.limits
     u = run.clamp(np.array([1e6, -1e6, 1e6, 1e3, 0.0, 0.0]), x)
     v_next = x[12:15] + u[0:3] * run.robot.config.dt
     assert (
-        np.linalg.norm(u[0:3]) <= lim.max_accel_mm_s2 + 1e-9 and np.linalg.norm(u[3:6]) <= run.cfg.max_torque
+        np.linalg.norm(u[0:3]) <= lim.max_accel_mm_s2 + 1e-9
+        and np.linalg.norm(u[3:6]) <= run.cfg.flight.max_torque
     )
     assert np.linalg.norm(v_next) <= lim.max_speed_mm_s + 1e-9
     rec = run.navigate(*UV)
@@ -101,7 +102,7 @@ def test_p7_a_simulator_fault_fails_the_task_and_the_tool_does_not_teleport(
 
 
 def test_p8_planner_failure_is_a_refused_task(sim: EyeSim, monkeypatch: pytest.MonkeyPatch) -> None:
-    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), ddp=DDPConfig(max_iterations=1)))
+    run = make_runner(sim, cfg=TaskConfig(flight=FlightConfig(ddp=DDPConfig(max_iterations=1))))
     _start(run, sim, 26)
     rec = run.navigate(*UV)
     assert rec.status == "refused" and "solver status is max_iterations" in rec.reason and rec.path == []
@@ -137,7 +138,7 @@ def test_p9_a_predicted_goal_off_the_fitted_retina_pauses(sim: EyeSim) -> None:
 
 
 def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
-    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), max_compute_s=0.2))
+    run = make_runner(sim, cfg=TaskConfig(guards=GuardConfig(max_compute_s=0.2)))
     _start(run, sim, 28)
     calls = {"n": 0}
 
@@ -154,7 +155,7 @@ def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
 
 
 def test_an_approach_that_never_closes_in_is_a_timeout_fault(sim: EyeSim) -> None:
-    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), max_navigate_s=0.5))
+    run = make_runner(sim, cfg=TaskConfig(flight=FlightConfig(max_navigate_s=0.5)))
     _start(run, sim, 29)
 
     def receding(e: Estimate) -> Estimate:  # a goal that keeps 0.3 mm above and 0.2 mm beside the tip
@@ -180,7 +181,7 @@ def test_a_goal_that_runs_away_with_the_tool_stops_it(sim: EyeSim) -> None:
     rec = run.navigate(*UV)
     assert rec.status == "refused" and "moved" in rec.reason, rec.reason
     moved = float(np.linalg.norm(sim.state.p - p0))
-    limit = run.cfg.max_goal_shift_mm
+    limit = run.cfg.fusion.max_goal_shift_mm
     # the fused goal trails the tip (it averages the last estimates), so the tip has moved past the limit
     # when the guard trips; it trips promptly, not at the end of a 20 s chase
     assert limit < moved < 2 * limit
@@ -204,7 +205,7 @@ def test_an_implausible_eye_fit_is_refused_and_not_used(sim: EyeSim) -> None:
 
 def test_a_slow_call_with_the_tool_at_rest_is_not_a_stall(sim: EyeSim) -> None:
     """A localization predicts many pixels at once with the tool still: slow is not dangerous there."""
-    run = make_runner(sim, cfg=dataclasses.replace(TaskConfig(), max_compute_s=0.2))
+    run = make_runner(sim, cfg=TaskConfig(guards=GuardConfig(max_compute_s=0.2)))
     _start(run, sim, 30)
 
     def slow(e: Estimate) -> Estimate:

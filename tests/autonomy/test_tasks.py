@@ -11,7 +11,8 @@ import pytest
 from autonomy.bench import ellipsoid_axis_errors
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion
-from autonomy.tasks import TaskConfig, TaskRunner
+from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, LocalizeConfig, TaskConfig, TaskRunner
+from autonomy.tasks.fusion import fuse
 from planning.lie import Array
 from planning.validation import PlanLimits
 from sim.config import EyeConfig, SimConfig
@@ -75,7 +76,7 @@ def test_a_failed_ellipsoid_fit_is_recorded_and_the_sphere_still_used(
     def fail(*_: object) -> None:
         raise ValueError("the fitted quadric is not an ellipsoid")
 
-    monkeypatch.setattr("autonomy.tasks.fit_ellipsoid", fail)
+    monkeypatch.setattr("autonomy.tasks.localize.fit_ellipsoid", fail)
     run = make_runner(sim)
     run.robot.reset(3001, 7, False)  # type: ignore[attr-defined]
     rec = run.localize()
@@ -89,7 +90,9 @@ def _vaguer_far(e: Estimate) -> Estimate:
     return dataclasses.replace(e, spread=0.15 * np.linalg.norm(e.d, axis=1, keepdims=True) * np.ones(3))
 
 
-SURVEY = TaskConfig(survey_grid=(4, 3), survey_margin=0.35)  # 12 stations, ~2.6 mm apart: a short survey
+SURVEY = TaskConfig(
+    localize=LocalizeConfig(survey_grid=(4, 3), survey_margin=0.35)
+)  # 12 stations, ~2.6 mm apart: a short survey
 
 
 def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim) -> None:
@@ -110,17 +113,17 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
     clear = np.array(rec.truth)[:, 1]
     # never nearer the retina than the look from each station (vertically above it; the normal is shorter
     # where the retina slopes) and it did look from there, below the hover
-    assert 0.85 * SURVEY.survey_look_mm <= clear.min() < 0.7 * SURVEY.survey_hover_mm
+    assert 0.85 * SURVEY.localize.survey_look_mm <= clear.min() < 0.7 * SURVEY.localize.survey_hover_mm
     U, k = np.array(rec.result["pixels"]), 0
     for v in visits:  # each station's retina estimate is the retina point under its pixel
         if v["status"] == "done":
             assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
             # its points: the station, then the patch's pixels evenly round it (those on the needle left out)
             off = U[k : k + v["points"]] - U[k]
-            turns = np.arctan2(off[1:, 1], off[1:, 0]) / (2 * np.pi / SURVEY.survey_patch_dirs)
-            assert 1 + SURVEY.survey_patch_dirs // 2 <= v["points"] <= 1 + SURVEY.survey_patch_dirs
-            assert np.allclose(np.linalg.norm(off[1:], axis=1), SURVEY.survey_patch_px)
-            dirs = set(np.round(turns).astype(int) % SURVEY.survey_patch_dirs)
+            turns = np.arctan2(off[1:, 1], off[1:, 0]) / (2 * np.pi / SURVEY.localize.survey_patch_dirs)
+            assert 1 + SURVEY.localize.survey_patch_dirs // 2 <= v["points"] <= 1 + SURVEY.localize.survey_patch_dirs
+            assert np.allclose(np.linalg.norm(off[1:], axis=1), SURVEY.localize.survey_patch_px)
+            dirs = set(np.round(turns).astype(int) % SURVEY.localize.survey_patch_dirs)
             assert np.allclose(turns, np.round(turns), atol=1e-6) and len(dirs) == len(turns)
             k += v["points"]
     assert k == len(U)
@@ -132,7 +135,7 @@ def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) 
     lies 0.05 mm deeper than the retina under its pixel, so the fitted sphere is the eye's moved 0.05 mm
     down (a shift along the optical axis moves the centre, not the radius). The fit is not anchored at the
     port here: the port lies on the true retina and would pull the sphere back towards it."""
-    run = make_runner(sim, cfg=dataclasses.replace(SURVEY, port_spread_mm=0.0))
+    run = make_runner(sim, cfg=TaskConfig(localize=dataclasses.replace(SURVEY.localize, port_spread_mm=0.0)))
     run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
     run.perception = Tampered(run.perception, _vaguer_far)
     run.perception.look_bias_mm = (0.05, 0.05)  # type: ignore[attr-defined]
@@ -157,7 +160,9 @@ def test_the_surveyed_sphere_is_anchored_at_the_port(sim: EyeSim) -> None:
 
     err = {}
     for spread in (0.0, 0.01):
-        run = make_runner(sim, cfg=dataclasses.replace(SURVEY, port_spread_mm=spread))
+        run = make_runner(
+            sim, cfg=TaskConfig(localize=dataclasses.replace(SURVEY.localize, port_spread_mm=spread))
+        )
         run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
         run.perception = Tampered(run.perception, bowl)
         run.perception.look_bias_mm = (0.0, 0.0)  # type: ignore[attr-defined]
@@ -279,7 +284,7 @@ def test_on_a_localized_eye_a_click_too_uncertain_to_land_on_is_flown_on_the_sph
     assert np.array(rec.truth)[:, 1].min() >= 0.0
     first_aim = np.array(rec.plans[0]["tip"][-1])
     back = (start - goal) / np.linalg.norm(start - goal)
-    assert np.linalg.norm(first_aim - (goal + run.cfg.eye_standoff_mm * back)) < 0.02
+    assert np.linalg.norm(first_aim - (goal + run.cfg.landing.eye_standoff_mm * back)) < 0.02
     unlocalized = make_runner(sim)
     unlocalized.perception = run.perception
     sim.place_tip_above(np.array([370.0, 220.0]), 2.5)
@@ -297,7 +302,7 @@ def test_on_a_localized_eye_estimates_off_it_are_left_out_and_it_stops_above_the
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "refused" and "of the localized retina's point" in rec.reason, rec.reason
     assert np.array(rec.truth)[:, 1].min() > 0.05
-    assert np.linalg.norm(sim.state.p - goal) == pytest.approx(run.cfg.eye_standoff_mm, abs=0.02)
+    assert np.linalg.norm(sim.state.p - goal) == pytest.approx(run.cfg.landing.eye_standoff_mm, abs=0.02)
     assert np.linalg.norm(sim.state.v) == 0.0
 
 
@@ -309,7 +314,7 @@ def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_
     run = _localized(sim, 22)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
     deeper = np.array([0.0, 0.0, -0.3])
-    near = run.cfg.eye_standoff_mm + 0.05
+    near = run.cfg.landing.eye_standoff_mm + 0.05
     run.perception = Tampered(
         run.perception,
         lambda e: e if np.linalg.norm(e.d[0]) < near else dataclasses.replace(e, world=e.world + deeper),
@@ -353,8 +358,8 @@ def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: Eye
     moving-eye bench's distractor target 8 flew 0.86 mm sideways into a steep wall, 0.196 mm in."""
     off = np.array([0.0, 0.3, 0.0])
     miss = {}
-    for reach in (TaskConfig().freeze_reach_mm, math.inf):
-        run = make_runner(sim, cfg=TaskConfig(freeze_reach_mm=reach))
+    for reach in (TaskConfig().landing.freeze_reach_mm, math.inf):
+        run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(freeze_reach_mm=reach)))
         goal = _start_glide(run, sim)
         run.perception = Tampered(
             run.perception,
@@ -364,7 +369,7 @@ def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: Eye
         assert rec.status == "done", rec.reason
         assert np.array(rec.truth)[:, 1].min() > -0.01
         miss[reach] = float(np.linalg.norm(sim.state.p - goal))
-    assert miss[TaskConfig().freeze_reach_mm] <= 0.02 and miss[math.inf] > 0.25
+    assert miss[TaskConfig().landing.freeze_reach_mm] <= 0.02 and miss[math.inf] > 0.25
 
 
 def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
@@ -407,32 +412,31 @@ def test_a_vessel_flight_hovers_over_the_clicked_pixels_whatever_the_networks_si
 ) -> None:
     """On a localized eye the waypoints hover where the clicked pixels' rays meet the sphere, lifted along
     its normal. Waypoint estimates 0.06 mm off sideways (the network's are 0.01 mm on the test eyes) still
-    carry the tip within 0.005 mm of the true hover points; lifted as they are (``vessel_on_ray`` off),
-    0.06 mm off them."""
+    carry the tip within 0.005 mm of the true hover points, though the estimates themselves are 0.06 mm
+    off them."""
     W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
 
     def sideways(e: Estimate) -> Estimate:
         return dataclasses.replace(e, world=e.world + np.array([0.05, -0.03, 0.0]))
 
-    off = {}
-    for on_ray in (True, False):
-        run = make_runner(sim, cfg=TaskConfig(vessel_on_ray=on_ray))
-        run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
-        assert run.localize().status == "done"  # exact: the sphere is the eye's
-        sim.place_tip_short_of(W[0], 36.0, 2.0)
-        run.perception = Tampered(run.perception, sideways)
-        rec = run.follow_vessel(W, 0.2)
-        assert rec.status == "done", rec.reason
-        g = sim.pixel_to_retina(W)
-        true_hover = g + 0.2 * np.array([sim.inward_normal(p) for p in g])
-        off[on_ray] = np.linalg.norm(np.array(rec.result["tip_at_waypoints"]) - true_hover, axis=1)
-        assert np.array(rec.truth)[:, 1].min() > 0.1
-    assert off[True].max() <= 0.005
-    assert np.all(off[False] > 0.05)
+    run = make_runner(sim)
+    run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
+    assert run.localize().status == "done"  # exact: the sphere is the eye's
+    sim.place_tip_short_of(W[0], 36.0, 2.0)
+    run.perception = Tampered(run.perception, sideways)
+    rec = run.follow_vessel(W, 0.2)
+    assert rec.status == "done", rec.reason
+    g = sim.pixel_to_retina(W)
+    true_hover = g + 0.2 * np.array([sim.inward_normal(p) for p in g])
+    off = np.linalg.norm(np.array(rec.result["tip_at_waypoints"]) - true_hover, axis=1)
+    assert np.array(rec.truth)[:, 1].min() > 0.1
+    assert off.max() <= 0.005
+    seen = np.array([p["world"] for p in rec.predictions if len(p["uv"]) == len(W)][-1])
+    assert np.all(np.linalg.norm(seen - g, axis=1) > 0.05)  # the estimates were that far off
 
 
 def test_a_plan_that_breaks_a_limit_is_refused_and_nothing_moves(sim: EyeSim) -> None:
-    slow = dataclasses.replace(TaskConfig(), limits=PlanLimits(max_speed_mm_s=0.5))
+    slow = TaskConfig(flight=FlightConfig(limits=PlanLimits(max_speed_mm_s=0.5)))
     run = make_runner(sim, cfg=slow)
     run.robot.reset(3000, 11, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.0)
@@ -490,7 +494,7 @@ def test_an_uncertain_prediction_in_flight_stops_the_tool_at_once(sim: EyeSim) -
 def test_an_uncertain_first_estimate_closes_in_then_lands(sim: EyeSim) -> None:
     """Opt-in staging: a first estimate too vague to land on (spread ∝ distance, as the network's) is
     flown towards in a stage that stops at rest short of it; the sharper estimate from there is landed on."""
-    run = make_runner(sim, cfg=TaskConfig(approach_stages=2))
+    run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(approach_stages=2)))
     run.robot.reset(3000, 15, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
@@ -514,7 +518,7 @@ def test_an_uncertain_first_estimate_closes_in_then_lands(sim: EyeSim) -> None:
 def test_closing_in_on_an_estimate_too_deep_stays_off_the_retina(sim: EyeSim) -> None:
     """Estimates 1 mm too deep that never become certain: the stages keep their standoff, the tool never
     touches the retina, and the task is refused with the tool at rest."""
-    run = make_runner(sim, cfg=TaskConfig(approach_stages=2))
+    run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(approach_stages=2)))
     run.robot.reset(3000, 16, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
     deeper = np.array([0.0, 0.0, -1.0])  # world z is up, towards the microscope
@@ -542,8 +546,8 @@ def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(
         return dataclasses.replace(e, world=e.world + deeper, spread=np.full_like(e.d, 0.2))
 
     landed = {}
-    for bound in (TaskConfig().land_spread_mm, 0.0):
-        run = make_runner(sim, cfg=TaskConfig(land_spread_mm=bound))
+    for bound in (TaskConfig().landing.land_spread_mm, 0.0):
+        run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(land_spread_mm=bound)))
         run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
         sim.place_tip_above(np.array([300.0, 250.0]), 2.0)
         start = sim.state.p.copy()
@@ -557,8 +561,8 @@ def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(
         assert np.linalg.norm(sim.state.v) == 0.0
         assert np.array(rec.truth)[:, 1].min() > 0.2  # 0.4 mm short of an estimate 0.1 mm too deep
         back = (start - aim) / np.linalg.norm(start - aim)
-        want = aim + run.cfg.standoff_spreads * 0.2 * back
-        assert np.linalg.norm(sim.state.p - want) < run.cfg.freeze_depth_mm
+        want = aim + run.cfg.landing.standoff_spreads * 0.2 * back
+        assert np.linalg.norm(sim.state.p - want) < run.cfg.landing.freeze_depth_mm
     assert landed[0.0].status == "done" and np.array(landed[0.0].truth)[:, 1].min() < -0.05
     # a tip already nearer than that standoff has nowhere nearer to look from: refused before it moves
     run = make_runner(sim)
@@ -579,11 +583,11 @@ def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry
     same estimate takes it 0.09 mm in. On exact estimates alone the braked landing is as exact."""
     uv = np.array([320.0, 260.0])
     deeper = np.array([0.0, 0.0, -0.25])  # world z is up, towards the microscope
-    default = TaskConfig().land_decel_mm_s2
+    default = TaskConfig().landing.land_decel_mm_s2
     assert default > 0
     clear, speed = {}, {}
     for a, one_deep in ((default, True), (0.0, True), (default, False)):
-        run = make_runner(sim, cfg=TaskConfig(land_decel_mm_s2=a))
+        run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(land_decel_mm_s2=a)))
         run.robot.reset(3000, 13, False)  # type: ignore[attr-defined]
         sim.place_tip_above(uv + np.array([50.0, -40.0]), 2.5)
         goal = sim.pixel_to_retina(uv[None])[0]
@@ -626,7 +630,7 @@ def test_a_landing_brakes_evenly_so_one_confident_estimate_too_deep_cannot_carry
 )
 def test_bad_landing_settings_are_refused(bad: dict[str, float]) -> None:
     with pytest.raises(ValueError):
-        TaskConfig(**bad)  # type: ignore[arg-type]
+        LandingConfig(**bad)  # type: ignore[arg-type]
 
 
 def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landing_down(sim: EyeSim) -> None:
@@ -642,22 +646,22 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
 
     # fusion alone decides where a landing on a 0.1 mm spread ends; at the nominal speed to the end, which
     # makes few estimates near the goal (braked, the many made near it outweigh the far ones either way)
-    cfg = TaskConfig(land_spread_mm=0.0, land_decel_mm_s2=0.0)
-    assert cfg.fuse_distance_spread > 0
+    cfg = TaskConfig(landing=LandingConfig(land_spread_mm=0.0, land_decel_mm_s2=0.0))
+    assert cfg.fusion.fuse_distance_spread > 0
     run = make_runner(sim, cfg=cfg)
     table = ((2.0, 0.2, -0.3), (1.0, 0.1, -0.15), (0.2, 0.1, -0.03))  # distance, spread, goal depth
     ests = [
         Estimate(np.array([[0.0, 0.0, D]]), np.array([[s, s, s]]), np.array([[0.0, 0.0, z]]), 0, 0.0, 0)
         for D, s, z in table
     ]
-    w = np.array([1.0 / (s**2 + (cfg.fuse_distance_spread * D) ** 2) for D, s, _ in table])
-    goal, sigma = run._fuse(ests)
+    w = np.array([1.0 / (s**2 + (cfg.fusion.fuse_distance_spread * D) ** 2) for D, s, _ in table])
+    goal, sigma = fuse(ests, cfg.fusion)
     assert goal[2] == pytest.approx(float(w @ [z for *_, z in table]) / w.sum(), abs=1e-12)
     assert sigma == pytest.approx(1.0 / np.sqrt(w.sum()), abs=1e-12)
 
     depth_err = {}
-    for c in (0.0, cfg.fuse_distance_spread):
-        run = make_runner(sim, cfg=dataclasses.replace(cfg, fuse_distance_spread=c))
+    for c in (0.0, cfg.fusion.fuse_distance_spread):
+        run = make_runner(sim, cfg=dataclasses.replace(cfg, fusion=FusionConfig(fuse_distance_spread=c)))
         run.robot.reset(3001, 17, False)  # type: ignore[attr-defined]
         sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
         goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
@@ -666,7 +670,7 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
         assert rec.status == "done", rec.reason
         depth_err[c] = float(sim.state.p[2] - goal[2])
     assert depth_err[0.0] < -0.1  # plain fusion lands too deep (measured −0.136 mm) …
-    assert abs(depth_err[cfg.fuse_distance_spread]) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
+    assert abs(depth_err[cfg.fusion.fuse_distance_spread]) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
 
 
 def test_retract_backs_out_along_the_shaft_without_perception(sim: EyeSim) -> None:

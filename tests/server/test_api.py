@@ -315,7 +315,7 @@ def test_task_records_survive_a_restart(tmp_path: Path) -> None:
     e1.store.close()
     e2 = Engine(make_settings(db).model_copy(update={"approach_stages": 2}))  # settings reach the runner
     try:
-        assert e2.interrupted == 1 and e2.runner.cfg.approach_stages == 2
+        assert e2.interrupted == 1 and e2.runner.cfg.landing.approach_stages == 2
         with TestClient(create_app(e2.settings, e2)) as c:
             again = c.get(f"/api/v1/tasks/{done['id']}").json()
             assert again["status"] == "done" and again["result"]["radius"] == done["result"]["radius"]

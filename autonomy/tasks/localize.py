@@ -1,0 +1,192 @@
+"""Localize: fit the retina's sphere to predictions across it, from one frame or from a survey.
+
+From one frame the grid's predictions that are certain enough are fitted. Where too few are, the tool
+surveys the retina, as the paper's localization takes "multiple surgical images": it hovers over each
+station in turn (nearest next, flown as navigate is), drops to look at the station and a patch of pixels
+round it from nearer, where the network is sharp, rises back, and at the end flies back to where it began.
+The sphere's fit is anchored at the sclera port, which the robot records: seen only over the fundus, the
+points fix the retina's depth there but hardly its curvature. An ellipsoid is fitted beside it and recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from autonomy.tasks.navigate import Navigation
+from autonomy.tasks.records import TaskRecord, TaskRefused
+from planning.fitting import SurfaceAnchor, fit_ellipsoid, fit_sphere_ransac
+from planning.lie import Array
+
+if TYPE_CHECKING:
+    from autonomy.tasks.runner import TaskRunner
+
+
+def image_grid(run: TaskRunner, counts: tuple[int, int], margin: float) -> Array:
+    """(K, 2) pixels of a (columns, rows) grid inside ``margin`` of the camera's frame, row by row."""
+    h, w = run.robot.camera().image.shape[:2]
+    us = np.linspace(margin * w, (1 - margin) * w, counts[0])
+    vs = np.linspace(margin * h, (1 - margin) * h, counts[1])
+    return np.array([(u, v) for v in vs for u in us]).reshape(-1, 2)
+
+
+def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
+    """Hover over each station pixel in turn, the nearest to the tip's image next, drop to look at it
+    and a patch round it from nearer, rise back; then fly back to where the survey began. The hops join
+    rests inside the eye, whose ball is convex: none passes nearer the retina than the rests at its
+    ends. A station refused (its estimate too uncertain even close in, the goal drifting, a plan over a
+    limit) is skipped with the tool at rest, and retried once from another rest; a fault ends the task.
+    Returns the certain points and pixels, and each station's retina estimate (None where refused)."""
+    cfg, robot = run.cfg, run.robot
+    start = robot.state()[0:3].copy()
+    port0 = robot.sclera_point().copy()
+
+    def moved() -> Array:  # how far the eye has moved since the survey began: the port rides on it
+        return robot.sclera_point() - port0
+
+    h, w = robot.camera().image.shape[:2]
+    turns = 2 * np.pi * np.arange(cfg.localize.survey_patch_dirs) / max(cfg.localize.survey_patch_dirs, 1)
+    ring = cfg.localize.survey_patch_px * np.stack([np.cos(turns), np.sin(turns)], 1)
+    patch = np.vstack([np.zeros((1, 2)), np.round(ring, 9)])  # (1 + dirs, 2): the station first
+    retina: list[list[float] | None] = [None] * len(stations)
+    pts, pix, visits = [np.zeros((0, 3))], [np.zeros((0, 2))], []
+    todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
+    been: list[tuple[Array, Array]] = []  # (pixel, tip in the eye's frame at the start) of each rest
+    at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
+    while todo or again:
+        retry = not todo
+        if retry:
+            todo, again = again, []
+        here = robot.project(robot.state()[None, 0:3])[0]
+        i = min(todo, key=lambda j: float(np.linalg.norm(stations[j] - here)))
+        todo.remove(i)
+        run.check_stop()
+        # set out from the station's rest nearest this one (a hop from far off would be too uncertain
+        # to fly), flying there between rests already made, inside the eye; a retry, from another
+        # rest (the shaft lies elsewhere, the view differs)
+        rests = [k for k in range(len(been)) if not (retry and k == tried[i])]
+        if retry and not rests:
+            continue
+        if rests:
+            k = min(rests, key=lambda k: float(np.linalg.norm(stations[i] - been[k][0])))
+            nearer = np.linalg.norm(stations[i] - been[k][0]) < np.linalg.norm(stations[i] - here) - 1.0
+            if k != at and (retry or nearer):
+                run.fly_to(rec, been[k][1] + moved())
+                at = k
+        tried.setdefault(i, at)
+        visit: dict[str, Any] = {"station": i, "uv": stations[i].tolist(), "retry": retry}
+        visits.append(visit)
+        try:
+            stages = 0 if been else cfg.localize.survey_first_stages  # from the start: a descent
+            out = Navigation(run, rec, stations[i][None], cfg.localize.survey_hover_mm, stages).run()
+        except TaskRefused as e:
+            robot.hold()
+            visit.update(status="refused", reason=str(e))
+            if at >= 0 and np.linalg.norm(robot.state()[0:3] - moved() - been[at][1]) > 1e-6:
+                at = -1  # stopped in flight, between rests
+            if not retry:
+                again.append(i)
+            continue
+        at, rest = len(been), robot.state()[0:3].copy()
+        been.append((stations[i], rest - moved()))
+        # look from nearer: straight down to ``survey_look_mm`` above the estimate made from the hover
+        # (near the goal the network errs ~0.1 mm, well inside the drop), and back up before the next hop
+        look = np.asarray(out["goal"]) + np.array([0.0, 0.0, cfg.localize.survey_look_mm])
+        if look[2] < rest[2]:
+            run.fly_to(rec, look)
+        uv = np.asarray(out["goal_uv"]) + patch
+        uv = uv[(uv >= 0).all(1) & (uv[:, 0] < w) & (uv[:, 1] < h)]
+        uv = uv[~run.on_the_needle(uv)[0]]
+        est = run.perceive(rec, uv)
+        run.check_fresh(est)
+        # the perception's look is biased in depth (the network's: too shallow), the station under the
+        # tip otherwise than the pixels beside it
+        beside = np.any(uv != np.asarray(out["goal_uv"]), axis=1)
+        world = est.world - np.outer(np.asarray(run.perception.look_bias_mm)[beside.astype(int)], [0, 0, 1])
+        ok, back = run.certain(est), moved()  # on a moving eye: all in the eye's frame at the start
+        pts.append(world[ok] - back)
+        pix.append(uv[ok])
+        seen = (world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
+        retina[i] = seen.tolist()
+        if look[2] < rest[2]:
+            run.fly_to(rec, rest)
+        visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=retina[i])
+    run.fly_to(rec, start + moved())
+    now = moved()  # … and back to where the eye is now
+    retina = [None if q is None else (np.asarray(q) + now).tolist() for q in retina]
+    return {"points": np.vstack(pts) + now, "pixels": np.vstack(pix), "retina": retina, "visits": visits}
+
+
+def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> dict[str, Any]:
+    """Fit the retina's sphere to the grid's predictions from this frame, or, too few of them certain,
+    survey the ``survey_grid`` stations and fit to the survey's points. ``extra`` pixels (a vessel's
+    waypoints) are surveyed too, after the grid's: their retina estimates come last in the result's
+    ``survey.retina``."""
+    cfg = run.cfg
+    uv = run.grid_pixels()
+    est = run.perceive(rec, uv)
+    run.check_fresh(est)
+    # points the network is unsure of are left out of the fit (the oracle's spread is 0)
+    ok = run.certain(est)
+    pts, pix = est.world[ok], uv[ok]
+    surveyed: dict[str, Any] | None = None
+    what = f"{int(ok.sum())} of {len(uv)} grid pixels predicted within a spread of "
+    what += f"{cfg.guards.max_spread_mm} mm"
+    if ok.sum() < cfg.localize.survey_min_points and min(cfg.localize.survey_grid) > 0:
+        stations = image_grid(run, cfg.localize.survey_grid, cfg.localize.survey_margin)
+        if extra is not None:
+            stations = np.vstack([stations, extra])
+        surveyed = survey(run, rec, stations)
+        pts, pix = surveyed["points"], surveyed["pixels"]
+        flown = sum(v["status"] == "done" for v in surveyed["visits"])
+        what = f"surveyed {flown} of {len(stations)} stations: {len(pts)} points certain"
+    t0 = time.perf_counter()
+    port = run.robot.sclera_point().copy()  # where the port is now, as are the points
+    anchor = None
+    if cfg.localize.port_spread_mm > 0:
+        loc = cfg.localize
+        anchor = SurfaceAnchor(port[None], loc.port_wall_mm, loc.port_spread_mm, loc.port_bend_mm)
+    try:
+        sphere = fit_sphere_ransac(pts, cfg.localize.ransac, anchor)
+    except ValueError as e:
+        raise TaskRefused(f"no sphere fits the predicted retina points ({what}): {e}") from e
+    try:  # beside the sphere, which the tasks fly on; a failure is recorded, not a refusal
+        fit = fit_ellipsoid(pts, run.cfg.localize.ransac)
+        ell: dict[str, Any] = {
+            "centre": fit.centre.tolist(),
+            "radii": fit.radii.tolist(),
+            "axes": fit.axes.tolist(),  # the radii's directions, as columns
+            "rms_mm": fit.rms_mm,
+        }
+    except ValueError as e:
+        ell = {"error": str(e)}
+    rec.timings["fit_ms"] = [1e3 * (time.perf_counter() - t0)]
+    lo, hi = run.cfg.localize.radius_range_mm
+    if not lo <= sphere.radius <= hi:
+        raise TaskRefused(f"fitted eye radius {sphere.radius:.2f} mm is outside {lo}–{hi} mm: not used")
+    run.eye, run.eye_episode = sphere, run.robot.episode
+    run.eye_port = port  # where the port was when the eye was fitted
+    out: dict[str, Any] = {
+        "centre": sphere.centre.tolist(),
+        "radius": sphere.radius,
+        "rms_mm": sphere.rms_mm,
+        "inliers": int(sphere.inliers.sum()),
+        "points": pts.tolist(),
+        "pixels": pix.tolist(),
+        "inlier_mask": sphere.inliers.tolist(),
+        "frame_id": est.frame_id,
+    }
+    if sphere.anchor_residual_mm is not None:  # the port, its signed distance off the retina less its
+        # wall, and how far it moved the fitted retina where the points lie
+        out["port_anchor"] = {
+            "used": sphere.anchored,
+            "point": port.tolist(),
+            "residual_mm": float(sphere.anchor_residual_mm[0]),
+            "bend_mm": sphere.anchor_bend_mm,
+        }
+    if surveyed is not None:
+        out["survey"] = {"retina": surveyed["retina"], "visits": surveyed["visits"]}
+    out["ellipsoid"] = ell
+    return out
