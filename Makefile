@@ -17,7 +17,7 @@ venv: $(BIN)/retinav
 # RETINAV_* environment variables (see README) configure it, e.g. RETINAV_PERCEPTION=oracle make run.
 # Serves the shipped GoalNet; without models/goalnet.pt it serves ground-truth (oracle) perception and says so.
 run: venv
-	@test -f models/goalnet.pt || echo "NOTE: no trained GoalNet ships yet: serving with ground-truth (oracle) perception"
+	@test -f models/goalnet.pt || echo "NOTE: models/goalnet.pt is missing: serving with ground-truth (oracle) perception"
 	$(BIN)/retinav serve $$(test -f models/goalnet.pt || echo --perception oracle)
 
 lint: venv

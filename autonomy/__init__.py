@@ -1,1 +1,2 @@
-"""autonomy: see DESIGN.md; filled by its issue."""
+"""autonomy: the paper's three tasks as closed loops (navigate, localize, follow a vessel), perception and
+the clicked-pixel tracker, over sim, planning and models (docs/ARCHITECTURE.md)."""

@@ -1,6 +1,6 @@
 """``python -m benchmarks.idle_ride``: the tool at rest between tasks on a moving eye (0.3 mm at 0.2 Hz), as
 the service's idle ticks leave it, riding with the eye (``TaskConfig.ride_idle``) and, for reference in the
-same run, still in the world (zero wrench, as before 2026-12-18).
+same run, still in the world (zero wrench).
 
 On each eye (test eyes by default; the eye's look varies, its shape is the diameter's) the tip starts
 2.5 mm above a point beside that eye's clicked pixel (``CLICKS``, in turn), idles

@@ -1,4 +1,4 @@
-"""GoalNet on this CPU: load the shipped checkpoint, then time single-frame predictions (median)."""
+"""GoalNet on the CPU it runs on: load the shipped checkpoint, then time single-frame predictions (median)."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def main(argv: list[str]) -> int:
     finally:
         sim.close()
     goal = np.array([[320.0, 240.0]])
-    # the reference in the same run, interleaved (this machine's speed drifts): the module as trained
+    # the reference in the same run, interleaved (a machine's speed drifts): the module as trained
     plain = GoalPredictor(a.checkpoint, fold_bn=False)
     one: list[float] = []
     ref: list[float] = []

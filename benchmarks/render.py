@@ -1,8 +1,8 @@
-"""Rendering speed of the simulator: 640×480 microscope frames per second on this machine.
+"""Rendering speed of the simulator: 640×480 microscope frames per second on the machine it runs on.
 
 Prints one JSON line: median/p95 per-frame time of the full frame (MuJoCo render + lens remap),
 the MuJoCo render alone, and the frame rate from the median, for the default render and, measured in
-the same run with frames interleaved, for the first datasets' render (sim.config.FIRST_RENDER: 2048²
+the same run with frames interleaved, for sim.config.FIRST_RENDER (2048²
 shadow map, 2× MSAA, the retina in the map). As a reference it also times MuJoCo's render of the
 first render's scene with every geom drawn and in the shadow map (the sclera included, which the
 microscope's render leaves out: the same pixels). The tool moves between frames so no frame is a

@@ -2,7 +2,7 @@
 
 The paper discretizes x, y, z into 580, 1345 and 320 bins. With bins that fine (7–30 µm) a one-hot
 target says nothing about which wrong bins are nearly right, and a network trained on a few thousand
-frames collapses onto the most common bin (measured here: constant predictions after two epochs). So
+frames collapses onto the most common bin (constant predictions after two epochs). So
 the target may be a Gaussian over the bins (``sigma_mm``, label smoothing by distance), still trained
 with the paper's summed cross-entropy; ``sigma_mm = 0`` is the paper's one-hot. Decoding takes the
 softmax-weighted mean of the bin centres in a window around the most likely bin, which lands between

@@ -16,7 +16,7 @@ SHIPPED = Path(__file__).resolve().parent / "goalnet.pt"
 
 
 def build(meta: dict[str, Any]) -> GoalNet:
-    """The network a checkpoint's metadata describes (checkpoints before label frames: tool frame)."""
+    """The network a checkpoint's metadata describes (no ``label_frame``: the tool frame)."""
     return GoalNet(
         InputConfig.from_dict(meta["inputs"]),
         BinSpec.from_dict(meta["bins"]),
@@ -26,8 +26,8 @@ def build(meta: dict[str, Any]) -> GoalNet:
 
 def checkpoint_render(meta: dict[str, Any]) -> RenderConfig:
     """The render a checkpoint is to be shown: its record (``render``), which training writes as its
-    data's, or which a test of the checkpoint on other frames changed (``render_validated`` says how; the
-    sixth checkpoint); before the record, sim.config.FIRST_RENDER, as its data was made."""
+    data's, or which a test of the checkpoint on other frames changed (``render_validated`` says how);
+    without a record, sim.config.FIRST_RENDER, as such a checkpoint's data was made."""
     return RenderConfig.from_dict(meta.get("render", {}))
 
 

@@ -51,11 +51,10 @@ class ShardDataset(Dataset[dict[str, Any]]):
 
     ``d`` is the label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the
     paper's tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
-    only the network's small uint8 views (~92 kB a frame in the shipped layout), so training no longer
-    decodes a 640×480 JPEG per sample (a fifth of a training step on this CPU). It reads one shard's JPEG
+    only the network's small uint8 views (~92 kB a frame in the shipped layout), so training does not
+    decode a 640×480 JPEG per sample (a fifth of a training step on a CPU). It reads one shard's JPEG
     bytes at a time, so memory holds the views and never every shard's bytes beside them (7,200 episodes:
-    18.6 GB of views, 15.7 GB of bytes; both at once did not fit this machine's 24 GB, the views alone
-    peak at 18.5 GB resident)."""
+    18.6 GB of views, 15.7 GB of bytes)."""
 
     def __init__(
         self,

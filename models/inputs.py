@@ -58,7 +58,7 @@ class InputConfig:
             context=(int(d["context"][0]), int(d["context"][1])),
             fovea_px=int(d["fovea_px"]),
             goal_sigma_px=float(d["goal_sigma_px"]),
-            mid_factor=int(d.get("mid_factor", 0)),  # checkpoints from before the mid stream have none
+            mid_factor=int(d.get("mid_factor", 0)),  # a checkpoint without a mid stream records none
         )
 
 

@@ -27,10 +27,10 @@ class Prediction:
 
 class ThreadTuner:
     """Chooses torch's intra-op thread count by measuring, and keeps measuring, because the best count
-    depends on what else the machine runs. Measured with ``retinav bench-predict`` (2026-12-16, 2 cores):
-    free, two threads predict in 26–29 ms and one in 42–46; with another process busy on one core, two
-    threads take 70–236 ms (p95 320, single calls over 1 s: OpenMP's workers wait on the stolen core, and
-    a perception stall faults the task) while one keeps 44–50 ms. Each count's time is the median of its
+    depends on what else the machine runs: on 2 cores, two threads are faster while both cores are free,
+    but with another process busy on one core OpenMP's workers wait on the stolen core and two threads are
+    several times slower than one, with single calls over 1 s that stall perception and fault the task
+    (``retinav bench-predict``, docs/BENCHMARKS.md). Each count's time is the median of its
     last ``window`` calls; every ``explore_every``-th call tries another count (a count twice as slow as
     the best only every ``4 × explore_every``-th); see ``record`` for how a change is taken up at once."""
 

@@ -53,13 +53,12 @@ class TrainConfig:
     max_train_episodes: int | None = None
     max_val_episodes: int | None = None
     device: str = "auto"
-    # bf16 autocast for the trunk (heads stay fp32) and channels-last tensors: 1.9× faster on this CPU
-    # (AMX); "auto": on where the CPU or GPU supports bf16
+    # bf16 autocast for the trunk (heads stay fp32) and channels-last tensors, ~1.9× faster on a CPU with
+    # AMX; "auto": on where the CPU or GPU supports bf16
     bf16: str = "auto"
     cache_inputs: bool = True  # decode the frames once into memory (~92 kB each) instead of every epoch
     # fine-tuning: keep the batch norms' running statistics as the init checkpoint learnt them (their
-    # scales and shifts still learn), so that new eyes alone do not pull them toward their own frames.
-    # The seventh and eighth checkpoints were trained so (models/MODEL_CARD.md)
+    # scales and shifts still learn), so that new eyes alone do not pull them toward their own frames
     freeze_bn_stats: bool = False
 
     def __post_init__(self) -> None:

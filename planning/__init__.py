@@ -18,7 +18,8 @@ API
 - ``ddp.solve(problem, x0, U0 | WarmStart | None, DDPConfig) -> DDPResult`` (X, U, k, K, cost,
   iterations, status ∈ DDPStatus {CONVERGED, MAX_ITERATIONS, DIVERGED, NON_FINITE});
   ``ddp.shift_warm_start(result)`` for receding-horizon replanning.
-- ``tracking.TrackingController(plan, dynamics)`` and ``track(controller, plant, x0) -> TrackingReport``.
+- ``control.TrackingController(plan, dynamics)`` and ``track(controller, plant, x0) -> TrackingReport``;
+  ``control.PoseHold`` holds a reference pose.
 - ``validation.validate_plan(plan, dt, PlanLimits, sclera_point, retina) -> ValidationReport(ok, reasons,
   metrics)`` (the sclera point (3,), or one per node (N+1, 3), as the problems take it);
   ``signed_clearance(points, retina)``.

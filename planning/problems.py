@@ -39,9 +39,8 @@ class VesselWeights:
     effort: float = 1e-2
     sclera: float = 1e2
     hover: float = 1e3
-    # running, on the spin about the shaft (``costs.RollRate``): without it, flights spun the tool up to
-    # ±2 rad/s (one was refused for it) for no gain in cost; 10 keeps it under 0.5 rad/s, and DDP converges
-    # in a third of the time
+    # running, on the spin about the shaft (``costs.RollRate``): without it, flights spin the tool up to
+    # ±2 rad/s for no gain in cost; 10 keeps it under 0.5 rad/s, and DDP converges in a third of the time
     roll: float = 10.0
 
     def __post_init__(self) -> None:

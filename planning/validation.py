@@ -20,8 +20,8 @@ class PlanLimits:
     ``landing_radius_mm`` of the plan's final tip (a navigation landing) the clearance needed falls linearly
     with the distance to that tip, from ``min_clearance_mm`` down to 0 at the tip: a landing may reach the
     surface there and nowhere else, and never go into it. ``landing_clearance_mm`` floors the ramp: a value
-    above 0 keeps that clearance even at the tip (a hover); at or below 0, the default, it never binds (the
-    docstring before 2026-12-19 said −x allowed x mm of contact depth; the check never did). Likewise
+    above 0 keeps that clearance even at the tip (a hover); at or below 0, the default, it never binds (a
+    negative value does not allow contact depth). Likewise
     within ``start_radius_mm`` of the start the clearance needed rises from the start's own clearance to
     ``min_clearance_mm``: a plan may leave from contact, but only by moving away from the wall. A plan that
     starts with more sclera error than ``max_sclera_mm`` (the moving eye took the port along) must bring it

@@ -1,1 +1,1 @@
-"""sim: the MuJoCo eye, the tool, the microscope and the ground truth (DESIGN.md)."""
+"""sim: the MuJoCo eye, the tool, the microscope and the ground truth (docs/ARCHITECTURE.md)."""

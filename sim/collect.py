@@ -24,7 +24,7 @@ Dataset format (one directory per split, one shard per episode, written atomical
         clearance float32 (F,)   tip-to-retina distance [mm]
         tip_uv   float32 (F, 2)  ground-truth tip pixel
         seeds    int64 (3,)      (eye_seed, episode_seed, episode index)
-        distractor bool ()       forceps in view (absent in shards written before it existed: False)
+        distractor bool ()       forceps in view (False where a shard lacks it)
     DIR/card.json                the dataset card (counts, seeds, sizes, config)
 
 The tool's roll about its shaft is the canonical one of ``geometry.look_rotation`` (a function of
@@ -243,7 +243,7 @@ def collect(
     card = out / "card.json"
     if card.exists() and any(out.glob("ep-*.npz")):  # shards do not record how frames were made: keep one
         had_cfg = json.loads(card.read_text()).get("config", {})
-        dflt = CollectConfig().frame_making()  # cards older than a setting were made at its default
+        dflt = CollectConfig().frame_making()  # a card without a setting was made at its default
         had = {k: had_cfg.get(k, v) for k, v in dflt.items()}
         had["render"] = asdict(RenderConfig.from_dict(had_cfg.get("render", {})))
         if had != cfg.frame_making():

@@ -152,17 +152,14 @@ class RandomizationConfig:
 @dataclass(frozen=True)
 class RenderConfig:
     """How a microscope frame is made. The defaults are the cheap frame that the shipped network is
-    shown, 2.3× faster than the first datasets' (2048² map, 2× MSAA, the retina in the map: every
-    dataset and checkpoint before 2026-12-16). Shown both, on the same test episodes, the network
-    does as well on the cheap one (docs/BENCHMARKS.md); a checkpoint records the render it is to be
-    shown (``models.checkpoint.checkpoint_render``)."""
+    shown, 2.3× faster than ``FIRST_RENDER`` (2048² map, 2× MSAA, the retina in the map), on which the
+    network does as well (docs/BENCHMARKS.md); a checkpoint records the render it is to be shown
+    (``models.checkpoint.checkpoint_render``). The sclera is never rendered (sim.scene.UNRENDERED_GROUP)."""
 
-    shadow_size: int = 1024  # the chandelier's shadow map side; 2048 costs ~6 ms more
-    samples: int = 0  # MSAA; 2 smooths the needle's edges at ~35 ms a frame here (the largest cost)
-    # Draw the retina into the chandelier's shadow map. A light inside the eye cannot be occluded by the
-    # retina (the inside is convex), so drawing it adds only cost (~10–15 ms a frame here) and shadow
-    # acne where the light grazes the wall. (The sclera, never seen and wholly behind the retina from the
-    # light, is not rendered at all: sim.scene.UNRENDERED_GROUP.)
+    shadow_size: int = 1024  # the chandelier's shadow map side [px]; 2048 costs ~6 ms a frame more
+    samples: int = 0  # MSAA samples; 0 because 2 (smoother needle edges) is the largest cost, ~35 ms a frame
+    # draw the retina into the shadow map; off: inside the convex eye it cannot shadow the light, so it adds
+    # only cost (~10–15 ms a frame) and acne where the light grazes the wall
     shell_shadows: bool = False
 
     def __post_init__(self) -> None:
@@ -171,11 +168,11 @@ class RenderConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RenderConfig:
-        """From a data card's or checkpoint's record; what a record leaves out was made as FIRST_RENDER."""
+        """From a data card's or checkpoint's record; a setting the record leaves out is FIRST_RENDER's."""
         return cls(**{**asdict(FIRST_RENDER), **d})
 
 
-# The render of every dataset and checkpoint before 2026-12-16 (and of records that predate a setting).
+# The render of a data card or checkpoint that records none (2048² map, 2× MSAA, the retina in the map).
 FIRST_RENDER = RenderConfig(shadow_size=2048, samples=2, shell_shadows=True)
 
 
