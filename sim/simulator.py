@@ -6,6 +6,7 @@ Faults are loud: a non-finite state or any MuJoCo warning raises ``SimFault``; n
 
 from __future__ import annotations
 
+import atexit
 import math
 import weakref
 from dataclasses import dataclass, replace
@@ -325,9 +326,7 @@ class EyeSim:
     @property
     def renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
-            # Free the GL context before interpreter teardown (EGL errors otherwise) if close() is skipped.
-            weakref.finalize(self, _close_quietly, self._renderer)
+            self._renderer = _open_renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
         return self._renderer
 
     def render_pinhole(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
@@ -431,12 +430,26 @@ class EyeSim:
         return self.project(self.shadow_point(self.state.p)[None])[0]
 
 
-def _close_quietly(renderer: mujoco.Renderer) -> None:
-    """At interpreter exit the EGL display may already be gone; the context goes with the process."""
-    try:
-        renderer.close()
-    except Exception:  # noqa: BLE001
-        pass
+# Renderers still open (their simulator neither closed nor collected), closed at interpreter exit.
+_OPEN_RENDERERS: weakref.WeakSet[mujoco.Renderer] = weakref.WeakSet()
+
+
+def _close_open_renderers() -> None:
+    for r in list(_OPEN_RENDERERS):
+        r.close()
+    _OPEN_RENDERERS.clear()
+
+
+def _open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A renderer that is closed at exit while its GL display still exists. MuJoCo's EGL backend registers
+    ``eglTerminate`` with atexit when it makes its first context; atexit runs the last registered first, so
+    the close is registered again after every new context, to run before it (a renderer freed after it
+    prints EGL errors at exit)."""
+    r = mujoco.Renderer(model, height, width)
+    _OPEN_RENDERERS.add(r)
+    atexit.unregister(_close_open_renderers)
+    atexit.register(_close_open_renderers)
+    return r
 
 
 def _quat(R: Array) -> Array:
