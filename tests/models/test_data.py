@@ -68,7 +68,7 @@ def test_collection_is_deterministic_and_resumes(tmp_path: Path, tiny_data: Path
 def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, tiny_data: Path) -> None:
     """`--msaa/--shadow-size/--no-shell-shadows` change the frames only, and the card says which quality a
     directory holds; training data must all be of one."""
-    out = tmp_path / "first"  # the first datasets' quality, against the default (tiny_data)
+    out = tmp_path / "first"  # FIRST_RENDER's quality, against the default (tiny_data)
     args = ["--split", "train", "--episodes", "1", "--out", str(out), "--frames-per-episode", "4"]
     assert collect_main([*args, "--msaa", "2", "--shadow-size", "2048", "--shell-shadows"]) == 0
     with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
@@ -83,7 +83,7 @@ def test_collection_at_another_render_quality_keeps_the_labels(tmp_path: Path, t
     assert data_render([out]) == card["config"]["render"]
     with pytest.raises(ValueError, match="rendered differently"):  # one network, one look of frames
         data_render([out, tiny_data / "train"])
-    legacy = tmp_path / "legacy"  # a card from before shell_shadows: its frames drew the shells
+    legacy = tmp_path / "legacy"  # a card without shell_shadows: its frames drew the shells
     legacy.mkdir()
     (legacy / "card.json").write_text(json.dumps({"config": {"render": {"shadow_size": 2048, "samples": 2}}}))
     assert data_render([legacy])["shell_shadows"] is True

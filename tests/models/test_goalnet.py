@@ -32,7 +32,7 @@ def test_goalnet_heads_and_inputs() -> None:
         net = GoalNet(cfg, bins).eval()
         batch = {k: torch.from_numpy(np.stack([v, v])) for k, v in x.items()}
         logits = net(batch)
-        assert [lg.shape for lg in logits] == [(2, 580), (2, 1345), (2, 320)]
+        assert [lg.shape for lg in logits] == [(2, a.n) for a in bins.axes]
         d, s = net.predict(batch)
         assert d.shape == (2, 3) and s.shape == (2, 3)
 

@@ -18,7 +18,7 @@ def _drive(tuner: ThreadTuner, cost: dict[int, float], calls: int) -> list[int]:
 
 def test_the_tuner_settles_on_the_faster_count_and_still_explores() -> None:
     t = ThreadTuner((2, 1), explore_every=25, window=9)
-    used = _drive(t, {2: 0.029, 1: 0.043}, 200)  # a free 2-core machine (bench-predict, 2026-12-16)
+    used = _drive(t, {2: 0.029, 1: 0.043}, 200)  # a free 2-core machine: two threads are faster
     assert t.best() == 2
     assert used[50:].count(1) == len(used[50:]) // 25  # only the exploring calls use one thread
     # another process takes a core: two threads now wait on it; the first such call switches to one

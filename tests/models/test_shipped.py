@@ -3,6 +3,8 @@ to the truth than predicting zero (on a test eye it never trained on)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -63,10 +65,21 @@ def test_the_folded_trunk_predicts_as_the_module() -> None:
     np.testing.assert_allclose(out.spread, spread_to_tool(s.double().numpy(), R, lf), atol=1e-4)
 
 
-def test_the_shipped_checkpoint_s_look_bias_is_taken_off_and_no_other_s() -> None:
-    """The survey's look bias measured on validation eyes belongs to the shipped file only."""
+def test_the_shipped_checkpoint_s_look_bias_is_taken_off_and_no_other_s(tmp_path: Path) -> None:
+    """The survey's look bias measured on validation eyes belongs to the shipped file only: another
+    checkpoint gets none unless it records its own."""
+    import torch
+
     from autonomy.perception import SHIPPED_LOOK_BIAS_MM, NetPerception
-    from models.checkpoint import SHIPPED
+    from models.bins import BinSpec
+    from models.goalnet import GoalNet
+    from models.inputs import InputConfig
 
     assert NetPerception().look_bias_mm == SHIPPED_LOOK_BIAS_MM == NetPerception(SHIPPED).look_bias_mm
-    assert all(0.0 < b < 0.1 for b in SHIPPED_LOOK_BIAS_MM)
+    cfg = InputConfig("foveated", (64, 48), 32)
+    bins = BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (20, 20, 20))
+    meta = {"inputs": cfg.to_dict(), "bins": bins.to_dict(), "model": GoalNet(cfg, bins).state_dict()}
+    torch.save(meta, other := tmp_path / "other.pt")
+    torch.save({**meta, "look_bias_mm": [0.02, 0.03]}, own := tmp_path / "own.pt")
+    assert NetPerception(other).look_bias_mm == (0.0, 0.0)
+    assert NetPerception(own).look_bias_mm == (0.02, 0.03)

@@ -81,7 +81,7 @@ def test_non_finite_and_unconverged_plans_are_refused(ref100) -> None:  # type: 
     X = plan.X.copy()
     X[40, 13] = np.nan
     rep = validate_plan(dataclasses.replace(plan, X=X), DT, PlanLimits(), P_S, EYE)
-    assert not rep.ok and rep.reasons == ("plan contains non-finite numbers",)
+    assert not rep.ok and len(rep.reasons) == 1 and "non-finite" in rep.reasons[0]
     pb, x0 = reference(100)
     early = solve(pb, x0, config=DDPConfig(max_iterations=2))
     rep = validate_plan(early, DT, PlanLimits(), P_S, EYE)

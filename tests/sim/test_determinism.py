@@ -48,11 +48,13 @@ def test_episode_seeds_randomize_within_the_appendix_ranges(random_sim: EyeSim) 
     from sim.simulator import sample_episode
 
     cfg = random_sim.cfg
+    rc = cfg.randomization
     eps = [sample_episode(cfg, 3000, s) for s in range(200)]
-    off = np.array([e.eye_offset for e in eps])
-    assert np.all(np.abs(off) <= 0.5) and np.ptp(off, axis=0).min() > 0.8
-    rot = np.array([e.lens.rotation for e in eps])
-    assert np.all(np.abs(rot) <= np.radians(3.0) + 1e-12) and np.ptp(rot) > np.radians(4)
+    off = np.array([e.eye_offset for e in eps])  # uniform over ±eye_xyz_mm: 200 draws nearly span it
+    assert np.all(np.abs(off) <= rc.eye_xyz_mm) and np.ptp(off, axis=0).min() > 1.6 * rc.eye_xyz_mm
+    rot = np.array([e.lens.rotation for e in eps]) - cfg.lens.rotation
+    lim = np.radians(rc.lens_rot_deg)
+    assert np.all(np.abs(rot) <= lim + 1e-12) and np.ptp(rot) > 4 / 3 * lim
     assert len({e.port_azimuth for e in eps}) == 200
 
 

@@ -42,7 +42,7 @@ def test_shadow_cue_holds_in_a_randomized_episode(random_sim: EyeSim) -> None:
 def test_leaving_the_shells_out_of_the_shadow_map_only_removes_acne(distractor: bool) -> None:
     """The chandelier sits inside the eye, whose inside is convex: the shells cannot shadow it.
 
-    So drawing them into the shadow map (the default, as every dataset so far) can only darken
+    So drawing them into the shadow map (as FIRST_RENDER does) can only darken
     pixels wrongly (acne); the tools' shadows must come out the same without them.
     """
     sims = [
@@ -81,7 +81,7 @@ def test_the_microscope_renders_without_the_sclera_and_no_pixel_changes(
     """The microscope never sees the sclera, and seen from the chandelier it lies wholly behind the retina:
     the frame without it must equal MuJoCo's render of every geom, each drawn and in the shadow map."""
     eye = EyeConfig() if diameter is None else EyeConfig.sphere(diameter)
-    # the first datasets' render: the retina in the shadow map, in front of the sclera from the light
+    # FIRST_RENDER: the retina in the shadow map, in front of the sclera from the light
     sim = EyeSim(
         SimConfig(eye=eye, render=FIRST_RENDER), eye_seed=3001, episode_seed=11, distractor=distractor
     )
