@@ -6,7 +6,8 @@ world, +x along the shaft in the direction of insertion), v and ω the body-fram
 velocity [mm/s, rad/s]; control u = (f, τ), the body-frame wrench. Newton–Euler in the body frame,
     a_v = f/m − ω × v,    a_ω = I⁻¹(τ − ω × Iω),
 then semi-implicit Euler: ν⁺ = ν + a·dt and the pose moves by the SE(3) exponential of ν⁺·dt
-(pinocchio's ``integrate`` on a free flyer). The planner's dynamics must be this same map.
+(pinocchio's ``integrate`` on a free flyer). The planner's dynamics must be this same map; both take
+Exp and J_l from ``planning.lie``, the one SO(3) implementation.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
+from planning.lie import so3_exp, so3_left_jacobian
 
 Array = NDArray[np.float64]
 
@@ -56,41 +59,6 @@ class RobotState:
             and np.all(np.isfinite(self.v))
             and np.all(np.isfinite(self.w))
         )
-
-
-def hat(w: Array) -> Array:
-    """so(3) hat: hat(w) @ x == cross(w, x)."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def so3_exp(phi: Array) -> Array:
-    """Rodrigues' formula, with a series near zero."""
-    th2 = float(phi @ phi)
-    K = hat(phi)
-    if th2 < 1e-12:
-        return np.eye(3) + K + 0.5 * K @ K
-    th = np.sqrt(th2)
-    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th2) * K @ K
-
-
-def so3_left_jacobian(phi: Array) -> Array:
-    """V(φ) of the SE(3) exponential: translation part = R · V(φ) · ρ."""
-    th2 = float(phi @ phi)
-    K = hat(phi)
-    if th2 < 1e-12:
-        return np.eye(3) + 0.5 * K + K @ K / 6.0
-    th = np.sqrt(th2)
-    return np.eye(3) + ((1.0 - np.cos(th)) / th2) * K + ((th - np.sin(th)) / (th2 * th)) * K @ K
-
-
-def so3_log(R: Array) -> Array:
-    """Inverse of so3_exp for rotations below π."""
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = float(np.arccos(c))
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-6:
-        return 0.5 * v
-    return th / (2.0 * np.sin(th)) * v
 
 
 def body_acceleration(cfg: RobotConfig, v: Array, w: Array, u: Array) -> tuple[Array, Array]:

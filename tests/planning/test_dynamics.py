@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
 
 from planning.dynamics import LinearDynamics, RigidBodyDynamics
 from planning.lie import (
+    hat,
     left_jacobian_times_diff,
     pack_state,
     so3_exp,
@@ -55,6 +57,18 @@ def test_so3_exp_log_round_trip(angle: float) -> None:
     assert np.allclose(so3_exp(so3_log(R)), R, atol=1e-12)
     if angle < np.pi - 1e-3:
         assert np.allclose(so3_log(R), angle * axis, atol=1e-12)
+
+
+def test_so3_exp_is_the_matrix_exponential_and_log_inverts_it() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        phi = rng.normal(size=3)
+        phi *= rng.uniform(1e-8, 3.0) / np.linalg.norm(phi)  # the log inverts the exp below π
+        R = so3_exp(phi)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        assert np.allclose(so3_log(R), phi, atol=1e-9)
+        assert np.allclose(R, expm(hat(phi)), atol=1e-12)
 
 
 @pytest.mark.parametrize("scale", [1e-4, 0.05, 0.09, 0.11, 1.5])  # both sides of the series switch at 0.1

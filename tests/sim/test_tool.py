@@ -4,29 +4,16 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from planning.lie import hat, so3_exp
 from sim import tool
 from sim.tool import RobotConfig, RobotState
-
-
-def test_so3_exp_log_round_trip_and_orthonormal() -> None:
-    rng = np.random.default_rng(0)
-    for _ in range(50):
-        phi = rng.normal(size=3)
-        phi *= rng.uniform(1e-8, 3.0) / np.linalg.norm(phi)  # the log inverts the exp below π
-        R = tool.so3_exp(phi)
-        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
-        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
-        assert np.allclose(tool.so3_log(R), phi, atol=1e-9)
-        assert np.allclose(R, expm(tool.hat(phi)), atol=1e-12)
 
 
 def test_step_pose_is_the_se3_exponential_of_the_new_twist() -> None:
     """Pose update = M · exp(ν⁺ dt) with the 4×4 twist matrix, computed by scipy's expm."""
     cfg = RobotConfig(dt=0.02)
     rng = np.random.default_rng(1)
-    x = RobotState(
-        rng.normal(size=3), tool.so3_exp(rng.normal(size=3)), rng.normal(size=3), rng.normal(size=3)
-    )
+    x = RobotState(rng.normal(size=3), so3_exp(rng.normal(size=3)), rng.normal(size=3), rng.normal(size=3))
     u = rng.normal(size=6) * 5
     y = tool.step(cfg, x, u)
     a_v, a_w = tool.body_acceleration(cfg, x.v, x.w, u)
@@ -35,7 +22,7 @@ def test_step_pose_is_the_se3_exponential_of_the_new_twist() -> None:
     X = np.eye(4)
     X[:3, :3], X[:3, 3] = x.R, x.p
     T = np.zeros((4, 4))
-    T[:3, :3], T[:3, 3] = tool.hat(w * cfg.dt), v * cfg.dt
+    T[:3, :3], T[:3, 3] = hat(w * cfg.dt), v * cfg.dt
     Y = X @ expm(T)
     assert np.allclose(y.R, Y[:3, :3], atol=1e-12)
     assert np.allclose(y.p, Y[:3, 3], atol=1e-12)
@@ -60,7 +47,7 @@ def test_free_spin_about_a_principal_axis_keeps_its_rate() -> None:
     for _ in range(50):
         x = tool.step(cfg, x, np.zeros(6))
     assert np.allclose(x.w, [0, 0, 2.0])
-    assert np.allclose(x.R, tool.so3_exp(np.array([0, 0, 2.0 * 50 * cfg.dt])), atol=1e-12)
+    assert np.allclose(x.R, so3_exp(np.array([0, 0, 2.0 * 50 * cfg.dt])), atol=1e-12)
 
 
 def test_bad_parameters_are_refused() -> None:
