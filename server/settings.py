@@ -39,3 +39,9 @@ class Settings(BaseSettings):
     # clicks (its near task); from the simulator's 4 mm it is too unsure of any (issue #5)
     start_height_mm: float = Field(SERVICE_START_HEIGHT_MM, gt=0, lt=10)
     approach_stages: int = Field(0, ge=0, le=5)  # navigate: close in on an uncertain first estimate (opt-in)
+
+
+def page_origins(settings: Settings) -> list[str]:
+    """The origins the page may be loaded from: this service on loopback, and those configured. CORS and
+    the WebSocket's origin check both admit exactly these."""
+    return [f"http://{h}:{settings.port}" for h in ("127.0.0.1", "localhost")] + settings.allowed_origins

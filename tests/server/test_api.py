@@ -233,7 +233,7 @@ def test_a_viewer_that_acknowledges_frames_resumes_on_the_newest_not_on_a_backlo
     """A page that stalls must not then work through seconds of queued frames (a click on one is refused
     as stale): once it acknowledges frames, at most FRAME_WINDOW are in flight to it, and its next ack
     brings the newest frame, skipping those published meanwhile."""
-    from server.app import FRAME_WINDOW
+    from server.ws import FRAME_WINDOW
 
     with client.websocket_connect("/api/v1/ws") as ws:
 
