@@ -334,8 +334,7 @@ class Engine:
             self._pace = None
             self._prev_step = None
             # the state shows where the task left the tool before its end is published: a client that sees
-            # it stopped, then reads the state, must not get a snapshot up to SNAPSHOT_EVERY steps old (an
-            # e2e run read the tip 0.02 mm short of where it had stopped, the scene's update in between)
+            # it stopped, then reads the state, must not get a snapshot up to SNAPSHOT_EVERY steps old
             self.robot.camera()
             self._update_snapshot()
             self.store.update(task_id, rec.status, rec.to_dict())

@@ -16,27 +16,26 @@ from sim.config import SERVICE_START_HEIGHT_MM
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="RETINAV_", extra="forbid")
 
-    host: str = "127.0.0.1"
-    port: int = Field(8000, ge=1, le=65535)
+    host: str = "127.0.0.1"  # the API's and the 3-D view's interface; loopback unless exposed on purpose
+    port: int = Field(8000, ge=1, le=65535)  # the API and the page
     viser_port: int = Field(8080, ge=0, le=65535)  # 0: no 3-D view
-    eye_seed: int = 3000
-    episode_seed: int = 0
-    distractor: bool = False
-    perception: Literal["net", "oracle"] = "net"
+    eye_seed: int = 3000  # the simulated eye at start (3000–3049: the test split, never trained on)
+    episode_seed: int = 0  # the episode's draw at start: eye position, lens, light, port, forceps
+    distractor: bool = False  # forceps in view at start
+    perception: Literal["net", "oracle"] = "net"  # GoalNet, or the simulator's ground truth
     checkpoint: Path | None = None  # GoalNet checkpoint; None: the shipped one
-    db: Path = Path("out/retinav.db")
+    db: Path = Path("out/retinav.db")  # task records (SQLite), kept across restarts
     token: str = Field(default_factory=lambda: secrets.token_urlsafe(16))  # bearer token for control
     allowed_origins: list[str] = Field(default_factory=list)  # extra page origins (CORS, WebSocket)
     camera_fps: float = Field(15.0, gt=0, le=60)  # frames published while a task runs
     idle_fps: float = Field(5.0, gt=0, le=60)  # frames published while nothing moves
-    jpeg_quality: int = Field(80, ge=30, le=100)
+    jpeg_quality: int = Field(80, ge=30, le=100)  # of the published frames
     realtime: float = Field(1.0, ge=0)  # sim seconds per wall second at most (0: as fast as possible)
     heartbeat_timeout_s: float = Field(0.75, gt=0)  # the controlling socket's silence that stops motion
     control_lease_s: float = Field(5.0, gt=0)  # a controller's claim lapses after this long unheard
     max_click_age_s: float = Field(5.0, gt=0)  # a click names a frame at most this old (sim time)
-    moving_eye: bool = False
-    # the tip's rest height at start and at each reset: from 2 mm the network flies the bench's 50 near
-    # clicks (its near task); from the simulator's 4 mm it is too unsure of any (issue #5)
+    moving_eye: bool = False  # the eye drifts under the microscope, as a patient's does (EyeMotion)
+    # the tip's rest height above the retina at start and each reset: near enough for the network to act
     start_height_mm: float = Field(SERVICE_START_HEIGHT_MM, gt=0, lt=10)
     approach_stages: int = Field(0, ge=0, le=5)  # navigate: close in on an uncertain first estimate (opt-in)
 
