@@ -8,5 +8,9 @@ from server.routes import control, frames, monitor, socket, state, tasks
 from server.schemas import API_PREFIX
 
 api_router = APIRouter(prefix=API_PREFIX)
-for _module in (monitor, state, frames, tasks, control, socket):
-    api_router.include_router(_module.router)
+api_router.include_router(monitor.router)
+api_router.include_router(state.router)
+api_router.include_router(frames.router)
+api_router.include_router(tasks.router)
+api_router.include_router(control.router)
+api_router.include_router(socket.router)
