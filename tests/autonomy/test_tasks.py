@@ -121,7 +121,8 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
             # its points: the station, then the patch's pixels evenly round it (those on the needle left out)
             off = U[k : k + v["points"]] - U[k]
             turns = np.arctan2(off[1:, 1], off[1:, 0]) / (2 * np.pi / SURVEY.localize.survey_patch_dirs)
-            assert 1 + SURVEY.localize.survey_patch_dirs // 2 <= v["points"] <= 1 + SURVEY.localize.survey_patch_dirs
+            dirs_n = SURVEY.localize.survey_patch_dirs
+            assert 1 + dirs_n // 2 <= v["points"] <= 1 + dirs_n
             assert np.allclose(np.linalg.norm(off[1:], axis=1), SURVEY.localize.survey_patch_px)
             dirs = set(np.round(turns).astype(int) % SURVEY.localize.survey_patch_dirs)
             assert np.allclose(turns, np.round(turns), atol=1e-6) and len(dirs) == len(turns)
@@ -670,7 +671,8 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
         assert rec.status == "done", rec.reason
         depth_err[c] = float(sim.state.p[2] - goal[2])
     assert depth_err[0.0] < -0.1  # plain fusion lands too deep (measured −0.136 mm) …
-    assert abs(depth_err[cfg.fusion.fuse_distance_spread]) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
+    widened = depth_err[cfg.fusion.fuse_distance_spread]
+    assert abs(widened) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
 
 
 def test_retract_backs_out_along_the_shaft_without_perception(sim: EyeSim) -> None:
