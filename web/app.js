@@ -202,8 +202,8 @@ $("run-vessel").onclick = () => {
 };
 $("clear-waypoints").onclick = () => { waypoints = []; $("run-vessel").disabled = true; draw(); };
 $("localize").onclick = () => send({ type: "localize" });
-// 4 mm along the inclined shaft lifts the tip ~1.6 mm: from there the network flew 14 of 15 clicks 40 px
-// off the tip (2026-12-16), from a landing hardly any
+// 4 mm along the inclined shaft lifts the tip ~1.6 mm, high enough for the network to judge a click
+// beside the tip again (from a landing it can hardly see the depth)
 const RETRACT_MM = 4;
 $("retract").textContent = `Retract ${RETRACT_MM} mm`;
 $("retract").title = `Back the needle out ${RETRACT_MM} mm along its shaft (no perception needed)`;

@@ -127,8 +127,7 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     the sclera error stays under 0.01 mm and the tip within 0.01 mm of its point in the eye (it starts at
     rest as the eye moves at 0.38 mm/s: a lag of 0.007 mm for 0.1 s, then 0.001). Held still
     in the world, the eye slides the port off the shaft by over 0.1 mm. On a still eye riding moves
-    nothing. A latched stop does not end the ride (before 2026-12-20, session 24, it braked the tool in
-    the world, as above)."""
+    nothing. A latched stop does not end the ride: braked in the world, the tool would slide as above."""
 
     def ride_3s(run: TaskRunner) -> tuple[float, float]:
         """Ride 3 s from 1 mm above a point: the worst sclera error and drift from the point in the eye."""

@@ -354,9 +354,8 @@ def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: Eye
     """A glide 40 px sideways at 0.06 mm above the retina is within ``freeze_depth_mm`` of its goal in depth
     from the first frame. Estimates made from further than 1 mm are 0.3 mm off sideways, nearer ones
     exact: the landing keeps looking until it is within ``freeze_reach_mm`` (0.5 mm) of the goal in 3-D,
-    so the near ones correct it. Frozen on depth alone (``freeze_reach_mm`` inf, the rule before
-    2026-12-20) it flies the whole glide blind and lands on the first estimate, 0.3 mm off: as the
-    moving-eye bench's distractor target 8 flew 0.86 mm sideways into a steep wall, 0.196 mm in."""
+    so the near ones correct it. Frozen on depth alone (``freeze_reach_mm`` inf) it flies the whole glide
+    blind and lands on the first estimate, 0.3 mm off."""
     off = np.array([0.0, 0.3, 0.0])
     miss = {}
     for reach in (TaskConfig().landing.freeze_reach_mm, math.inf):

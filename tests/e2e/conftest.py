@@ -88,7 +88,7 @@ def serving(db: Path, *args: str) -> Iterator[str]:
 
 @contextlib.contextmanager
 def page_of(server: str) -> Iterator[Any]:
-    """The page, opened with the token (headless chromium, the flags this machine needs)."""
+    """The page, opened with the token (headless chromium, with the flags a closed network needs)."""
     from playwright.sync_api import sync_playwright
 
     SHOTS.mkdir(parents=True, exist_ok=True)

@@ -38,8 +38,8 @@ def _idle(e: Engine, seconds: float) -> None:
 
 
 def test_a_new_eye_clears_the_last_ones_fit_and_tasks() -> None:
-    """After "New eye" the view showed the last eye's fitted sphere, its survey points and its last flight
-    beside the new eye (before 2026-12-19). A task with no plan or path yet clears the last one's too."""
+    """ "New eye" clears the last eye's fitted sphere, its survey points and its last flight from the view.
+    A task with no plan or path yet clears the last one's too."""
     s = Scene3D(free_port())
     try:
         s.eye(np.zeros(3), 12.0, np.array([0.0, -5.0, 10.0]))
@@ -78,8 +78,8 @@ def test_the_fit_and_its_points_move_as_the_localization_rides_on_the_port() -> 
 
 
 def test_on_a_moving_eye_the_last_tasks_goal_plan_and_path_move_with_the_port() -> None:
-    """They are drawn in the world where the eye was; between tasks a moving eye takes the retina on (the
-    goal of a landing had stayed behind, up to 0.6 mm off the retina it was on: before 2026-12-19)."""
+    """They are drawn in the world where the eye was; between tasks a moving eye takes the retina on, and
+    they move with it (a landing's goal left behind would be up to 0.6 mm off the retina it was on)."""
     s = Scene3D(free_port())
     try:
         port = np.array([0.0, -5.0, 10.0])
@@ -119,8 +119,8 @@ def test_the_view_never_opens_a_share_relay(monkeypatch: pytest.MonkeyPatch) -> 
 
 def test_on_a_moving_eye_the_view_moves_the_eye_and_the_tool_between_tasks(tmp_path: Path) -> None:
     """The service's idle ticks carry the view along with a moving eye: its sphere and port where the
-    simulator has them, and the tool that rides with them. Before 2026-12-19 the view drew the eye where the
-    episode began and the tool where the last task left it."""
+    simulator has them, and the tool that rides with them, not where the episode began and the last task
+    left it."""
     e = _engine(tmp_path)
     try:
         e.reset(3003, 11, False)
@@ -162,8 +162,8 @@ def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(
 
 
 def test_a_vessel_tasks_own_localization_is_drawn(tmp_path: Path) -> None:
-    """A vessel run on an eye not yet localized surveys and fits it first; the view drew a fit only after
-    Localize (before 2026-12-19), so the sphere the flight hovered over was never shown."""
+    """A vessel run on an eye not yet localized surveys and fits it first; the view draws that fit, the
+    sphere the flight hovers over, as it draws Localize's."""
     from autonomy.tasks import TaskRecord
     from planning.fitting import SphereFit
 

@@ -158,7 +158,7 @@ def test_the_controller_resets_over_its_socket(client: TestClient) -> None:
 def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A network whose checkpoint records another render than the default (the first datasets') gets
+    """A network whose checkpoint records another render than the default (``FIRST_RENDER``) gets
     frames made that way."""
     import server.engine as engine
     from sim.config import FIRST_RENDER, RenderConfig
@@ -187,11 +187,10 @@ def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
 
 def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None:
     """The service's idle ticks on a moving eye keep the tool at rest in the eye's frame: the port rides on
-    the eye and the tool with it. Held still in the world (before session 21), the sclera error grew to
-    0.2 mm within 3 s here (0.48 mm within 5 s in ``benchmarks.idle_ride``), and a tip that had landed
-    stayed where the retina had been. A latched STOP keeps it riding (before 2026-12-20, session 24, STOP
-    braked it in the world, and the eye slid under it as above). A fault while idle brakes the tool: it
-    does not coast on."""
+    the eye and the tool with it (held still in the world, the sclera error would grow to 0.48 mm within 5 s,
+    ``benchmarks.idle_ride``, and a landed tip would stay where the retina had been). A latched STOP keeps
+    it riding, so the eye does not slide under it. A fault while idle brakes the tool: it does not coast
+    on."""
     from tests.server.conftest import make_settings
 
     e = Engine(make_settings(tmp_path / "tasks.db").model_copy(update={"moving_eye": True}))
