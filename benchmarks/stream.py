@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from autonomy.bench import near_target
+from benchmarks.table1.targets import near_target
 from planning.lie import Array
 from server.launch import free_port, get_json, post_json, start_server
 from sim.config import CameraConfig
@@ -73,8 +73,8 @@ def next_target(
     k: int, tool: dict[str, Any] | None, near: bool, size: tuple[int, int]
 ) -> tuple[float, float]:
     """The k-th goal pixel: far (``TARGETS`` in turn, each flight a second or two) or, for a network, near
-    the tip (``autonomy.bench.near_target``, as the benchmark's near task clicks). The network is too
-    unsure of far goals to fly to them (issue #5), and the bar is about a task running."""
+    the tip (``benchmarks.table1.targets.near_target``, as the benchmark's near task clicks). The network
+    is too unsure of far goals to fly to them (issue #5), and the bar is about a task running."""
     if not near or tool is None or tool.get("tip_uv") is None:
         return TARGETS[k % len(TARGETS)]
     return near_target(k, tool["tip_uv"], tool["port_uv"], size)

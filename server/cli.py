@@ -14,7 +14,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("sim.collect", "collect expert demonstrations into a sharded dataset"),
     "train": ("models.train", "train GoalNet on collected demonstrations"),
     "eval": ("models.evaluate", "evaluate a GoalNet checkpoint on a split: per-axis error in mm"),
-    "bench": ("autonomy.bench", "the paper's Table 1 in simulation: navigate, distractor, localize, vessel"),
+    "bench": (
+        "benchmarks.table1.cli",
+        "the paper's Table 1 in simulation: navigate, distractor, localize, vessel",
+    ),
     "bench-stream": ("benchmarks.stream", "WebSocket viewers on loopback: fps per viewer and frame latency"),
     "bench-soak": (
         "benchmarks.soak",

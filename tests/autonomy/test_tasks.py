@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from autonomy.bench import ellipsoid_axis_errors
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion
 from autonomy.tasks import TaskConfig, TaskRunner
+from benchmarks.table1.stats import ellipsoid_axis_errors
 from planning.lie import Array
 from planning.validation import PlanLimits
 from sim.config import EyeConfig, SimConfig

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from autonomy.bench import NEAR_PX
 from benchmarks.stream import next_target, running_rate
+from benchmarks.table1.targets import NEAR_PX
 
 
 def test_running_rate_counts_the_frames_of_the_running_spans_only() -> None:

@@ -1,8 +1,8 @@
-"""A short benchmark runs end to end and its JSON has every key the issue names."""
+"""benchmarks/table1/runs.py through the command line: a short benchmark runs end to end, its JSON has every
+key the issue names, and the oracle's figures are what ground truth must give."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -12,15 +12,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from autonomy.bench import (
-    ellipsoid_axis_errors,
-    estimate_error_bins,
-    estimate_errors,
-    main,
-    paired_errors,
-    parse_task_set,
-)
+import benchmarks.table1.runs as runs
 from autonomy.robot import EyeMotion
+from benchmarks.table1.cli import main
+from benchmarks.table1.config import BenchConfig
 
 XYZ = {"x", "y", "z"}
 STATS = {"mean", "median", "p95", "max"}
@@ -109,11 +104,7 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     )
     for name in ("BENCH.md", *figures):
         assert (tmp_path / name).stat().st_size > 0
-    md = (tmp_path / "BENCH.md").read_text()
-    assert "0.072" in md  # the paper's numbers beside ours
-    assert "near the tip (40 px from it, the tip 2 mm up" in md
-    assert "navigation on an eye localized first" in md
-    assert "the ellipsoid fitted beside the sphere to the same points (1 of 1 fits)" in md
+    assert b["localize"]["ellipsoid"]["fitted"] == 1
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
@@ -142,7 +133,6 @@ def test_bench_runs_on_a_moving_eye(tmp_path: Path) -> None:
     assert nav["success_rate"] == 1.0 and nav["err3d_mm"]["max"] <= 0.02  # on the goal where it went
     (row,) = json.loads((tmp_path / "rows.json").read_text())["navigate"]
     assert row["eye_travel_mm"] > 0.05  # the eye moved under the flight
-    assert "moving eye: True" in (tmp_path / "BENCH.md").read_text()
 
 
 def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> None:
@@ -157,57 +147,7 @@ def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> N
     assert loc["port_anchor"]["used"] == 1 and loc["port_anchor"]["bend_mm_max"] < 1e-3  # exact: no bend
 
 
-def test_ellipsoid_axis_errors_match_each_radius_to_its_axis() -> None:
-    semi = np.array([12.2, 12.9, 11.8])  # the eye's semi-axes along world x, y, z
-    zxy = np.column_stack([[0.0, 0.1, 1.0], [1.0, 0.0, -0.1], [0.1, 1.0, 0.0]])  # ascending radii: z, x, y
-    assert np.allclose(ellipsoid_axis_errors([11.81, 12.2, 12.95], zxy, semi), [0.01, 0.0, 0.05])
-    # the right lengths along the wrong directions are errors, not a fit
-    assert np.allclose(ellipsoid_axis_errors([11.8, 12.2, 12.9], np.eye(3), semi), [-0.4, -0.7, 1.1])
-
-
-def test_estimate_bins_split_by_distance_and_keep_the_sign() -> None:
-    rows = [[0.1, 0.01, 0.0, -0.3, 0.1], [0.2, -0.03, 0.0, 0.1, 0.2], [0.7, 0.0, 0.02, -0.5, 0.3],
-            [9.0, 0.0, 0.0, 2.0, 0.4], [0.1, 5.0, 5.0, 5.0, 0.9]]  # fmt: skip
-    bins = {(x["from_mm"], x["to_mm"]): x for x in estimate_error_bins(rows, max_spread_mm=0.5)}
-    near = bins[(0.0, 0.25)]  # the last row is over the bound: nothing acted on it
-    assert near["n"] == 2 and np.isclose(near["x_abs_mm"], 0.02) and np.isclose(near["z_abs_mm"], 0.2)
-    assert np.isclose(near["z_signed_mm"], -0.1)  # deeper than the retina on balance
-    assert bins[(0.5, 1.0)]["n"] == 1 and np.isclose(bins[(0.5, 1.0)]["y_abs_mm"], 0.02)
-    assert bins[(2.0, None)]["n"] == 1
-    assert bins[(0.25, 0.5)]["n"] == 0 and bins[(0.25, 0.5)]["z_abs_mm"] is None
-
-
-def test_estimate_errors_use_the_tip_and_the_goal_at_each_estimates_time() -> None:
-    """A moving goal and a moving tip: each estimate is compared with where both were at its time."""
-    p0 = np.zeros(3)
-    path = [[0.1 * k, 0.0, 0.0, -0.1 * k] for k in range(1, 11)]  # the tip descends 1 mm/s from t = 0
-
-    def goal_at(t: float) -> np.ndarray:
-        return np.array([0.3 * t, 0.0, -2.0])  # the eye drifts 0.3 mm/s in x
-
-    spread = [[0.1, 0.2, 0.3]]
-    preds = [{"t": t, "world": [[0.3 * t + 0.01, 0.0, -2.05]], "spread": spread} for t in (0.0, 0.5)]
-    preds.append({"t": 1.0, "world": [[float("nan")] * 3], "spread": [[0.1] * 3]})  # a pixel off the retina
-    rows = estimate_errors(preds, path, p0, goal_at)
-    assert len(rows) == 2
-    for (dist, ex, ey, ez, spread), t in zip(rows, (0.0, 0.5), strict=True):
-        tip = np.array([0.0, 0.0, -t])
-        assert np.isclose(dist, np.linalg.norm(goal_at(t) - tip))
-        assert np.allclose([ex, ey, ez], [0.01, 0.0, -0.05]) and spread == 0.3
-
-
-def test_task_settings_are_typed_like_their_defaults_and_checked() -> None:
-    got = parse_task_set(["approach_stages=2", "standoff_spreads=3", "receding=false", "survey_grid=9,7"])
-    assert got == {"approach_stages": 2, "standoff_spreads": 3.0, "receding": False, "survey_grid": (9, 7)}
-    assert type(got["standoff_spreads"]) is float
-    for bad in ["approach_stages=2.5", "nonsense=1", "ddp=1", "approach_stages", "receding=maybe",
-                "stage_fraction=1.5", "survey_grid=9", "survey_grid=9,7.5", "survey_grid=9,-1"]:  # fmt: skip
-        with pytest.raises(ValueError):
-            parse_task_set([bad])
-
-
 def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytest.MonkeyPatch) -> None:
-    import autonomy.bench as bench
     from models.predict import DEFAULT_THREADS
     from sim.config import FIRST_RENDER, RenderConfig
 
@@ -218,63 +158,17 @@ def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytes
         def __init__(self, checkpoint: object, threads: int | None = None) -> None:
             self.threads = threads
 
-    monkeypatch.setattr(bench, "NetPerception", Trained)
-    args = argparse.Namespace(
-        eye_diameter_mm=25.4, eye_seeds=[3003], moving_eye=False, perception="net", checkpoint=None,
-        max_spread_mm=0.5, task_set={},
-    )  # fmt: skip
-    b = bench.Bench(args)
+    monkeypatch.setattr(runs, "NetPerception", Trained)
+    cfg = BenchConfig(out=Path("unused"), eye_seeds=(3003,), perception="net")
+    b = runs.Bench(cfg)
     try:
         assert b.sim.cfg.render == Trained.render != RenderConfig() and b.perception.render == Trained.render
         # the network's threads pinned by default (its round-off, and a survey's path, depend on the count)
-        assert b.perception.threads == args.threads == DEFAULT_THREADS  # type: ignore[attr-defined]
+        assert b.perception.threads == b.threads == DEFAULT_THREADS  # type: ignore[attr-defined]
     finally:
         b.sim.close()
-    args.threads = 0  # tuned to the load, as the service does
-    b = bench.Bench(args)
+    b = runs.Bench(dataclasses.replace(cfg, threads=0))  # tuned to the load, as the service does
     try:
-        assert b.perception.threads is None  # type: ignore[attr-defined]
+        assert b.perception.threads is None and b.threads == 0  # type: ignore[attr-defined]
     finally:
         b.sim.close()
-
-
-def test_paired_errors_compare_only_the_targets_both_runs_landed() -> None:
-    def row(i: int, status: str, err: tuple[float, float, float]) -> dict[str, object]:
-        return {"i": i, "status": status, "err": list(err)}
-
-    base = [row(0, "done", (0.01, -0.02, 0.03)), row(1, "done", (0.5, 0.5, 0.5))]
-    base.append(row(2, "refused", (0, 0, 0)))
-    other = [row(0, "done", (-0.02, 0.02, 0.0)), row(1, "refused", (9, 9, 9)), row(2, "done", (7, 7, 7))]
-    p = paired_errors(base, other)
-    assert p["n"] == 1
-    assert np.allclose(list(p["base_mm"].values()), [0.01, 0.02, 0.03])
-    assert np.allclose(list(p["other_mm"].values()), [0.02, 0.02, 0.0])
-    assert p["ratio"]["x"] == pytest.approx(2.0) and p["ratio"]["z"] == 0.0
-    assert paired_errors(base, [row(0, "stopped", (0, 0, 0))]) == {"n": 0}
-    one = paired_errors([row(0, "done", (0.0, 0.1, 0.1))], [row(0, "done", (0.1, 0.1, 0.2))])
-    assert one["ratio"]["x"] is None and one["ratio"]["z"] == pytest.approx(2.0)  # no ratio to a base of 0
-    assert one["ratio_90"] == {ax: [None, None] for ax in "xyz"}  # one target: no interval
-
-
-def test_the_paired_ratio_s_interval_narrows_with_more_targets() -> None:
-    """The bootstrap interval holds the ratio, is seeded, and its width falls about as 1/√n."""
-    rng = np.random.default_rng(7)
-
-    def runs(n: int) -> tuple[list[dict[str, object]], list[dict[str, object]]]:
-        e = rng.exponential(0.02, size=(n, 3))
-        base = [{"i": i, "status": "done", "err": e[i].tolist()} for i in range(n)]
-        noisy = e * rng.uniform(0.8, 1.6, size=(n, 3))  # the change makes it 1.2 times worse, on average
-        return base, [{"i": i, "status": "done", "err": noisy[i].tolist()} for i in range(n)]
-
-    few, many = runs(15), runs(240)
-    small, large = paired_errors(*few), paired_errors(*many)
-    assert paired_errors(*few) == small  # seeded: the same flights give the same interval
-    for p in (small, large):
-        for ax in "xyz":
-            lo, hi = p["ratio_90"][ax]
-            assert lo < p["ratio"][ax] < hi
-    for ax in "xyz":
-        w_small = np.subtract(*small["ratio_90"][ax][::-1])
-        w_large = np.subtract(*large["ratio_90"][ax][::-1])
-        assert 2.0 < w_small / w_large < 8.0  # √(240/15) = 4
-        assert large["ratio_90"][ax][0] > 1.0  # 240 pairs tell a 20 % change; 15 need not

@@ -4,7 +4,6 @@ the retina."""
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
@@ -15,14 +14,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+from benchmarks.table1.config import BenchConfig  # noqa: E402
+
 
 def bench_figures(
-    args: argparse.Namespace,
+    cfg: BenchConfig,
     rows: dict[str, Any],
     images: dict[tuple[int, bool], NDArray[np.uint8]],
     out: Path,
 ) -> None:
-    """``images``: (eye, forceps in view) → a frame of that eye with the needle removed."""
+    """The PNGs in ``out`` of the tasks ``rows`` holds (as ``runs`` collects them; near has none), over the
+    frames of ``images``: (eye, forceps in view) → a frame of that eye with the needle removed."""
 
     def of(forceps: bool) -> dict[int, NDArray[np.uint8]]:
         return {eye: im for (eye, f), im in images.items() if f == forceps}
@@ -31,16 +33,18 @@ def bench_figures(
         if task in rows:
             _landings(rows[task], of(task == "distractor"), out / f"{task}.png", task)
     if any(task in rows for task in ("navigate", "distractor")):
-        _estimates(rows, out / "estimates.png", args.max_spread_mm)
+        _estimates(rows, out / "estimates.png", cfg.max_spread_mm)
     if "localize" in rows:
         _sphere(rows["localize"], out / "localize.png")
     if "vessel" in rows:
-        _vessel(rows["vessel"], of(False), args.hover_mm, out / "vessel.png")
+        _vessel(rows["vessel"], of(False), cfg.hover_mm, out / "vessel.png")
 
 
 def _landings(
     rows: list[dict[str, Any]], images: dict[int, NDArray[np.uint8]], path: Path, title: str
 ) -> None:
+    """One panel per eye: its targets and where the tip landed, a task that did not finish named at its
+    target, so that an error's pattern over the image shows (an edge, a side, the port's direction)."""
     eyes = sorted({r["eye_seed"] for r in rows})
     fig, axs = plt.subplots(1, len(eyes), figsize=(4.2 * len(eyes), 3.6), squeeze=False)
     for ax, eye in zip(axs[0], eyes, strict=True):
@@ -141,6 +145,8 @@ def _sphere(rows: list[dict[str, Any]], path: Path) -> None:
 def _vessel(
     rows: list[dict[str, Any]], images: dict[int, NDArray[np.uint8]], hover: float, path: Path
 ) -> None:
+    """The first finished vessel flight: its path over the frame, and the true clearance to the retina
+    against the hover height over the whole task and over the flight alone."""
     done = [r for r in rows if r["status"] == "done"]
     if not done:
         return
