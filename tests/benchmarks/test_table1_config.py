@@ -116,9 +116,11 @@ def test_every_number_of_the_task_config_parses_back_to_its_default() -> None:
 def test_a_run_checks_its_settings_where_it_is_made(tmp_path: Path) -> None:
     cfg = BenchConfig(out=str(tmp_path), tasks=["navigate"], eye_seeds=["3001"], points=3)  # type: ignore[arg-type]
     assert cfg.out == tmp_path and cfg.tasks == ("navigate",) and cfg.eye_seeds == (3001,)
-    for bad in [{"tasks": ("navigate", "fly")}, {"eye_seeds": ()}, {"points": 0}, {"eye_diameter_mm": 0.0},
-                {"threads": -1}, {"perception": "psychic"}, {"task_set": {"nonsense": 1}},
-                {"max_spread_mm": 0.0}]:  # fmt: skip
+    bad_settings: list[dict[str, Any]] = [
+        {"tasks": ("navigate", "fly")}, {"eye_seeds": ()}, {"points": 0}, {"eye_diameter_mm": 0.0},
+        {"threads": -1}, {"perception": "psychic"}, {"task_set": {"nonsense": 1}}, {"max_spread_mm": 0.0},
+    ]  # fmt: skip
+    for bad in bad_settings:
         with pytest.raises(ValueError):
             BenchConfig(out=tmp_path, **bad)
 

@@ -60,7 +60,9 @@ def missing_keys(b: dict[str, Any]) -> list[str]:
 
 
 def test_the_key_check_finds_a_missing_or_bad_key() -> None:
-    b = {t: {k: (dict.fromkeys(sub, 0.1) if sub else 0.1) for k, sub in ks.items()} for t, ks in KEYS.items()}
+    b: dict[str, dict[str, Any]] = {
+        t: {k: (dict.fromkeys(sub, 0.1) if sub else 0.1) for k, sub in ks.items()} for t, ks in KEYS.items()
+    }
     assert missing_keys(b) == []
     del b["distractor"]["sclera_error_mm"]["max"]
     b["vessel"]["hover_error_mm"]["mean"] = float("nan")
@@ -165,7 +167,8 @@ def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytes
     cfg = BenchConfig(out=Path("unused"), eye_seeds=(3003,), perception="net")
     b = runs.Bench(cfg)
     try:
-        assert b.sim.cfg.render == Trained.render != RenderConfig() and b.perception.render == Trained.render
+        assert b.sim.cfg.render == Trained.render != RenderConfig()
+        assert b.perception.render == Trained.render  # type: ignore[attr-defined]
         # the network's threads pinned by default (its round-off, and a survey's path, depend on the count)
         assert b.perception.threads == b.threads == DEFAULT_THREADS  # type: ignore[attr-defined]
     finally:

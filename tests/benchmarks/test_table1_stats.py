@@ -65,10 +65,10 @@ def test_estimate_errors_use_the_tip_and_the_goal_at_each_estimates_time() -> No
     preds.append({"t": 1.0, "world": [[float("nan")] * 3], "spread": [[0.1] * 3]})  # a pixel off the retina
     rows = estimate_errors(preds, path, p0, goal_at)
     assert len(rows) == 2
-    for (dist, ex, ey, ez, spread), t in zip(rows, (0.0, 0.5), strict=True):
+    for (dist, ex, ey, ez, widest), t in zip(rows, (0.0, 0.5), strict=True):
         tip = np.array([0.0, 0.0, -t])
         assert np.isclose(dist, np.linalg.norm(goal_at(t) - tip))
-        assert np.allclose([ex, ey, ez], [0.01, 0.0, -0.05]) and spread == 0.3
+        assert np.allclose([ex, ey, ez], [0.01, 0.0, -0.05]) and widest == 0.3
     assert estimate_errors([], path, p0, goal_at) == []
 
 
