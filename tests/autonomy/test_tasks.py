@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from autonomy.bench import ellipsoid_axis_errors
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion
 from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, LocalizeConfig, TaskConfig, TaskRunner
 from autonomy.tasks.fusion import fuse
+from benchmarks.table1.stats import ellipsoid_axis_errors
 from planning.lie import Array
 from planning.validation import PlanLimits
 from sim.config import EyeConfig, SimConfig
