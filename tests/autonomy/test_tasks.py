@@ -309,9 +309,8 @@ def test_on_a_localized_eye_estimates_off_it_are_left_out_and_it_stops_above_the
 
 def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_on(sim: EyeSim) -> None:
     """Estimates off the sphere (0.3 mm too deep) until the tip has all but reached the standoff, exact from
-    there: the first to agree comes as the plan to the standoff runs out, and the tool flies on to land.
-    (It used to come to rest at the standoff, 0.3 mm short, reported as a landing: a plan's last nodes
-    were not replanned, whatever the newest aim.)"""
+    there: the first to agree comes as the plan to the standoff runs out, and the tool flies on to land
+    (replanned once to the newest aim, not left at the standoff 0.3 mm short)."""
     run = _localized(sim, 22)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
     deeper = np.array([0.0, 0.0, -0.3])
