@@ -3,7 +3,10 @@
 Threads: one thread owns the simulator (MuJoCo's GL context is bound to the thread that made it). It runs
 tasks one at a time and, between them, keeps the camera live by advancing the simulator at rest. HTTP
 handlers read a snapshot and the latest frame, so state and frames never wait on a task; commands reach
-the simulator thread through a job queue.
+the simulator thread through a job queue. No exception ends that thread's loop: a fault in a task's
+set-up or clean-up fails the task and holds the tool, one while idle latches STOP and brakes it, and the
+loop ticks on (``/health`` reports its last tick). Task records reach SQLite through the store's writer
+thread, so the database never holds the control loop.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, Frame, SimRobot
 from autonomy.tasks import LandingConfig, TaskConfig, TaskRecord, TaskRunner, TaskStatus
 from server.settings import Settings
-from server.store import TaskStore
+from server.store import StoreError, TaskStore
 from sim.config import RenderConfig, SimConfig, ToolConfig
 
 if TYPE_CHECKING:
@@ -63,7 +66,13 @@ class Engine:
         self.settings = settings
         self.store = TaskStore(settings.db)
         self.interrupted = self.store.fail_interrupted()
-        self.stopped = False  # STOP latches until reset
+        # STOPs (and idle faults) are numbered as they are acknowledged; a reset clears those numbered up to
+        # when it was received, so one acknowledged while a reset is under way stays latched
+        self._stop_lock = threading.Lock()
+        self._stops = 0  # STOPs acknowledged so far
+        self._cleared = 0  # STOPs up to this number are cleared (by a reset received after them)
+        self._resets = 0  # resets under way: each halts the running task and bars new ones
+        self._sim_tick = self._control_tick = time.monotonic()  # last pass of the loop, last control step
         self.active: tuple[str, TaskRecord] | None = None
         self.latest: Published | None = None
         self._ring: collections.deque[Published] = collections.deque(maxlen=256)
@@ -128,7 +137,7 @@ class Engine:
             self.robot,
             perception,
             self.task_config,
-            stop=lambda: self.stopped,
+            stop=lambda: self.stopped or self._resets > 0,
             on_step=self._on_step,
             truth=lambda: (self.sim.tip_clearance(), self.sim.sclera_error()),
         )
@@ -193,17 +202,21 @@ class Engine:
         period = 1.0 / self.settings.idle_fps
         due = time.monotonic() + period
         while not self._closing.is_set():
+            self._sim_tick = time.monotonic()
             try:
-                job: Callable[[], None] | None = self._jobs.get(timeout=max(0.0, due - time.monotonic()))
-            except queue.Empty:
-                job = None
-            if job is not None:
-                job()
-            # due by the clock, not by a quiet queue: quick jobs back to back (a client sending goal after
-            # goal that is refused at once) must not freeze the live view
-            if time.monotonic() >= due:
-                self._idle_tick()
-                due = max(due + period, time.monotonic())  # at a fixed rate, without bursts to catch up
+                try:
+                    job: Callable[[], None] | None = self._jobs.get(timeout=max(0.0, due - time.monotonic()))
+                except queue.Empty:
+                    job = None
+                if job is not None:
+                    job()
+                # due by the clock, not by a quiet queue: quick jobs back to back (a client sending goal after
+                # goal that is refused at once) must not freeze the live view
+                if time.monotonic() >= due:
+                    self._idle_tick()
+                    due = max(due + period, time.monotonic())  # at a fixed rate, without bursts to catch up
+            except Exception as e:  # noqa: BLE001 — whatever it was, the loop goes on, the tool braked
+                self._fault("the simulator loop", e)
         self.sim.close()
 
     def _idle_tick(self) -> None:
@@ -215,14 +228,23 @@ class Engine:
                     self.robot.apply(np.zeros(6))
             else:  # at rest on the eye, STOP latched or not: a moving eye's port carries the tool along
                 self.runner.ride(n)
+            self._control_tick = time.monotonic()
             self.robot.camera()
             self._update_snapshot()
             self._draw(self._scene_pose)  # at the idle rate: a moving eye carries the eye and the tool
-        except Exception as e:  # noqa: BLE001 — a simulator fault while idle: latch stop, say why, brake
-            self.stopped = True
-            self._snapshot["fault"] = f"{type(e).__name__}: {e}"
-            with contextlib.suppress(Exception):  # the robot itself may be what faulted
-                self.robot.hold()
+        except Exception as e:  # noqa: BLE001 — a simulator fault while idle
+            self._fault("idle", e)
+
+    def _fault(self, where: str, e: Exception) -> None:
+        """A fault outside any task: latch STOP, say why (``fault`` in the state), brake the tool in the
+        world (the idle ticks then keep it braked)."""
+        why = f"{type(e).__name__}: {e}"
+        if self._snapshot.get("fault") != why:  # once, not at every tick it recurs
+            _log.error("engine fault (%s): %s", where, why, exc_info=e)
+        self._latch()
+        self._snapshot["fault"] = why
+        with contextlib.suppress(Exception):  # the robot itself may be what faulted
+            self.robot.hold()
 
     def call(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
         """Run ``fn`` on the simulator thread and wait for its result. Whoever else touches the simulator
@@ -243,6 +265,7 @@ class Engine:
         """After every control step of a task (simulator thread)."""
         s = self.settings
         t = self.sim.time
+        self._sim_tick = self._control_tick = time.monotonic()
         now = time.perf_counter()
         if self._prev_step is not None:
             self._step_wall.append(now - self._prev_step)
@@ -301,19 +324,29 @@ class Engine:
         with self._submit_lock:
             if self.stopped:
                 raise Conflict("STOP is latched: POST /api/v1/reset before new tasks")
+            if self._resets:
+                raise Conflict("a reset is under way: try again when it ends")
             if self.active is not None:
                 raise Conflict("a task is running: wait for it or POST /api/v1/stop")
+            if self.store.failure is not None:  # a task whose record may not be kept does not start
+                raise Conflict(f"task records cannot be written now ({self.store.failure})")
             if params.get("frame_id") is not None:
                 self.check_frame(int(params["frame_id"]))
             task_id = uuid.uuid4().hex[:12]
             rec = TaskRecord(kind, dict(params))
-            self.store.create(task_id, kind, rec.request)  # recorded before anything moves
+            try:
+                self.store.create(task_id, kind, rec.request)  # recorded before anything moves
+            except StoreError as e:
+                raise Conflict(f"the task cannot be recorded: {e}") from e
             self.active = (task_id, rec)
             self._done.clear()
             self._jobs.put(lambda: self._run(task_id, rec))
         return task_id
 
     def _run(self, task_id: str, rec: TaskRecord) -> None:
+        """One task, start to end (simulator thread). A fault in the engine's own part of it (set-up,
+        clean-up, its record) fails the task with the reason, holds the tool and leaves the engine ready
+        for the next task; the final record is always handed to the store."""
         try:
             self._pace = (time.time(), self.sim.time)
             self._last_persist = 0
@@ -330,43 +363,83 @@ class Engine:
                 self.runner.retract(float(p["mm"]), rec)
             else:
                 rec.status, rec.reason = TaskStatus.FAILED, f"unknown task kind {rec.kind!r}"
-        finally:
-            self._pace = None
-            self._prev_step = None
-            # the state shows where the task left the tool before its end is published: a client that sees
-            # it stopped, then reads the state, must not get a snapshot up to SNAPSHOT_EVERY steps old
+        except Exception as e:  # noqa: BLE001 — the runner ends its own faults; this is the engine's
+            self._task_fault(rec, "set-up", e)
+        self._pace = None
+        self._prev_step = None
+        try:  # the state shows where the task left the tool before its end is published: a client that
+            # sees it stopped, then reads the state, must not get a snapshot up to SNAPSHOT_EVERY steps old
             self.robot.camera()
             self._update_snapshot()
-            self.store.update(task_id, rec.status, rec.to_dict())
-            self._draw(lambda scene: self._scene_task(scene, rec, ended=True))
-            self.active = None
+        except Exception as e:  # noqa: BLE001
+            self._task_fault(rec, "clean-up", e)
+        try:
+            self.store.update(task_id, rec.status, rec.to_dict(), final=True)
+        except Exception as e:  # noqa: BLE001 — a record that cannot be serialized: its outcome still is
+            self._task_fault(rec, "record", e)
+            keep = ("kind", "request", "status", "reason", "fault")
+            self.store.update(task_id, rec.status, {k: rec.to_dict()[k] for k in keep}, final=True)
+        self._draw(lambda scene: self._scene_task(scene, rec, ended=True))
+        self.active = None
+        try:
             self.robot.camera()
             self._update_snapshot()
-            self._done.set()
+        except Exception as e:  # noqa: BLE001 — the task is over: a fault while idle
+            self._fault("after a task", e)
+        self._done.set()
+
+    def _task_fault(self, rec: TaskRecord, where: str, e: Exception) -> None:
+        """The engine faulted in a task's ``where``: it fails (fault ``internal``) and the tool holds."""
+        _log.error("engine fault in a %s task's %s: %s: %s", rec.kind, where, type(e).__name__, e, exc_info=e)
+        ended = "" if rec.status == TaskStatus.RUNNING else f" (it had ended {rec.status}: {rec.reason})"
+        rec.status, rec.fault = TaskStatus.FAILED, "internal"
+        rec.reason = f"engine fault in the task's {where}: {type(e).__name__}: {e}{ended}"
+        with contextlib.suppress(Exception):  # the robot itself may be what faulted
+            self.robot.hold()
 
     def wait_idle(self, timeout: float | None = None) -> bool:
         return self._done.wait(timeout)
 
+    @property
+    def stopped(self) -> bool:
+        """STOP is latched: a STOP (or an idle fault) was acknowledged that no reset received after it
+        has cleared."""
+        return self._stops > self._cleared
+
+    def _latch(self) -> None:
+        with self._stop_lock:
+            self._stops += 1
+
     def stop(self) -> None:
-        """Latch STOP: the running task halts at its next control step; nothing new starts until reset.
-        Idle, the tool is already at rest on the eye, and stays so (a moving eye carries it along), unless a
-        fault while idle has braked it in the world."""
-        self.stopped = True
+        """Latch STOP: the running task halts at its next control step; nothing new starts until a reset
+        received after this returns. Idle, the tool is already at rest on the eye, and stays so (a moving
+        eye carries it along), unless a fault while idle has braked it in the world."""
+        self._latch()
 
     def reset(self, eye_seed: int | None, episode_seed: int | None, distractor: bool | None) -> None:
-        self.stopped = True  # a running task stops first
-        if not self.wait_idle(10.0):
-            raise Conflict("the running task did not stop in time")
+        """A new episode. It clears the STOPs acknowledged before it was received, never one acknowledged
+        while it is under way (that one needs a reset of its own); a running task stops first."""
+        with self._stop_lock:
+            seen = self._stops  # the STOPs this reset clears
+            self._resets += 1  # halts the running task (``TaskRunner`` polls it) and bars new ones
+        try:
+            if not self.wait_idle(10.0):
+                raise Conflict("the running task did not stop in time")
 
-        def do() -> None:
-            self.robot.reset(eye_seed, episode_seed, distractor)
-            self._snapshot.pop("fault", None)
-            self._new_episode_scene()
-            self.stopped = False
-            self.robot.camera()
-            self._update_snapshot()
+            def do() -> None:
+                self.robot.reset(eye_seed, episode_seed, distractor)
+                self._new_episode_scene()
+                with self._stop_lock:
+                    self._cleared = max(self._cleared, seen)
+                    if not self.stopped:  # a fault latched since stays, and says why
+                        self._snapshot.pop("fault", None)
+                self.robot.camera()
+                self._update_snapshot()
 
-        self.call(do)
+            self.call(do)
+        finally:
+            with self._stop_lock:
+                self._resets -= 1
 
     # ------------------------------------------------------------------ state
     def _update_snapshot(self) -> None:
@@ -416,6 +489,29 @@ class Engine:
         if active is not None and snap.get("active_task") is None:  # submitted since the last snapshot
             snap["active_task"] = _task_view(*active, None)
         return snap
+
+    def health(self) -> dict[str, Any]:
+        """Liveness: how long ago the simulator loop and the control loop last ticked [s], and whether task
+        records are written. Not ok (with the reasons) where the simulator thread has ended, either loop
+        has been silent over ``settings.health_stall_s``, or the store cannot write."""
+        now, bound = time.monotonic(), self.settings.health_stall_s
+        ages = {"simulator_loop_age_s": now - self._sim_tick, "control_loop_age_s": now - self._control_tick}
+        reasons = [] if self._thread.is_alive() else ["the simulator thread has ended"]
+        reasons += [
+            f"the {k.split('_')[0]} loop has not ticked for {age:.1f} s (limit {bound} s)"
+            for k, age in ages.items()
+            if age > bound
+        ]
+        failure, waiting = self.store.failure, self.store.pending
+        if failure is not None:
+            reasons.append(f"task records cannot be written ({waiting} waiting): {failure}")
+        return {
+            "ok": not reasons,
+            "reasons": reasons,
+            **ages,
+            "store_failure": failure,
+            "records_waiting": waiting,
+        }
 
     def loop_stats(self) -> dict[str, float | int | None]:
         """Wall-clock period of the control loop while tasks ran (ms): how steady the 100 Hz loop is."""
@@ -477,7 +573,7 @@ class Engine:
         self._scene_pose(scene)
 
     def close(self) -> None:
-        self.stopped = True
+        self._latch()
         self.wait_idle(10.0)
         self._closing.set()
         self._thread.join(10.0)

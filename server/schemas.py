@@ -159,10 +159,17 @@ class StateOut(BaseModel):
 
 
 class HealthOut(BaseModel):
-    status: Literal["ok"]
+    """Liveness; served with 503 where ``status`` is ``fail``, whose ``reasons`` say why."""
+
+    status: Literal["ok", "fail"]
+    reasons: list[str]  # empty when ok
     perception: str
     frame_id: int | None
     stopped: bool
+    simulator_loop_age_s: float  # since the simulator thread's loop (or a task's control step) last ran
+    control_loop_age_s: float  # since the tool was last commanded (a task's step, or the idle hold)
+    store_failure: str | None  # why task records cannot be written now; None while they are
+    records_waiting: int  # task records handed to the store and not yet written
 
 
 class LoopStatsOut(BaseModel):

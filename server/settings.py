@@ -38,6 +38,9 @@ class Settings(BaseSettings):
     # the tip's rest height above the retina at start and each reset: near enough for the network to act
     start_height_mm: float = Field(SERVICE_START_HEIGHT_MM, gt=0, lt=10)
     approach_stages: int = Field(0, ge=0, le=5)  # navigate: close in on an uncertain first estimate (opt-in)
+    # /health fails when the simulator or control loop is silent this long [s]: longer than any computation
+    # a task makes at rest (a localization's batch of predictions), so only a dead or stuck loop trips it
+    health_stall_s: float = Field(10.0, gt=0)
 
 
 def page_origins(settings: Settings) -> list[str]:
