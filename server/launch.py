@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 import urllib.request
-from typing import Any
+from typing import IO, Any
 
 
 def free_port() -> int:
@@ -44,13 +44,17 @@ def wait_healthy(base: str, timeout: float = 60.0) -> None:
 
 
 def start_server(
-    port: int, args: list[str], env: dict[str, str] | None = None, timeout: float = 60.0
+    port: int,
+    args: list[str],
+    env: dict[str, str] | None = None,
+    timeout: float = 60.0,
+    log: IO[bytes] | None = None,
 ) -> tuple[subprocess.Popen[bytes], str]:
     """``retinav serve --port PORT ARGS`` with MUJOCO_GL=egl; returns the process and its base URL once
-    /api/v1/health answers."""
+    /api/v1/health answers. Its stderr goes to ``log`` (a test reads it for errors), or nowhere."""
     e = dict(os.environ, MUJOCO_GL="egl", **(env or {}))
     cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), *args]
-    proc = subprocess.Popen(cmd, env=e, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, env=e, stdout=subprocess.DEVNULL, stderr=log or subprocess.DEVNULL)
     base = f"http://127.0.0.1:{port}"
     try:
         wait_healthy(base, timeout)

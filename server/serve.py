@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from typing import Any
 
 
@@ -20,10 +21,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--token")
     ap.add_argument("--realtime", type=float)
     a = ap.parse_args(argv)
+    from pydantic import ValidationError
+
+    from server.schemas import MAX_BODY
     from server.settings import Settings
 
     flags: dict[str, Any] = {k: v for k, v in vars(a).items() if v is not None}
-    settings = Settings(**flags)  # flags over RETINAV_* environment variables over defaults
+    try:
+        settings = Settings(**flags)  # flags over RETINAV_* environment variables over defaults
+    except ValidationError as e:  # say which setting and why, and start nothing
+        for err in e.errors():
+            name = ".".join(str(x) for x in err["loc"])
+            print(
+                f"retinav serve: {name} (--{name.replace('_', '-')}, RETINAV_{name.upper()}): {err['msg']}",
+                file=sys.stderr,
+            )
+        return 2
     import uvicorn
 
     from server.app import create_app
@@ -40,5 +53,6 @@ def main(argv: list[str] | None = None) -> int:
         # the socket carries JPEG frames, which deflate cannot shrink: compressing each one per viewer
         # only burns the CPU the renderer needs
         ws_per_message_deflate=False,
+        ws_max_size=MAX_BODY,  # a longer message is refused (1009) as it arrives, not held
     )
     return 0

@@ -7,10 +7,12 @@ import secrets
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sim.config import SERVICE_START_HEIGHT_MM
+
+EMPTY_TOKEN = "an empty token gives control to anyone: set one, or leave it unset for a random one"
 
 
 class Settings(BaseSettings):
@@ -38,6 +40,19 @@ class Settings(BaseSettings):
     # the tip's rest height above the retina at start and each reset: near enough for the network to act
     start_height_mm: float = Field(SERVICE_START_HEIGHT_MM, gt=0, lt=10)
     approach_stages: int = Field(0, ge=0, le=5)  # navigate: close in on an uncertain first estimate (opt-in)
+    max_sockets: int = Field(32, ge=3, le=1024)  # open sockets; the last 2 only for the token's holders
+    max_streams: int = Field(8, ge=1, le=256)  # MJPEG streams at once (each holds a connection and a poll)
+
+    @field_validator("token")
+    @classmethod
+    def _token_is_a_secret(cls, v: str) -> str:
+        """An empty token would match an empty ``?token=``: control for anyone. A token travels in headers
+        and URLs, so it is printable ASCII without spaces."""
+        if not v.strip():
+            raise ValueError(EMPTY_TOKEN)
+        if not all("!" <= c <= "~" for c in v):
+            raise ValueError("a token is printable ASCII without spaces (it travels in headers and URLs)")
+        return v
 
 
 def page_origins(settings: Settings) -> list[str]:
