@@ -16,6 +16,7 @@ from fastapi.staticfiles import StaticFiles
 
 from server import middleware
 from server.engine import Engine
+from server.limits import Clients
 from server.routes import api_router
 from server.settings import Settings, page_origins
 
@@ -37,6 +38,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
 
     app = FastAPI(title="RetiNav", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
+    app.state.clients = Clients.of(settings)
     if engine is not None:  # ready without a lifespan (a schema fuzzer drives the app without one)
         app.state.engine = engine
     app.add_middleware(

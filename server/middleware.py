@@ -20,10 +20,12 @@ HTTP_METHODS = ("DELETE", "GET", "HEAD", "OPTIONS", "PATCH", "POST", "PUT")  # i
 
 
 async def limit_body(request: Request, call_next: CallNext) -> Response:
-    """Refuse a body declared over ``MAX_BODY`` before it is read (413)."""
+    """Refuse a body declared over ``MAX_BODY`` before it is read (413), and close the connection: the
+    body is never read. A body that declares no length (chunked) is capped as it streams in, by
+    ``server.deps.GuardedRoute``."""
     n = request.headers.get("content-length")
     if n is not None and (not n.isdigit() or int(n) > MAX_BODY):
-        return JSONResponse({"detail": f"body over {MAX_BODY} bytes"}, status_code=413)
+        return JSONResponse({"detail": f"body over {MAX_BODY} bytes"}, 413, {"Connection": "close"})
     return await call_next(request)
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from server.deps import EngineDep, require_control
+from server.deps import EngineDep, GuardedRoute, require_control
 from server.schemas import ResetRequest, StateOut, Stopped, errors
 
-router = APIRouter(tags=["control"])
+router = APIRouter(tags=["control"], route_class=GuardedRoute)
 
 
 @router.post("/stop", responses=errors(400, 413))

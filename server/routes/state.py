@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.deps import EngineDep
+from server.deps import EngineDep, GuardedRoute
 from server.schemas import StateOut
 
-router = APIRouter(tags=["state"])
+router = APIRouter(tags=["state"], route_class=GuardedRoute)
 
 
 @router.get("/state", response_model_exclude_unset=True)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Response
+from fastapi import APIRouter, HTTPException, Response
 from pydantic import Field
 
-from server.deps import EngineDep, require_control
+from server.deps import ControlDep, EngineDep, GuardedRoute, hold_claim
 from server.engine import Engine
 from server.schemas import TaskCreated, TaskRequest, TaskView, errors, task_url
 
-router = APIRouter(tags=["tasks"])
+router = APIRouter(tags=["tasks"], route_class=GuardedRoute)
 
 
 def _view(row: dict[str, Any], full: bool, engine: Engine) -> TaskView:
@@ -41,11 +41,12 @@ def _view(row: dict[str, Any], full: bool, engine: Engine) -> TaskView:
 @router.post(
     "/tasks",
     status_code=201,
-    dependencies=[Depends(require_control)],
     responses=errors(400, 401, 404, 409, 413, 422),
 )
-def create_task(body: TaskRequest, response: Response, engine: EngineDep) -> TaskCreated:
+def create_task(body: TaskRequest, response: Response, engine: EngineDep, client: ControlDep) -> TaskCreated:
+    """The caller keeps control while the task runs (it is heard only when it calls)."""
     task_id = engine.submit(body.type, body.model_dump(exclude={"type"}))
+    hold_claim(engine, client, task_id)
     response.headers["Location"] = task_url(task_id)
     return TaskCreated(id=task_id, url=task_url(task_id), status="pending")
 
