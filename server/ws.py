@@ -1,10 +1,14 @@
 """The WebSocket protocol of ``/api/v1/ws``: binary frames out, JSON state out, JSON commands in.
 
 Out: each frame as ``FRAME_HEADER`` + JPEG bytes; ``{"type": "state", ...}`` (the engine's snapshot) five
-times a second; a reply to each command (``task``, ``stopped``, ``reset`` or ``error`` with an HTTP status).
-In: ``heartbeat``, ``ack``, ``stop`` (anyone), and with the token (``?token=``) ``click``/``navigate``,
-``vessel``, ``localize``, ``retract`` and ``reset``, under the same rules and codes as the REST routes. A
-controlling socket that goes quiet for ``heartbeat_timeout_s``, or closes, mid-task stops the tool.
+times a second; a reply to each command (``task``, ``stopped``, ``reset``, ``pong`` or ``error`` with an
+HTTP status). In: ``heartbeat``, ``ack``, ``ping`` (answered by a ``pong`` with its ``id``), ``stop``
+(anyone), and with the token (``?token=``) ``click``/``navigate``, ``vessel``, ``localize``, ``retract``
+and ``reset``, under the same rules and codes as the REST routes. A controlling socket that goes quiet for
+``heartbeat_timeout_s``, or closes, mid-task stops the tool. Any message the protocol cannot read (binary,
+malformed, nested deeper than ``MAX_DEPTH``, a number too long to convert) gets an error and the socket
+stays open; one over ``MAX_BODY`` closes it (1009). Past ``max_sockets`` a socket is accepted and closed at
+once with 1013 (try again later).
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ from __future__ import annotations
 import asyncio
 import collections
 import json
+import logging
+import re
 import secrets
 import struct
 import time
@@ -20,14 +26,21 @@ from typing import Any
 from fastapi import WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
+from server.deps import has_token
 from server.engine import Conflict, Engine, Invalid, Published
+from server.limits import Clients
 from server.schemas import MAX_BODY, TASK_REQUEST, ResetRequest, task_url
 from server.settings import Settings
+
+_log = logging.getLogger(__name__)
 
 FRAME_HEADER = struct.Struct("<Qdd")  # frame id, simulator time [s], publish wall time [s]; then the JPEG
 FRAME_WINDOW = 2  # frames in flight to a viewer that acknowledges them (two keep a remote one at full rate)
 STATE_PERIOD_S = 0.2  # between state messages
 WATCHDOG_PERIOD_S = 0.05  # between heartbeat checks
+MAX_DEPTH = 8  # nesting of a message's arrays and objects (a vessel's waypoints are 3 deep)
+MAX_ACK = 1024  # characters of a message read as an ack on the event loop
+CONTROL_RESERVE = 2  # the last sockets under the cap, kept for clients with the token
 
 # message type → task kind ("click" is the page's name for a navigation goal)
 TASK_KINDS = {
@@ -73,13 +86,62 @@ def error(status: int, detail: Any) -> dict[str, Any]:
     return {"type": "error", "status": status, "detail": detail}
 
 
+class Unreadable(ValueError):
+    """A message the protocol does not read; its text says why."""
+
+
+_JSON_SYNTAX = re.compile(r'[\[\]{}"\\]')  # what nesting depends on: brackets, quotes, escapes
+
+
+def nesting(text: str, limit: int) -> int:
+    """How deep ``text``'s arrays and objects nest (brackets inside strings do not count), read up to
+    ``limit`` + 1. Linear, and cheap for ordinary messages (few brackets)."""
+    if text.count("[") + text.count("{") <= limit:
+        return 0
+    depth = deepest = 0
+    in_str, escaped = False, -1  # inside a string; the index a backslash escapes
+    for m in _JSON_SYNTAX.finditer(text):
+        i, c = m.start(), m.group()
+        if i == escaped:
+            continue
+        if in_str:
+            if c == "\\":
+                escaped = i + 1
+            elif c == '"':
+                in_str = False
+        elif c == '"':
+            in_str = True
+        elif c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > limit:
+                break
+        elif c in "]}":
+            depth -= 1
+    return deepest
+
+
+def parse(text: str) -> Any:
+    """A message's JSON, bounded before ``json.loads`` can recurse without end (deep nesting raises
+    RecursionError) or convert a number of thousands of digits (Python's int limit raises ValueError):
+    either would otherwise end the socket's receiver, and the socket with it."""
+    if nesting(text, MAX_DEPTH) > MAX_DEPTH:
+        raise Unreadable(f"nested deeper than {MAX_DEPTH}")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise Unreadable("malformed JSON") from e
+    except (ValueError, RecursionError) as e:
+        raise Unreadable("a number too long to read") from e
+
+
 def frame_ack(text: str) -> int | None:
     """The frame id that a well-formed ``{"type": "ack", "frame_id": N}`` acknowledges; None for others."""
-    if '"ack"' not in text:  # most messages are not acks: skip parsing them twice
+    if '"ack"' not in text or len(text) > MAX_ACK:  # most messages are not acks: skip parsing them twice
         return None
     try:
-        msg = json.loads(text)
-    except json.JSONDecodeError:
+        msg = parse(text)
+    except Unreadable:
         return None
     fid = msg.get("frame_id") if isinstance(msg, dict) and msg.get("type") == "ack" else None
     return fid if isinstance(fid, int) and not isinstance(fid, bool) and fid >= 1 else None
@@ -104,14 +166,18 @@ class Session:
         simulator thread): called off the event loop."""
         engine = self.engine
         try:
-            msg = json.loads(text)
-        except json.JSONDecodeError:
-            return error(400, "malformed JSON")
+            msg = parse(text)
+        except Unreadable as e:
+            return error(400, str(e))
         if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
             return error(400, "a message is a JSON object with a 'type'")
         kind = msg["type"]
         if kind == "heartbeat":
             return None
+        if kind == "ping":  # a reply with no effect: is the socket alive and read, up to which message?
+            pid = msg.get("id")
+            ok = isinstance(pid, str) and len(pid) <= 64 or type(pid) is int and abs(pid) < 2**53
+            return {"type": "pong", **({"id": pid} if ok else {})}
         if kind == "ack":  # a well-formed one never reaches here (frame_ack)
             return error(422, "an ack names the frame_id it acknowledges (a positive integer)")
         if kind == "stop":
@@ -140,19 +206,35 @@ class Session:
         return {"type": "task", "id": task_id, "url": task_url(task_id)}
 
 
-async def serve_socket(sock: WebSocket, engine: Engine, settings: Settings, origins: list[str]) -> None:
-    """Admit the socket (a page origin of ours, the right token if any), then stream frames and state to it
-    and answer its messages until it closes; a controller that leaves mid-task stops the tool."""
+async def serve_socket(
+    sock: WebSocket, engine: Engine, settings: Settings, origins: list[str], clients: Clients
+) -> None:
+    """Admit the socket (a page origin of ours, the right token if any, a free slot), then stream frames
+    and state to it and answer its messages until it closes; a controller that leaves mid-task stops the
+    tool. Viewers leave the last ``CONTROL_RESERVE`` slots free, so that they cannot lock the surgeon out."""
     origin = sock.headers.get("origin")
     if origin is not None and origin not in origins:
         await sock.close(code=1008, reason="origin not allowed")
         return
     token = sock.query_params.get("token")
-    if token is not None and not secrets.compare_digest(token, settings.token):
+    if token is not None and not has_token(token, settings):
         await sock.close(code=1008, reason="bad token")
         return
-    await sock.accept()
-    session = Session(engine, is_controller=token is not None)
+    controller = token is not None
+    if not clients.sockets.take(reserve=0 if controller else CONTROL_RESERVE):
+        await sock.accept()  # a close before accepting is an HTTP 403, and says nothing of why
+        await sock.close(code=1013, reason=f"{clients.sockets.cap} sockets open: try again later")
+        return
+    try:
+        await sock.accept()
+        await _serve(sock, engine, settings, Session(engine, is_controller=controller))
+    finally:
+        clients.sockets.give()
+
+
+async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: Session) -> None:
+    """Every reply is awaited where it is made, so a client that does not read holds back its own
+    messages (the socket's buffers are bounded) rather than queueing replies; frames are latest-wins."""
     slot = FrameSlot(asyncio.get_running_loop())
     if engine.latest is not None:
         slot.put(engine.latest)
@@ -192,18 +274,21 @@ async def serve_socket(sock: WebSocket, engine: Engine, settings: Settings, orig
             session.last_heard = time.monotonic()
             engine.touch(session.client_id)
             text = msg.get("text")
-            if text is None:
-                await sock.close(code=1003, reason="text JSON messages only")
-                raise WebSocketDisconnect(1003)
-            if len(text) > MAX_BODY:
+            if len(text.encode() if text is not None else msg.get("bytes") or b"") > MAX_BODY:
                 await sock.close(code=1009, reason=f"message over {MAX_BODY} bytes")
                 raise WebSocketDisconnect(1009)
+            if text is None:
+                await sock.send_text(json.dumps(error(400, "text JSON messages only")))
+                continue
             ack = frame_ack(text)
             if ack is not None:  # at frame rate and trivial: on the event loop, where the slot lives
                 slot.ack(ack)
                 continue
-            # a reset waits for the simulator thread: off the event loop, so other sockets keep streaming
-            reply = await asyncio.to_thread(session.handle, text)
+            try:  # a reset waits for the simulator thread: off the event loop, so other sockets stream on
+                reply = await asyncio.to_thread(session.handle, text)
+            except Exception:  # a fault of ours: said and logged, and the socket stays open
+                _log.exception("a socket message failed")
+                reply = error(500, "the message could not be handled")
             if reply is not None:
                 await sock.send_text(json.dumps(reply))
 

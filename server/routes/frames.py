@@ -6,13 +6,15 @@ import asyncio
 from collections.abc import AsyncIterator
 
 from fastapi import APIRouter, HTTPException, Response
-from fastapi.responses import StreamingResponse
+from fastapi.responses import JSONResponse, StreamingResponse
+from starlette.types import Receive, Scope, Send
 
-from server.deps import EngineDep
+from server.deps import ClientsDep, EngineDep, GuardedRoute
 from server.engine import Engine, Published
+from server.limits import Slots
 from server.schemas import errors
 
-router = APIRouter(tags=["frames"])
+router = APIRouter(tags=["frames"], route_class=GuardedRoute)
 MJPEG_POLL_S = 1.0 / 60  # how often the stream looks for a new frame
 
 
@@ -42,6 +44,26 @@ async def _mjpeg(engine: Engine) -> AsyncIterator[bytes]:
         await asyncio.sleep(MJPEG_POLL_S)
 
 
-@router.get("/stream.mjpg")
-async def mjpeg(engine: EngineDep) -> StreamingResponse:
-    return StreamingResponse(_mjpeg(engine), media_type="multipart/x-mixed-replace; boundary=frame")
+class HeldStream(StreamingResponse):
+    """A stream that holds one of ``slots`` for as long as it is sent, and a 503 when none is free. Taken
+    and given back around the whole response, so a client that leaves at any point gives its slot back."""
+
+    def __init__(self, content: AsyncIterator[bytes], slots: Slots, media_type: str) -> None:
+        super().__init__(content, media_type=media_type)
+        self.slots = slots
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if not self.slots.take():
+            busy = f"{self.slots.cap} streams are open, the most this service serves: try again later"
+            await JSONResponse({"detail": busy}, 503, {"Retry-After": "5"})(scope, receive, send)
+            return
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            self.slots.give()
+
+
+@router.get("/stream.mjpg", responses=errors(503))
+async def mjpeg(engine: EngineDep, clients: ClientsDep) -> StreamingResponse:
+    kind = "multipart/x-mixed-replace; boundary=frame"
+    return HeldStream(_mjpeg(engine), clients.streams, kind)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, WebSocket
 
-from server.deps import EngineDep, SettingsDep
+from server.deps import ClientsDep, EngineDep, SettingsDep
 from server.settings import page_origins
 from server.ws import serve_socket
 
@@ -12,5 +12,5 @@ router = APIRouter(tags=["socket"])
 
 
 @router.websocket("/ws")
-async def ws(sock: WebSocket, engine: EngineDep, settings: SettingsDep) -> None:
-    await serve_socket(sock, engine, settings, page_origins(settings))
+async def ws(sock: WebSocket, engine: EngineDep, settings: SettingsDep, clients: ClientsDep) -> None:
+    await serve_socket(sock, engine, settings, page_origins(settings), clients)
