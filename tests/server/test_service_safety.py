@@ -102,8 +102,10 @@ def test_ws_bad_messages_get_errors_or_a_policy_close(client: TestClient) -> Non
         ws.send_text('{"type": "heartbeat", "pad": "' + "x" * 70000 + '"}')  # over 64 KiB: close 1009
         assert close_code(ws) == 1009
     with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
-        ws.send_bytes(b"\x00\x01")  # binary where text is expected: a policy close, 1003
-        assert close_code(ws) == 1003
+        ws.send_bytes(b"\x00\x01")  # binary where text is expected: an error, and the socket stays open
+        assert next_message(ws, "error")["status"] == 400
+        ws.send_text(json.dumps({"type": "ping", "id": 1}))
+        assert next_message(ws, "pong") == {"type": "pong", "id": 1}
     assert _state(client)["active_task"] is None
 
 
