@@ -1,4 +1,4 @@
-"""Faults injected at the service (docs/SAFETY.md, properties 40–44). For each: the tool ends held (velocity
+"""Faults injected at the service (docs/SAFETY.md, properties 29–33). For each: the tool ends held (velocity
 zero), the task's record says what happened, no record is lost, and the service serves the next task.
 Each fault is placed by a hook at a known point (not by sleeps that usually land in time)."""
 
