@@ -1,3 +1,4 @@
+import dataclasses
 from collections.abc import Iterator
 from typing import Any
 
@@ -6,7 +7,7 @@ import pytest
 
 from autonomy.perception import Estimate, OraclePerception
 from autonomy.robot import EyeMotion, SimRobot
-from autonomy.tasks import TaskRecord, TaskRunner
+from autonomy.tasks import LocalizeConfig, TaskConfig, TaskRecord, TaskRunner
 from planning.lie import Array
 from sim.simulator import EyeSim
 
@@ -47,3 +48,23 @@ class Tampered:
 
     def predict(self, frame: Any, goals_uv: Any, x: Any) -> Estimate:
         return self.edit(self.inner.predict(frame, goals_uv, x))  # type: ignore[no-any-return]
+
+
+def vaguer_far(e: Estimate) -> Estimate:
+    """The network's habit, exaggerated: its spread grows with the tip's distance (0.15 × |d|), so from a
+    tip 4 mm up no pixel of the localization grid is certain (spread ≥ 0.6 mm)."""
+    return dataclasses.replace(e, spread=0.15 * np.linalg.norm(e.d, axis=1, keepdims=True) * np.ones(3))
+
+
+SURVEY = TaskConfig(
+    localize=LocalizeConfig(survey_grid=(4, 3), survey_margin=0.35)
+)  # 12 stations, ~2.6 mm apart: a short survey
+
+
+def localized(sim: EyeSim, episode: int, motion: EyeMotion | None = None) -> TaskRunner:
+    """A runner on eye 3000 localized from one frame (exact perception), the tip then 2.5 mm up."""
+    run = make_runner(sim, motion)
+    run.robot.reset(3000, episode, False)  # type: ignore[attr-defined]
+    assert run.localize().status == "done"
+    sim.place_tip_above(np.array([370.0, 220.0]), 2.5)
+    return run

@@ -1,4 +1,4 @@
-"""The three tasks with ground-truth perception: the bars of the issue for the oracle upper bound."""
+"""Navigate with ground-truth perception: landings, standoffs, freezing, braking, fusion, refusals."""
 
 from __future__ import annotations
 
@@ -10,14 +10,12 @@ import pytest
 
 from autonomy.perception import Estimate
 from autonomy.robot import EyeMotion
-from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, LocalizeConfig, TaskConfig, TaskRunner
+from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, TaskConfig, TaskRunner
 from autonomy.tasks.fusion import fuse
-from benchmarks.table1.stats import ellipsoid_axis_errors
 from planning.lie import Array
 from planning.validation import PlanLimits
-from sim.config import EyeConfig, SimConfig
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import Tampered, make_runner, path_speeds
+from tests.autonomy.conftest import Tampered, localized, make_runner, path_speeds
 
 
 @pytest.mark.parametrize("uv", [(200.0, 150.0), (460.0, 330.0), (330.0, 260.0)])
@@ -42,236 +40,12 @@ def test_navigate_lands_on_the_clicked_retina_point(sim: EyeSim, uv: tuple[float
     assert all(p["validation"]["ok"] for p in rec.plans)
 
 
-def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
-    run = make_runner(sim)
-    run.robot.reset(3001, 7, False)  # type: ignore[attr-defined]
-    rec = run.localize()
-    assert rec.status == "done", rec.reason
-    assert np.linalg.norm(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02
-    assert abs(rec.result["radius"] - sim.radius) <= 0.02
-    assert rec.result["inliers"] == len(rec.result["points"]) >= 40
-    assert run.current_eye() is not None
-    run.robot.reset()  # type: ignore[attr-defined]
-    assert run.current_eye() is None  # an eye fit from before a reset is never used
-
-
-def test_localize_fits_the_ellipsoid_of_an_ellipsoidal_eye_beside_its_sphere() -> None:
-    """The ellipsoid fitted to the same points recovers an eye that is not a sphere (12.2 × 12.9 × 11.8 mm),
-    each semi-axis along its own direction, where the best sphere through the back of it lies 0.8 mm off."""
-    s = EyeSim(SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8))), eye_seed=3001, episode_seed=7)
-    try:
-        rec = make_runner(s).localize()
-        assert rec.status == "done", rec.reason
-        ell = rec.result["ellipsoid"]
-        assert np.linalg.norm(np.array(ell["centre"]) - s.eye_center) <= 0.02
-        assert np.all(np.abs(ellipsoid_axis_errors(ell["radii"], ell["axes"], s.semi_axes)) <= 0.02)
-        assert np.linalg.norm(np.array(rec.result["centre"]) - s.eye_center) > 0.5  # the sphere cannot
-    finally:
-        s.close()
-
-
-def test_a_failed_ellipsoid_fit_is_recorded_and_the_sphere_still_used(
-    sim: EyeSim, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    def fail(*_: object) -> None:
-        raise ValueError("the fitted quadric is not an ellipsoid")
-
-    monkeypatch.setattr("autonomy.tasks.localize.fit_ellipsoid", fail)
-    run = make_runner(sim)
-    run.robot.reset(3001, 7, False)  # type: ignore[attr-defined]
-    rec = run.localize()
-    assert rec.status == "done" and run.current_eye() is not None
-    assert rec.result["ellipsoid"] == {"error": "the fitted quadric is not an ellipsoid"}
-
-
-def _vaguer_far(e: Estimate) -> Estimate:
-    """The network's habit, exaggerated: its spread grows with the tip's distance (0.15 × |d|), so from a
-    tip 4 mm up no pixel of the localization grid is certain (spread ≥ 0.6 mm)."""
-    return dataclasses.replace(e, spread=0.15 * np.linalg.norm(e.d, axis=1, keepdims=True) * np.ones(3))
-
-
-SURVEY = TaskConfig(
-    localize=LocalizeConfig(survey_grid=(4, 3), survey_margin=0.35)
-)  # 12 stations, ~2.6 mm apart: a short survey
-
-
-def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim) -> None:
-    """No grid pixel certain from where the tool is: it hovers over each station in short hops (each seen
-    from about as near as a click beside the tip), drops to look from nearer, flies back and fits the
-    sphere; with exact estimates the fit is exact, and the tool stays above the retina throughout."""
-    run = make_runner(sim, cfg=SURVEY)
-    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
-    run.perception = Tampered(run.perception, _vaguer_far)
-    p0 = sim.state.p.copy()
-    rec = run.localize()
-    assert rec.status == "done", rec.reason
-    assert np.linalg.norm(np.array(rec.result["centre"]) - sim.eye_center) <= 0.02
-    assert abs(rec.result["radius"] - sim.radius) <= 0.02
-    visits = rec.result["survey"]["visits"]
-    assert len(visits) == 12 and sum(v["status"] == "done" for v in visits) >= 10
-    assert len(rec.predictions[0]["uv"]) == 48 and max(map(np.max, rec.predictions[0]["spread"])) > 0.5
-    clear = np.array(rec.truth)[:, 1]
-    # never nearer the retina than the look from each station (vertically above it; the normal is shorter
-    # where the retina slopes) and it did look from there, below the hover
-    assert 0.85 * SURVEY.localize.survey_look_mm <= clear.min() < 0.7 * SURVEY.localize.survey_hover_mm
-    U, k = np.array(rec.result["pixels"]), 0
-    for v in visits:  # each station's retina estimate is the retina point under its pixel
-        if v["status"] == "done":
-            assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
-            # its points: the station, then the patch's pixels evenly round it (those on the needle left out)
-            off = U[k : k + v["points"]] - U[k]
-            turns = np.arctan2(off[1:, 1], off[1:, 0]) / (2 * np.pi / SURVEY.localize.survey_patch_dirs)
-            dirs_n = SURVEY.localize.survey_patch_dirs
-            assert 1 + dirs_n // 2 <= v["points"] <= 1 + dirs_n
-            assert np.allclose(np.linalg.norm(off[1:], axis=1), SURVEY.localize.survey_patch_px)
-            dirs = set(np.round(turns).astype(int) % SURVEY.localize.survey_patch_dirs)
-            assert np.allclose(turns, np.round(turns), atol=1e-6) and len(dirs) == len(turns)
-            k += v["points"]
-    assert k == len(U)
-    assert np.linalg.norm(sim.state.p - p0) < 0.01 and np.linalg.norm(sim.state.v) == 0.0  # back, at rest
-
-
-def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) -> None:
-    """A perception that says its looks see 0.05 mm too shallow (exact here): every point the survey keeps
-    lies 0.05 mm deeper than the retina under its pixel, so the fitted sphere is the eye's moved 0.05 mm
-    down (a shift along the optical axis moves the centre, not the radius). The fit is not anchored at the
-    port here: the port lies on the true retina and would pull the sphere back towards it."""
-    run = make_runner(sim, cfg=TaskConfig(localize=dataclasses.replace(SURVEY.localize, port_spread_mm=0.0)))
-    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
-    run.perception = Tampered(run.perception, _vaguer_far)
-    run.perception.look_bias_mm = (0.05, 0.05)  # type: ignore[attr-defined]
-    rec = run.localize()
-    assert rec.status == "done", rec.reason
-    P, U = np.array(rec.result["points"]), np.array(rec.result["pixels"])
-    assert np.allclose(P[:, 2] - sim.pixel_to_retina(U)[:, 2], -0.05, atol=1e-3)
-    assert np.allclose(np.array(rec.result["centre"]) - sim.eye_center, [0.0, 0.0, -0.05], atol=1e-3)
-    assert abs(rec.result["radius"] - sim.radius) < 1e-3
-
-
-def test_the_surveyed_sphere_is_anchored_at_the_port(sim: EyeSim) -> None:
-    """The network's depth errors bend each eye's surveyed cap a little, and over a cap a bend is a radius
-    (0.10–0.25 mm off on the test eyes without the port). Points 0.01 mm too deep 5 mm from the eye's axis,
-    growing as the square of that distance, put the free fit's radius and centre depth 0.11 mm off. The
-    sclera port, which the robot records and which lies on the eye's wall, pins both within 0.01 mm."""
-
-    def bowl(e: Estimate) -> Estimate:
-        w = e.world.copy()
-        w[:, 2] -= 0.01 * np.sum((w[:, :2] - sim.eye_center[:2]) ** 2, axis=1) / 5.0**2
-        return dataclasses.replace(_vaguer_far(e), world=w)
-
-    err = {}
-    for spread in (0.0, 0.01):
-        run = make_runner(
-            sim, cfg=TaskConfig(localize=dataclasses.replace(SURVEY.localize, port_spread_mm=spread))
-        )
-        run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
-        run.perception = Tampered(run.perception, bowl)
-        run.perception.look_bias_mm = (0.0, 0.0)  # type: ignore[attr-defined]
-        rec = run.localize()
-        assert rec.status == "done", rec.reason
-        err[spread] = np.r_[
-            np.array(rec.result["centre"]) - sim.eye_center, rec.result["radius"] - sim.radius
-        ]
-        anchor = rec.result.get("port_anchor")
-        assert (anchor is None) if spread == 0 else (anchor["used"] and abs(anchor["residual_mm"]) < 0.005)
-    assert np.all(np.abs(err[0.0][2:]) > 0.08)
-    assert np.all(np.abs(err[0.01]) < 0.01)
-
-
-def test_a_survey_on_a_moving_eye_fits_the_eye_where_it_is_now(sim: EyeSim) -> None:
-    """The eye oscillates 0.3 mm while the survey flies (~10 s here): each point is taken back into the eye's
-    frame by the port's travel since the survey began (the port rides on the eye), so the fit is exact
-    where the eye is at the end; fitted as seen, the points would smear the sphere by the eye's travel."""
-    run = make_runner(sim, EyeMotion(), cfg=SURVEY)
-    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
-    run.perception = Tampered(run.perception, _vaguer_far)
-    rec = run.localize()
-    assert rec.status == "done", rec.reason
-    now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
-    travel = np.ptp([run.robot.eye_centre_at(t) for t, *_ in rec.path], axis=0)  # type: ignore[attr-defined]
-    assert np.linalg.norm(travel) > 0.3  # the eye did move during the survey
-    assert np.linalg.norm(np.array(rec.result["centre"]) - now) <= 0.02
-    assert abs(rec.result["radius"] - sim.radius) <= 0.02
-    assert np.array(rec.truth)[:, 1].min() > 0.0
-
-
-def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_keeps_its_height(
-    sim: EyeSim,
-) -> None:
-    """With the retina not localized and the waypoints too far to see sharply, the vessel task surveys the
-    grid's stations and then its waypoints (their retina points are those seen from above each), fits the
-    sphere and flies at hover height."""
-    run = make_runner(sim, cfg=SURVEY)
-    run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
-    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
-    sim.place_tip_short_of(W[0], 36.0, 2.0)
-    run.perception = Tampered(run.perception, _vaguer_far)
-    rec = run.follow_vessel(W, 0.2)
-    assert rec.status == "done", rec.reason
-    flight = np.array(rec.truth)[rec.result["path_start"] :]
-    assert np.max(np.abs(flight[:, 1] - 0.2)) <= 0.01
-    assert np.array(rec.truth)[:, 1].min() > 0.1
-    assert sum(p["label"] == "replan" for p in rec.plans) > 0  # the survey flew (replanned hops)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("localized", [False, True])
-def test_a_vessel_flight_after_a_survey_on_a_moving_eye_hovers_where_the_clicked_points_went(
-    sim: EyeSim, localized: bool
-) -> None:
-    """The eye oscillates while the survey flies (~10 s), and the clicked points move on with it. The
-    waypoints are seen on the clicked pixels' rays where the eye was at the click, moved on as the port has
-    since (it rides on the eye), and passed where the points are then, to a replan's lag. Aimed at the
-    clicked pixels as the frame shows them after the survey, the flight missed them by the eye's travel.
-    An eye not localized is surveyed whole; one localized at rest first has only its waypoints surveyed
-    (the tip 4 mm up sees none sharply), and its sphere moves on with the port meanwhile."""
-    run = make_runner(sim, EyeMotion(), cfg=SURVEY)
-    robot = run.robot
-    robot.reset(3002, 9, False)  # type: ignore[attr-defined]
-    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
-    if localized:
-        assert run.localize().status == "done"  # exact, from one frame, with the tool at rest
-    sim.place_tip_short_of(W[0], 36.0, 4.0 if localized else 2.0)
-    g = sim.pixel_to_retina(W)
-    hover_in_eye = g + 0.2 * np.array([sim.inward_normal(p) for p in g]) - sim.eye_center
-    run.perception = Tampered(run.perception, _vaguer_far)
-    rec = run.follow_vessel(W, 0.2)
-    assert rec.status == "done", rec.reason
-    res = rec.result
-    passes = np.r_[res["path_start"] - 1, res["path_start"] + np.array(res["nodes"], int) - 1]
-    at_eye = [robot.eye_centre_at(t) for t in np.array(rec.path)[passes, 0]]  # type: ignore[attr-defined]
-    off = np.linalg.norm(np.array(res["tip_at_waypoints"]) - (hover_in_eye + at_eye), axis=1)
-    assert np.linalg.norm(at_eye[0] - robot.eye_centre_at(0.0)) > 0.1  # type: ignore[attr-defined]
-    assert off.max() <= 0.03, off
-
-
-def _localized(sim: EyeSim, episode: int, motion: EyeMotion | None = None) -> TaskRunner:
-    """A runner on eye 3000 localized from one frame (exact perception), the tip then 2.5 mm up."""
-    run = make_runner(sim, motion)
-    run.robot.reset(3000, episode, False)  # type: ignore[attr-defined]
-    assert run.localize().status == "done"
-    sim.place_tip_above(np.array([370.0, 220.0]), 2.5)
-    return run
-
-
-def test_the_sphere_point_of_a_pixel_is_the_retina_seen_there(sim: EyeSim) -> None:
-    run = _localized(sim, 20)
-    eye = run.current_eye()
-    assert eye is not None
-    for uv in ([320.0, 240.0], [120.0, 90.0], [520.0, 400.0]):
-        q = run.sphere_point(eye, np.array(uv))
-        assert q is not None
-        assert np.linalg.norm(run.robot.project(q[None])[0] - uv) < 1e-3
-        assert np.linalg.norm(q - sim.pixel_to_retina(np.array([uv]))[0]) < 0.02
-    assert run.sphere_point(eye, np.array([-4000.0, 240.0])) is None  # beyond the eye's rim
-
-
 def test_on_a_localized_eye_a_click_too_uncertain_to_land_on_is_flown_on_the_sphere(sim: EyeSim) -> None:
     """Estimates whose spread grows with distance (0.25 × |d|: refused from 2.5 mm up on an eye not
     localized) are left out until they are sharp; meanwhile the tool closes in on the sphere's point of
     the pixel, aiming ``eye_standoff_mm`` short of it on the line from the start, and lands once they vouch
     for it."""
-    run = _localized(sim, 21)
+    run = localized(sim, 21)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
     run.perception = Tampered(
         run.perception,
@@ -296,7 +70,7 @@ def test_on_a_localized_eye_estimates_off_it_are_left_out_and_it_stops_above_the
     """Estimates certain but 0.3 mm too deep, further off the sphere than ``eye_outlier_mm`` (and nearer
     than ``max_goal_off_retina_mm``, which would refuse before moving): none is fused, the tool comes to rest
     ``eye_standoff_mm`` short of the sphere's point and the task is refused there, off the retina."""
-    run = _localized(sim, 22)
+    run = localized(sim, 22)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
     deeper = np.array([0.0, 0.0, -0.3])
     run.perception = Tampered(run.perception, lambda e: dataclasses.replace(e, world=e.world + deeper))
@@ -311,7 +85,7 @@ def test_on_a_localized_eye_an_estimate_agreeing_only_at_the_standoff_is_landed_
     """Estimates off the sphere (0.3 mm too deep) until the tip has all but reached the standoff, exact from
     there: the first to agree comes as the plan to the standoff runs out, and the tool flies on to land
     (replanned once to the newest aim, not left at the standoff 0.3 mm short)."""
-    run = _localized(sim, 22)
+    run = localized(sim, 22)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
     deeper = np.array([0.0, 0.0, -0.3])
     near = run.cfg.landing.eye_standoff_mm + 0.05
@@ -369,69 +143,6 @@ def test_a_landing_coming_in_level_keeps_looking_until_it_is_near_in_3d(sim: Eye
         assert np.array(rec.truth)[:, 1].min() > -0.01
         miss[reach] = float(np.linalg.norm(sim.state.p - goal))
     assert miss[TaskConfig().landing.freeze_reach_mm] <= 0.02 and miss[math.inf] > 0.25
-
-
-def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
-    """On a moving eye the localization is kept where the eye is now: the fit moved by the port's travel."""
-    run = _localized(sim, 23, EyeMotion())
-    rec = run.navigate(320.0, 260.0)
-    assert rec.status == "done", rec.reason
-    c0 = run.robot.eye_centre_at(0.0)  # type: ignore[attr-defined]
-    for _ in range(50):  # at rest on the eye until it is well away from where it was fitted (≤ 5 s)
-        now = run.robot.eye_centre_at(run.robot.time)  # type: ignore[attr-defined]
-        if np.linalg.norm(now - c0) > 0.05:
-            break
-        run.ride(10)
-    assert np.linalg.norm(now - c0) > 0.05
-    eye = run.current_eye()
-    assert eye is not None and np.linalg.norm(eye.centre - now) < 0.02
-
-
-def test_vessel_flight_keeps_its_hover_height(sim: EyeSim) -> None:
-    run = make_runner(sim)
-    run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
-    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
-    sim.place_tip_short_of(W[0], 36.0, 2.0)  # the shaft trails away from the waypoints
-    rec = run.follow_vessel(W, 0.2)
-    assert rec.status == "done", rec.reason
-    res = rec.result
-    flight = np.array(rec.truth)[res["path_start"] :]
-    assert np.max(np.abs(flight[:, 1] - 0.2)) <= 0.01  # hover height vs the true retina, all the way
-    assert np.array(rec.truth)[:, 1].min() > 0.1  # never touches the retina
-    at, Wp = np.array(res["tip_at_waypoints"]), np.array(res["waypoints"])
-    assert np.max(np.linalg.norm(at - Wp, axis=1)) <= 0.005
-    assert np.array_equal(res["planned_waypoints"], res["waypoints"])  # a still eye: never replanned
-    speeds = path_speeds(rec)
-    mid = np.array(res["nodes"][:-1]) + res["path_start"] - 1
-    assert np.all(speeds[mid] > 0.5)  # flies through the waypoints without stopping
-
-
-def test_a_vessel_flight_hovers_over_the_clicked_pixels_whatever_the_networks_sideways_error(
-    sim: EyeSim,
-) -> None:
-    """On a localized eye the waypoints hover where the clicked pixels' rays meet the sphere, lifted along
-    its normal. Waypoint estimates 0.06 mm off sideways (the network's are 0.01 mm on the test eyes) still
-    carry the tip within 0.005 mm of the true hover points, though the estimates themselves are 0.06 mm
-    off them."""
-    W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
-
-    def sideways(e: Estimate) -> Estimate:
-        return dataclasses.replace(e, world=e.world + np.array([0.05, -0.03, 0.0]))
-
-    run = make_runner(sim)
-    run.robot.reset(3002, 9, False)  # type: ignore[attr-defined]
-    assert run.localize().status == "done"  # exact: the sphere is the eye's
-    sim.place_tip_short_of(W[0], 36.0, 2.0)
-    run.perception = Tampered(run.perception, sideways)
-    rec = run.follow_vessel(W, 0.2)
-    assert rec.status == "done", rec.reason
-    g = sim.pixel_to_retina(W)
-    true_hover = g + 0.2 * np.array([sim.inward_normal(p) for p in g])
-    off = np.linalg.norm(np.array(rec.result["tip_at_waypoints"]) - true_hover, axis=1)
-    assert np.array(rec.truth)[:, 1].min() > 0.1
-    assert off.max() <= 0.005
-    seen = np.array([p["world"] for p in rec.predictions if len(p["uv"]) == len(W)][-1])
-    assert np.all(np.linalg.norm(seen - g, axis=1) > 0.05)  # the estimates were that far off
 
 
 def test_a_plan_that_breaks_a_limit_is_refused_and_nothing_moves(sim: EyeSim) -> None:
@@ -671,61 +382,3 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
     assert depth_err[0.0] < -0.1  # plain fusion lands too deep (measured −0.136 mm) …
     widened = depth_err[cfg.fusion.fuse_distance_spread]
     assert abs(widened) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
-
-
-def test_retract_backs_out_along_the_shaft_without_perception(sim: EyeSim) -> None:
-    run = make_runner(sim)
-    run.robot.reset(3002, 11, False)  # type: ignore[attr-defined]
-    sim.place_tip_above(np.array([300.0, 260.0]), 0.0)  # on the retina, as after a landing
-    p0, axis = sim.state.p.copy(), sim.state.axis
-    run.perception = Tampered(run.perception, lambda e: pytest.fail("retract must not need perception"))
-    rec = run.retract(2.0)
-    assert rec.status == "done", rec.reason
-    assert np.linalg.norm(sim.state.p - (p0 - 2.0 * axis)) <= 0.02  # 2 mm back along the shaft
-    assert abs(rec.result["retracted_mm"] - 2.0) <= 0.02
-    tr = np.array(rec.truth)
-    # it only ever rises off the retina (the shaft is inclined: 2 mm back along it is ~0.8 mm up)
-    assert np.all(np.diff(tr[:, 1]) >= -1e-6) and tr[-1, 1] > 0.5
-    assert tr[:, 2].max() <= 0.05  # the port held
-    assert np.linalg.norm(sim.state.v) == 0.0
-    assert all(p["validation"]["ok"] for p in rec.plans)
-
-
-@pytest.mark.parametrize("mm", [0.0, -1.0, 6.0, float("nan")])
-def test_retract_out_of_range_is_refused_and_nothing_moves(sim: EyeSim, mm: float) -> None:
-    run = make_runner(sim)
-    run.robot.reset(3002, 12, False)  # type: ignore[attr-defined]
-    p0 = sim.state.p.copy()
-    rec = run.retract(mm)
-    assert rec.status == "refused" and "must be above 0" in (rec.reason or "")
-    assert np.array_equal(sim.state.p, p0)
-
-
-def test_retract_never_backs_the_tip_out_of_the_port(sim: EyeSim) -> None:
-    run = make_runner(sim)
-    run.robot.reset(3002, 13, False)  # type: ignore[attr-defined]
-    sim.insert_tool(sim.port + 4.0 * (sim.eye_center - sim.port) / np.linalg.norm(sim.eye_center - sim.port))
-    p0 = sim.state.p.copy()
-    rec = run.retract(2.0)  # would leave 2 mm past the port: less than min_insertion_mm (3 mm)
-    assert rec.status == "refused" and "past the port" in (rec.reason or "")
-    assert np.array_equal(sim.state.p, p0)
-
-
-def test_a_click_on_the_needle_is_refused_and_nothing_moves(sim: EyeSim) -> None:
-    """The retina under the shaft's image is hidden: navigate and vessel refuse such pixels before moving,
-    and a click beside the shaft (or at the tip, which every landing covers) still flies."""
-    run = make_runner(sim)
-    run.robot.reset(3003, 14, False)  # type: ignore[attr-defined]
-    sim.place_tip_above(np.array([320.0, 240.0]), 2.0)
-    p, axis = sim.state.p.copy(), sim.state.axis
-    on, further = sim.project(np.array([p - 2.0 * axis, p - 3.0 * axis]))  # the shaft's image
-    along = (further - on) / np.linalg.norm(further - on)
-    beside = on + 20.0 * np.array([-along[1], along[0]])  # 20 px off the shaft, square to it
-    for rec in (run.navigate(*on), run.follow_vessel(np.array([beside, on]))):
-        assert rec.status == "refused" and "on the needle" in (rec.reason or ""), rec.reason
-        assert np.array_equal(sim.state.p, p) and not rec.path
-    rec = run.navigate(*beside)
-    assert rec.status == "done", rec.reason
-    sim.place_tip_above(np.array([300.0, 250.0]), 1.0)
-    rec = run.navigate(*sim.tip_pixel())  # on the tip itself: the point the tip covers, allowed
-    assert rec.status == "done", rec.reason
