@@ -33,6 +33,7 @@ class EyeConfig:
     """The retina is the inner surface of an ellipsoid (a sphere when all semi-axes are equal)."""
 
     semi_axes: tuple[float, float, float] = (12.7, 12.7, 12.7)  # 25.4 mm diameter
+    wall_mm: float = 0.75  # the wall's thickness: the sclera's outer surface (the port) lies this far out
     rim_z: float = 0.0  # the wall ends at this height in the eye frame: open at the front
     mesh_azimuth: int = 128  # mesh segments: chord sag ≤ 4 µm; finer meshes cost render time
     mesh_polar: int = 64
@@ -41,6 +42,8 @@ class EyeConfig:
     )
 
     def __post_init__(self) -> None:
+        if not 0 < self.wall_mm < 3:
+            raise ValueError(f"bad eye wall: {self}")
         if min(self.semi_axes) <= 0 or not (-min(self.semi_axes[2], 20) < self.rim_z < self.semi_axes[2]):
             raise ValueError(f"bad eye geometry: {self}")
         if self.mesh_azimuth < 16 or self.mesh_polar < 8 or self.texture_px < 64:
@@ -50,6 +53,23 @@ class EyeConfig:
     def sphere(cls, diameter_mm: float) -> EyeConfig:
         r = diameter_mm / 2.0
         return cls(semi_axes=(r, r, r))
+
+
+@dataclass(frozen=True)
+class AnatomyConfig:
+    """Each eye's size and shape, drawn from its eye seed (uniform, adult human ranges): every episode of an
+    eye sees the same eye, and no two eyes need share a size."""
+
+    axial_length_mm: tuple[float, float] = (22.0, 27.0)  # the retina's inner diameter along the optical axis
+    equatorial_ratio: tuple[float, float] = (0.96, 1.04)  # each equatorial semi-axis over the axial one
+    wall_mm: tuple[float, float] = (0.5, 1.0)  # retina to the sclera's outer surface
+
+    def __post_init__(self) -> None:
+        lo_ok = self.axial_length_mm[0] > 10 and self.equatorial_ratio[0] > 0.8 and self.wall_mm[0] > 0
+        hi_ok = self.axial_length_mm[1] < 40 and self.equatorial_ratio[1] < 1.25 and self.wall_mm[1] < 3
+        ordered = all(lo <= hi for lo, hi in (self.axial_length_mm, self.equatorial_ratio, self.wall_mm))
+        if not (lo_ok and hi_ok and ordered):
+            raise ValueError(f"bad anatomy ranges: {self}")
 
 
 @dataclass(frozen=True)
@@ -178,7 +198,8 @@ FIRST_RENDER = RenderConfig(shadow_size=2048, samples=2, shell_shadows=True)
 
 @dataclass(frozen=True)
 class SimConfig:
-    eye: EyeConfig = field(default_factory=EyeConfig)
+    eye: EyeConfig = field(default_factory=EyeConfig)  # the nominal eye: the camera is set for it
+    anatomy: AnatomyConfig | None = field(default_factory=AnatomyConfig)  # None: every eye is ``eye``
     camera: CameraConfig = field(default_factory=CameraConfig)
     lens: LensConfig = field(default_factory=LensConfig)
     light: LightConfig = field(default_factory=LightConfig)

@@ -80,8 +80,10 @@ def _cone(tool: ToolConfig, n: int = 24) -> tuple[NDArray[np.float64], NDArray[n
 _Z_TO_X = [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]  # quat turning a geom's z axis onto x
 
 
-def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
-    """The scene for ``cfg`` with ``texture`` (H, W, 3) as the fundus (swappable later, per eye seed)."""
+def build_spec(cfg: SimConfig, texture: NDArray[np.uint8], eye: EyeConfig | None = None) -> mujoco.MjSpec:
+    """The scene for ``cfg`` with ``texture`` (H, W, 3) as the fundus (swappable later, per eye seed), of
+    ``eye`` (default ``cfg.eye``); the microscope is set for the nominal ``cfg.eye`` whatever the eye."""
+    eye = eye or cfg.eye
     spec = mujoco.MjSpec()
     spec.modelname = "retinav_eye"
     spec.compiler.degree = False
@@ -115,7 +117,7 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
     )
     spec.add_material(name="forceps", rgba=[0.55, 0.56, 0.6, 1.0], specular=0.7, shininess=0.6)
 
-    verts, faces, tex = retina_mesh(cfg.eye)
+    verts, faces, tex = retina_mesh(eye)
     spec.add_mesh(
         name="retina",
         uservert=verts.ravel().tolist(),
@@ -123,7 +125,8 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
         usertexcoord=tex.ravel().tolist(),
         inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL,
     )
-    outer = verts * (1.0 + 0.9 / max(cfg.eye.semi_axes))
+    ax = np.asarray(eye.semi_axes, float)
+    outer = verts * ((ax + eye.wall_mm) / ax)  # the sclera's outer surface, where the port is
     spec.add_mesh(
         name="sclera",
         uservert=outer.ravel().tolist(),
@@ -146,16 +149,16 @@ def build_spec(cfg: SimConfig, texture: NDArray[np.uint8]) -> mujoco.MjSpec:
         fovy=camera_fovy_deg(cfg.camera, cfg.eye),
     )
 
-    eye = wb.add_body(name="eye_stage", mocap=True, pos=[0.0, 0.0, 0.0])
-    eye.add_geom(name="retina", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="retina", material="retina")
-    eye.add_geom(
+    stage = wb.add_body(name="eye_stage", mocap=True, pos=[0.0, 0.0, 0.0])
+    stage.add_geom(name="retina", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="retina", material="retina")
+    stage.add_geom(
         name="sclera",
         type=mujoco.mjtGeom.mjGEOM_MESH,
         meshname="sclera",
         material="sclera",
         group=UNRENDERED_GROUP,
     )
-    eye.add_light(
+    stage.add_light(
         name="chandelier",
         type=mujoco.mjtLightType.mjLIGHT_SPOT,
         castshadow=True,

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from sim import geometry, tool
 from sim.camera import Lens, Pinhole
-from sim.config import LensConfig, SimConfig
+from sim.config import EyeConfig, LensConfig, SimConfig
 from sim.fundus import FundusLayout, make_fundus
 from sim.scene import PARKED, build_spec, camera_fovy_deg, scene_option
 from sim.tool import RobotState
@@ -59,13 +59,31 @@ def _rot(axis: int, ang: float) -> Array:
     return R
 
 
+def sample_eye(cfg: SimConfig, eye_seed: int) -> EyeConfig:
+    """The eye of ``eye_seed``: its size, shape and wall drawn from ``cfg.anatomy`` (the nominal ``cfg.eye``
+    where that is None)."""
+    an = cfg.anatomy
+    if an is None:
+        return cfg.eye
+    rng = np.random.default_rng([int(eye_seed), 0xA7A7])
+    c = 0.5 * float(rng.uniform(*an.axial_length_mm))
+    a, b = (c * float(rng.uniform(*an.equatorial_ratio)) for _ in range(2))
+    return replace(cfg.eye, semi_axes=(a, b, c), wall_mm=float(rng.uniform(*an.wall_mm)))
+
+
 def sample_episode(
-    cfg: SimConfig, eye_seed: int, episode_seed: int, distractor: bool = False, randomize: bool = True
+    cfg: SimConfig,
+    eye_seed: int,
+    episode_seed: int,
+    distractor: bool = False,
+    randomize: bool = True,
+    eye: EyeConfig | None = None,
 ) -> Episode:
-    """Draw an episode's randomization (the paper's appendix ranges) from ``episode_seed``."""
+    """Draw an episode's randomization (the paper's appendix ranges) from ``episode_seed``, for ``eye`` (the
+    eye seed's, ``sample_eye``, by default)."""
     rng = np.random.default_rng([episode_seed, 0xE915])
     rc = cfg.randomization
-    ax = np.asarray(cfg.eye.semi_axes)
+    ax = np.asarray((eye or sample_eye(cfg, eye_seed)).semi_axes)
     u = (lambda lo, hi: float(rng.uniform(lo, hi))) if randomize else (lambda lo, hi: 0.0)  # noqa: E731
     sym = lambda half: u(-half, half)  # noqa: E731
 
@@ -136,11 +154,22 @@ class EyeSim:
         self.cfg = cfg or SimConfig()
         self._randomize = randomize
         self._eye_seed = -1  # no retina yet: reset() paints the eye's texture into the compiled model
-        n = self.cfg.eye.texture_px
-        self.spec = build_spec(self.cfg, np.zeros((n, n, 3), np.uint8))
+        self._renderer: mujoco.Renderer | None = None
+        self.eye_R = np.eye(3)  # the eye's orientation in world (it rotates about its centre)
+        self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
+        self._build(sample_eye(self.cfg, eye_seed))
+        self.reset(eye_seed, episode_seed, distractor)
+
+    def _build(self, eye: EyeConfig) -> None:
+        """Compile the scene for ``eye`` (its retina and sclera meshes); the renderer is made anew on use."""
+        self.eye = eye
+        n = eye.texture_px
+        self.spec = build_spec(self.cfg, np.zeros((n, n, 3), np.uint8), eye)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
-        self._renderer: mujoco.Renderer | None = None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self._ids = {
             n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n)
             for n in ("eye_stage", "tool", "forceps")
@@ -155,8 +184,6 @@ class EyeSim:
         retina = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "retina")
         self._unshadowed = set() if self.cfg.render.shell_shadows else {retina}
         self._scene_option = scene_option()  # the microscope's view: the sclera not drawn
-        self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
-        self.reset(eye_seed, episode_seed, distractor)
 
     # ----------------------------------------------------------------- episode
     def reset(
@@ -168,11 +195,15 @@ class EyeSim:
         episode_seed = (ep_prev.episode_seed if ep_prev else 0) if episode_seed is None else int(episode_seed)
         distractor = (ep_prev.distractor if ep_prev else False) if distractor is None else bool(distractor)
         if eye_seed != self._eye_seed:
-            tex, layout = make_fundus(eye_seed, self.cfg.eye.texture_px, 2 * max(self.cfg.eye.semi_axes[:2]))
+            eye = sample_eye(self.cfg, eye_seed)
+            if eye != self.eye:
+                self._build(eye)
+            tex, layout = make_fundus(eye_seed, eye.texture_px, 2 * max(eye.semi_axes[:2]))
             self._set_texture(eye_seed, tex, layout)
-        self.episode = sample_episode(self.cfg, eye_seed, episode_seed, distractor, self._randomize)
+        self.episode = sample_episode(self.cfg, eye_seed, episode_seed, distractor, self._randomize, self.eye)
         ep = self.episode
         mujoco.mj_resetData(self.model, self.data)
+        self.eye_R = np.eye(3)
         self.time = 0.0
         self.lens = Lens(ep.lens, self.cfg.camera.width, self.cfg.camera.height)
         self._remap = self.lens.remap_grids()
@@ -211,7 +242,15 @@ class EyeSim:
 
     @property
     def semi_axes(self) -> Array:
-        return np.asarray(self.cfg.eye.semi_axes, float)
+        return np.asarray(self.eye.semi_axes, float)
+
+    def to_eye(self, p: Array) -> Array:
+        """World points (…, 3) → the eye frame (origin at its centre, axes turned with it)."""
+        return np.asarray((np.asarray(p, float) - self.eye_center) @ self.eye_R, float)
+
+    def from_eye(self, q: Array) -> Array:
+        """Eye-frame points (…, 3) → world."""
+        return np.asarray(self.eye_center + np.asarray(q, float) @ self.eye_R.T, float)
 
     @property
     def radius(self) -> float:
@@ -220,9 +259,11 @@ class EyeSim:
 
     @property
     def port(self) -> Array:
-        """The sclera entry point in world; it moves with the eye."""
+        """The sclera entry point in world: on the wall's outer surface, ``wall_mm`` outside the retina; it
+        moves with the eye."""
         ep = self.episode
-        return self.eye_center + geometry.wall_point(self.semi_axes, ep.port_azimuth, ep.port_elevation)
+        outer = self.semi_axes + self.eye.wall_mm
+        return self.from_eye(geometry.wall_point(outer, ep.port_azimuth, ep.port_elevation))
 
     @property
     def forceps(self) -> tuple[Array, Array] | None:
@@ -230,18 +271,23 @@ class EyeSim:
         ep = self.episode
         if not ep.distractor:
             return None
-        return self.eye_center + np.asarray(ep.forceps_pos), np.asarray(ep.forceps_axis, float)
+        return self.from_eye(np.asarray(ep.forceps_pos)), self.eye_R @ np.asarray(ep.forceps_axis, float)
 
-    def set_stage(self, position: Array) -> None:
-        """Place the eye stage (eye centre) in world; the port, light and retina move with it, and so does
-        the forceps in view: a second instrument through its own port in the sclera, as the needle is."""
+    def set_stage(self, position: Array, rotation: Array | None = None) -> None:
+        """Place the eye stage (eye centre) in world, turned by ``rotation`` (3, 3) about its centre (kept
+        where None); the port, light and retina move with it, and so does the forceps in view: a second
+        instrument through its own port in the sclera, as the needle is."""
         pos = np.asarray(position, float)
-        if not np.all(np.isfinite(pos)):
-            raise SimFault(f"non-finite stage position {pos}")
+        R = self.eye_R if rotation is None else np.asarray(rotation, float)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(R))):
+            raise SimFault(f"non-finite stage pose {pos}, {R}")
+        self.eye_R = R.copy()
         self.data.mocap_pos[self._mocap["eye_stage"]] = pos
+        self.data.mocap_quat[self._mocap["eye_stage"]] = _quat(R)
         forceps = self.forceps
         if forceps is not None:
             self.data.mocap_pos[self._mocap["forceps"]] = forceps[0]
+            self.data.mocap_quat[self._mocap["forceps"]] = _quat(geometry.look_rotation(forceps[1]))
         self._forward()
 
     def insert_tool(self, tip: Array) -> None:
@@ -253,7 +299,7 @@ class EyeSim:
         """The episode's start: the tool at rest through the port, its tip ``height_mm`` (default: the tool
         config's start height) above the retina point below the eye centre."""
         height = self.cfg.tool.start_height_mm if height_mm is None else float(height_mm)
-        self.insert_tool(self.eye_center + np.array([0.0, 0.0, -self.cfg.eye.semi_axes[2] + height]))
+        self.insert_tool(self.from_eye(np.array([0.0, 0.0, -self.semi_axes[2] + height])))
 
     def place_tip_above(self, uv: Array, height_mm: float) -> Array:
         """Tip ``height_mm`` above the retina point seen at displayed pixel ``uv``, along the inward
@@ -275,8 +321,8 @@ class EyeSim:
 
     def inward_normal(self, point: Array) -> Array:
         """Unit normal of the retina at a surface point (world), pointing into the eye."""
-        q = (np.asarray(point, float) - self.eye_center) / self.semi_axes**2
-        return -q / np.linalg.norm(q)
+        q = self.to_eye(point) / self.semi_axes**2
+        return np.asarray(self.eye_R @ (-q / np.linalg.norm(q)), float)
 
     def set_tool_pose(self, p: Array, R: Array) -> None:
         """Direct pose setting (data collection, tests): velocity zero."""
@@ -390,9 +436,14 @@ class EyeSim:
         """Displayed pixels (N, 2) → retina points in world (N, 3), through the lens; NaN on a miss."""
         uv = np.atleast_2d(np.asarray(uv, float))
         rays = self.pinhole.rays(self.lens.to_pinhole(uv))
-        return geometry.ray_retina(
-            np.asarray(self.pinhole.position), rays, self.eye_center, self.semi_axes, self.cfg.eye.rim_z
+        return self._cast(np.asarray(self.pinhole.position, float), rays)
+
+    def _cast(self, origin: Array, dirs: Array) -> Array:
+        """Rays (N, 3) from ``origin`` (world) onto the retina, cast in the eye frame; NaN on a miss."""
+        q = geometry.ray_retina(
+            self.to_eye(origin), dirs @ self.eye_R, np.zeros(3), self.semi_axes, self.eye.rim_z
         )
+        return self.from_eye(q)
 
     def project(self, pts: Array) -> Array:
         """World points (N, 3) → displayed pixels (N, 2), through the lens."""
@@ -400,7 +451,7 @@ class EyeSim:
 
     def tip_clearance(self) -> float:
         """Signed tip-to-retina distance [mm]: positive inside the eye."""
-        return geometry.retina_clearance(self.state.p, self.eye_center, self.semi_axes)
+        return geometry.retina_clearance(self.to_eye(self.state.p), np.zeros(3), self.semi_axes)
 
     def penetration(self) -> float:
         return max(0.0, -self.tip_clearance())
@@ -409,13 +460,12 @@ class EyeSim:
         return geometry.sclera_error(self.state.p, self.state.axis, self.port)
 
     def light_world(self) -> Array:
-        return self.eye_center + np.asarray(self.episode.light_pos)
+        return self.from_eye(np.asarray(self.episode.light_pos))
 
     def shadow_point(self, p: Array) -> Array:
         """Where the chandelier casts the shadow of point ``p`` (world) on the retina."""
         L = self.light_world()
-        d = (np.asarray(p, float) - L)[None, :]
-        return geometry.ray_retina(L, d, self.eye_center, self.semi_axes, self.cfg.eye.rim_z)[0]
+        return self._cast(L, (np.asarray(p, float) - L)[None, :])[0]
 
     def tip_pixel(self) -> Array:
         return self.project(self.state.p[None])[0]

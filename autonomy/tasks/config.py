@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from autonomy.calibration import CalibrationConfig
 from autonomy.pixel_tracker import TrackerConfig
 from planning.ddp import DDPConfig
 from planning.fitting import RansacConfig
@@ -136,9 +137,11 @@ class LocalizeConfig:
     survey_patch_dirs: int = 12  # the patch: the station and this many pixels evenly round it
     survey_first_stages: int = 3  # stages allowed on the descent to the first station (never on hops)
     port_wall_mm: float = (
-        0.0  # the port lies this far outside the retina (the simulator's wall is one surface)
+        0.75  # the port lies this far outside the retina: the adult wall's mean (0.5–1.0 mm)
     )
-    port_spread_mm: float = 0.01  # how well that distance is known; 0: the fit is not anchored at the port
+    # how well that distance is known: the wall's spread over eyes (σ 0.14 mm) with the port's registration
+    # error (0.03 mm per axis); 0: the fit is not anchored at the port
+    port_spread_mm: float = 0.15
     port_bend_mm: float = 0.1  # a port that would move the fitted retina more than this is not used
 
     def __post_init__(self) -> None:
@@ -194,6 +197,7 @@ class TaskConfig:
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     vessel: VesselConfig = field(default_factory=VesselConfig)
     eye_motion: EyeMotionConfig = field(default_factory=EyeMotionConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
 
     def __post_init__(self) -> None:
         if not self.landing.land_spread_mm <= self.guards.max_spread_mm:

@@ -4,8 +4,10 @@ From one frame the grid's predictions that are certain enough are fitted. Where 
 surveys the retina, as the paper's localization takes "multiple surgical images": it hovers over each
 station in turn (nearest next, flown as navigate is), drops to look at the station and a patch of pixels
 round it from nearer, where the network is sharp, rises back, and at the end flies back to where it began.
-The sphere's fit is anchored at the sclera port, which the robot records: seen only over the fundus, the
-points fix the retina's depth there but hardly its curvature. An ellipsoid is fitted beside it and recorded.
+The sphere's fit is anchored at the sclera port as the robot registered it, on the wall's outer surface a
+wall's thickness (unknown per eye: the adult mean, with its spread) outside the retina: seen only over the
+fundus, the points fix the retina's depth there but hardly its curvature. An ellipsoid is fitted beside it
+and recorded.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from autonomy.calibration import fit_correction
 from autonomy.tasks.navigate import Navigation
 from autonomy.tasks.records import TaskRecord, TaskRefused
 from planning.fitting import SurfaceAnchor, fit_ellipsoid, fit_sphere_ransac
@@ -52,6 +55,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     patch = np.vstack([np.zeros((1, 2)), np.round(ring, 9)])  # (1 + dirs, 2): the station first
     retina: list[list[float] | None] = [None] * len(stations)
     pts, pix, visits = [np.zeros((0, 3))], [np.zeros((0, 2))], []
+    seen_at: list[Array] = [np.zeros((0, 5))]  # (pixel, point) as seen, both at the frame's time
     todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
     been: list[tuple[Array, Array]] = []  # (pixel, tip in the eye's frame at the start) of each rest
     at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
@@ -59,7 +63,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         retry = not todo
         if retry:
             todo, again = again, []
-        here = robot.project(robot.state()[None, 0:3])[0]
+        here = run.project(robot.state()[None, 0:3])[0]
         i = min(todo, key=lambda j: float(np.linalg.norm(stations[j] - here)))
         todo.remove(i)
         run.check_stop()
@@ -108,6 +112,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         ok, back = run.certain(est), moved()  # on a moving eye: all in the eye's frame at the start
         pts.append(world[ok] - back)
         pix.append(uv[ok])
+        seen_at.append(np.hstack([uv[ok], world[ok]]))
         seen = (world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
         retina[i] = seen.tolist()
         if look[2] < rest[2]:
@@ -116,7 +121,35 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     run.fly_to(rec, start + moved())
     now = moved()  # … and back to where the eye is now
     retina = [None if q is None else (np.asarray(q) + now).tolist() for q in retina]
-    return {"points": np.vstack(pts) + now, "pixels": np.vstack(pix), "retina": retina, "visits": visits}
+    return {
+        "points": np.vstack(pts) + now,
+        "pixels": np.vstack(pix),
+        "seen": np.vstack(seen_at),
+        "retina": retina,
+        "visits": visits,
+    }
+
+
+def calibrate(run: TaskRunner, seen: Array) -> dict[str, Any]:
+    """Refine the camera's calibration from the points (K, 5: pixel, point) as they were seen: the runner
+    projects through the correction for the rest of the episode (``autonomy.calibration``). A fit from too
+    few, too clustered or too scattered points leaves the calibration as it was."""
+    h, w = run.robot.camera().image.shape[:2]
+    centre = ((w - 1) / 2.0, (h - 1) / 2.0)
+    fit = fit_correction(run.robot.project(seen[:, 2:5]), seen[:, 0:2], centre, w / 2.0, run.cfg.calibration)
+    if fit is None:
+        return {"used": False, "points": len(seen)}
+    run.correction = (run.robot.episode, fit)
+    at = fit.apply(np.array([centre]))[0] - np.asarray(centre)
+    return {
+        "used": True,
+        "points": fit.points,
+        "rms_px": fit.rms_px,
+        "centre_shift_px": at.tolist(),  # where the nominal calibration's image centre moved
+        "rotation_deg": float(np.degrees(fit.rotation)),
+        "scale": fit.scale,
+        "params": list(fit.params),
+    }
 
 
 def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> dict[str, Any]:
@@ -131,6 +164,7 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
     # points the network is unsure of are left out of the fit (the oracle's spread is 0)
     ok = run.certain(est)
     pts, pix = est.world[ok], uv[ok]
+    seen = np.hstack([pix, pts])
     surveyed: dict[str, Any] | None = None
     what = f"{int(ok.sum())} of {len(uv)} grid pixels predicted within a spread of "
     what += f"{cfg.guards.max_spread_mm} mm"
@@ -139,7 +173,7 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
         if extra is not None:
             stations = np.vstack([stations, extra])
         surveyed = survey(run, rec, stations)
-        pts, pix = surveyed["points"], surveyed["pixels"]
+        pts, pix, seen = surveyed["points"], surveyed["pixels"], surveyed["seen"]
         flown = sum(v["status"] == "done" for v in surveyed["visits"])
         what = f"surveyed {flown} of {len(stations)} stations: {len(pts)} points certain"
     t0 = time.perf_counter()
@@ -168,6 +202,7 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
         raise TaskRefused(f"fitted eye radius {sphere.radius:.2f} mm is outside {lo}–{hi} mm: not used")
     run.eye, run.eye_episode = sphere, run.robot.episode
     run.eye_port = port  # where the port was when the eye was fitted
+    calibration = calibrate(run, seen)
     out: dict[str, Any] = {
         "centre": sphere.centre.tolist(),
         "radius": sphere.radius,
@@ -177,6 +212,7 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
         "pixels": pix.tolist(),
         "inlier_mask": sphere.inliers.tolist(),
         "frame_id": est.frame_id,
+        "calibration": calibration,
     }
     if sphere.anchor_residual_mm is not None:  # the port, its signed distance off the retina less its
         # wall, and how far it moved the fitted retina where the points lie

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autonomy.calibration import ImageCorrection
 from autonomy.perception import Estimate, Perception
 from autonomy.pixel_tracker import PixelTracker
 from autonomy.robot import Robot
@@ -65,6 +66,8 @@ class TaskRunner:
         self.dynamics = RigidBodyDynamics(mass=rc.mass, inertia=rc.inertia, dt=rc.dt)
         self.eye: SphereFit | None = None  # the latest localization, used to validate clearance
         self.eye_episode = -1
+        # the nominal calibration's correction fitted at this episode's latest localization (None: nominal)
+        self.correction: tuple[int, ImageCorrection] | None = None
         self.eye_port = np.zeros(3)
         self._hold = PoseHold(rc.mass, rc.inertia)
         # what ``ride`` keeps: (episode, the state its last step left, where the tip rests and its rotation,
@@ -154,9 +157,16 @@ class TaskRunner:
         shift = self.robot.sclera_point() - self.eye_port
         return dataclasses.replace(self.eye, centre=self.eye.centre + shift) if np.any(shift) else self.eye
 
+    def project(self, points: Array) -> Array:
+        """World points (K, 3) → pixels (K, 2): the robot's nominal calibration, corrected as this episode's
+        localization measured it (``autonomy.calibration``)."""
+        uv = self.robot.project(points)
+        c = self.correction
+        return c[1].apply(uv) if c is not None and c[0] == self.robot.episode else uv
+
     def sphere_point(self, eye: SphereFit, uv: Array, start: Array | None = None) -> Array | None:
         """The point of the sphere's retina side seen at pixel uv (2,), or None where none is: Gauss–Newton
-        on the sphere's tangent plane with the camera's calibration (``Robot.project``), from ``start`` (a
+        on the sphere's tangent plane with the camera's calibration (``project``), from ``start`` (a
         rough estimate of it) or the sphere's bottom, below the microscope."""
         c, r = eye.centre, eye.radius
         n = np.array([0.0, 0.0, -1.0]) if start is None or not np.all(np.isfinite(start)) else start - c
@@ -166,7 +176,7 @@ class TaskRunner:
             t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
             t1 /= np.linalg.norm(t1)
             t2 = np.cross(n, t1)
-            uvs = self.robot.project(c + r * np.array([n, n + h * t1, n + h * t2]))
+            uvs = self.project(c + r * np.array([n, n + h * t1, n + h * t2]))
             e = uvs[0] - uv
             if float(np.linalg.norm(e)) < 1e-3:  # px
                 return c + r * n if n[2] < 0 else None  # the far side, below the centre
@@ -261,7 +271,7 @@ class TaskRunner:
             return np.zeros(len(uv), bool), np.full(len(uv), np.inf)
         p, axis, length = self.insertion()
         s = np.arange(cfg.guards.tip_free_mm, max(length, cfg.guards.tip_free_mm) + 0.05, 0.05)  # ~1 px apart
-        tip, *shaft = self.robot.project(p - np.r_[0.0, s][:, None] * axis)  # the tip, then the shaft
+        tip, *shaft = self.project(p - np.r_[0.0, s][:, None] * axis)  # the tip, then the shaft
         d = np.min(np.linalg.norm(uv[:, None, :] - np.array(shaft)[None, :, :], axis=2), axis=1)
         return (d < cfg.guards.tool_clear_px) & (
             np.linalg.norm(uv - tip, axis=1) >= cfg.guards.tool_clear_px

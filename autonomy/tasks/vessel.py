@@ -208,7 +208,7 @@ def follow_vessel(run: TaskRunner, rec: TaskRecord, uv: Array, hover_mm: float) 
     travel = robot.sclera_point() - clicked_port
     then = dataclasses.replace(eye, centre=eye.centre - travel)
     seen = waypoints_seen(run, then, uv, world - travel) + travel
-    now_uv = robot.project(seen) if np.any(travel) else uv
+    now_uv = run.project(seen) if np.any(travel) else uv
     tracker = None if cfg.eye_motion.vessel_port_motion else run.make_tracker(now_uv)
     c, rho = eye.centre, eye.radius
     W = hover_points(seen, c, rho, hover_mm)  # each at hover height

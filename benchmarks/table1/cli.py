@@ -17,7 +17,13 @@ def parse_args(argv: list[str] | None) -> BenchConfig:
     ap = argparse.ArgumentParser(prog="retinav bench", description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--eye-seeds", default=",".join(map(str, DEFAULT_EYES)))
-    ap.add_argument("--eye-diameter-mm", type=float, default=25.4)
+    ap.add_argument(
+        "--eye-diameter-mm",
+        type=float,
+        default=None,
+        help="every eye a sphere of this diameter (default: each "
+        "eye's own size and shape, drawn from its seed)",
+    )
     ap.add_argument("--perception", choices=list(PERCEPTIONS), default="net")
     ap.add_argument("--checkpoint", default=None, help="GoalNet checkpoint (default: the shipped one)")
     ap.add_argument("--points", type=int, default=50)

@@ -23,7 +23,7 @@ class BenchConfig:
     out: Path  # the directory that bench.json, rows.json, BENCH.md and the figures are written to
     tasks: tuple[str, ...] = TASKS  # which of TASKS to run, in this order
     eye_seeds: tuple[int, ...] = DEFAULT_EYES  # the eyes; a task's targets are spread round-robin over them
-    eye_diameter_mm: float = 25.4  # every eye a sphere of this diameter
+    eye_diameter_mm: float | None = None  # every eye a sphere of this diameter; None: each eye's own anatomy
     perception: str = "net"  # "net": GoalNet; "oracle": the simulator's ground truth
     checkpoint: str | None = None  # GoalNet checkpoint (None: the shipped one); used with "net" only
     points: int = 50  # targets of each navigation task, over all eyes together
@@ -43,7 +43,12 @@ class BenchConfig:
             raise ValueError(f"unknown tasks {sorted(set(bad))}; choose from {TASKS}")
         if self.perception not in PERCEPTIONS:
             raise ValueError(f"perception {self.perception!r}: one of {PERCEPTIONS}")
-        if not self.eye_seeds or self.points < 1 or self.eye_diameter_mm <= 0 or (self.threads or 0) < 0:
+        if (
+            not self.eye_seeds
+            or self.points < 1
+            or (self.eye_diameter_mm or 1) <= 0
+            or (self.threads or 0) < 0
+        ):
             raise ValueError("need at least one eye seed, one point, a positive diameter and threads ≥ 0")
         task_config(self)  # the overrides and the bound, checked together by TaskConfig
 

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from autonomy.robot import EyeMotion
+from autonomy.robot import EyeMotion, RobotGiven
 from autonomy.tasks import TaskConfig
 from benchmarks.table1.config import BenchConfig
 from benchmarks.table1.targets import NEAR_PX, NEAR_START_MM
-from sim.config import RenderConfig
+from sim.config import SimConfig
 
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
@@ -27,19 +27,29 @@ PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiment
 
 
 def config_record(
-    cfg: BenchConfig, render: RenderConfig, threads: int | None, tasks: TaskConfig
+    cfg: BenchConfig, sim: SimConfig, given: RobotGiven, threads: int | None, tasks: TaskConfig
 ) -> dict[str, Any]:
     """bench.json's ``config``: what the run was asked, and what it resolved (the render the perception
-    needs, the network's threads, the tasks' whole config), so that a run can be repeated from it."""
+    needs, the eyes, what the robot was given, the network's threads, the tasks' whole config), so that a
+    run can be repeated from it."""
+    motion = dataclasses.asdict(EyeMotion()) if cfg.moving_eye else None
     return {
         "perception": cfg.perception,
         "checkpoint": str(cfg.checkpoint) if cfg.perception == "net" else None,
         "threads": threads,
-        "render": dataclasses.asdict(render),
+        "render": dataclasses.asdict(sim.render),
         "eye_seeds": list(cfg.eye_seeds),
         "eye_diameter_mm": cfg.eye_diameter_mm,
+        # each eye's size, shape and wall, drawn from its seed (None: every eye the sphere of eye_diameter_mm)
+        "anatomy": None if sim.anatomy is None else dataclasses.asdict(sim.anatomy),
+        "robot": {
+            "calibration": "nominal",  # the lens's design values, not the episode's lens
+            **dataclasses.asdict(given),
+            "wall_mm": list(sim.anatomy.wall_mm) if sim.anatomy else sim.eye.wall_mm,
+            "eye_motion": motion,
+        },
         "points": cfg.points,
-        "moving_eye": dataclasses.asdict(EyeMotion()) if cfg.moving_eye else None,
+        "moving_eye": motion,
         "hover_mm": cfg.hover_mm,
         "max_spread_mm": cfg.max_spread_mm,
         "task_set": dict(cfg.task_set),
@@ -72,11 +82,16 @@ def bench_markdown(b: dict[str, Any]) -> str:
     def f(x: Any, nd: int = 4) -> str:
         return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
 
+    d, robot = b["config"]["eye_diameter_mm"], b["config"].get("robot") or {}
+    eyes = "each its own size and shape" if d is None else f"spheres of {d} mm"
     lines = [
         "# RetiNav benchmark: the paper's Table 1 and ours",
         "",
         f"Perception: **{b['config']['perception']}**; eyes {b['config']['eye_seeds']} "
-        f"(diameter {b['config']['eye_diameter_mm']} mm); moving eye: {bool(b['config']['moving_eye'])}; "
+        f"({eyes}); moving eye: {bool(b['config']['moving_eye'])}; "
+        f"the robot given the nominal calibration, the port registered with {robot.get('port_rms_mm')} mm "
+        f"RMS error, its motion sensed {robot.get('port_delay_s')} s late; sclera errors against the true "
+        "port; "
         f"uncertainty bound {b['config']['max_spread_mm']} mm; task settings changed: "
         f"{b['config'].get('task_set') or 'none'}. "
         "Paper numbers are its phantom experiments (Table 1); ours are simulation on held-out eyes. "
@@ -169,6 +184,12 @@ def bench_markdown(b: dict[str, Any]) -> str:
             + " mm was taken off: "
             + " / ".join(f(v, 3) for v in (loc.get("look_bias_mm", {}).get("residual") or []))
             + " mm"
+        )
+        + (
+            "; the sphere against the true retina the camera sees: "
+            f"{f(loc['surface_error_mm']['mean'], 3)} mm mean, {f(loc['surface_error_mm']['max'], 3)} max"
+            if loc.get("surface_error_mm")
+            else ""
         )
         + (
             "; not anchored at the sclera port"

@@ -42,7 +42,7 @@ from benchmarks.table1.stats import (
 )
 from benchmarks.table1.targets import NEAR_START_MM, near_target, target_grid, vessel_pixels
 from planning.lie import Array
-from sim.config import EyeConfig, RenderConfig, SimConfig
+from sim.config import AnatomyConfig, EyeConfig, RenderConfig, SimConfig
 
 NAVIGATIONS = ("navigate", "distractor", "near", "localized")  # the tasks that land on clicked targets
 
@@ -65,7 +65,6 @@ class Bench:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported
         from sim.simulator import EyeSim
 
-        r = 0.5 * cfg.eye_diameter_mm
         net = None
         self.threads = cfg.threads  # the network's torch threads as resolved (bench.json records them)
         if cfg.perception == "net":
@@ -74,8 +73,10 @@ class Bench:
             # pinned by default: the count changes the float round-off, and a survey's path with it
             self.threads = DEFAULT_THREADS if cfg.threads is None else cfg.threads
             net = NetPerception(cfg.checkpoint, self.threads or None)  # 0: tuned to the load, as the service
-        self.sim_cfg = SimConfig(
-            eye=dataclasses.replace(EyeConfig(), semi_axes=(r, r, r)),
+        d = cfg.eye_diameter_mm
+        self.sim_cfg = SimConfig(  # each eye its own anatomy, or every eye a sphere of the diameter given
+            eye=EyeConfig() if d is None else dataclasses.replace(EyeConfig(), semi_axes=(0.5 * d,) * 3),
+            anatomy=AnatomyConfig() if d is None else None,
             render=net.render if net is not None else RenderConfig(),  # as the network's checkpoint records
         )
         self.sim = EyeSim(self.sim_cfg, eye_seed=cfg.eye_seeds[0])
@@ -158,9 +159,7 @@ class Bench:
             else:
                 uv = grid[i]
                 self._start_near(uv, np.random.default_rng([eye, i, 0]))  # this target's own start draws
-            g_eye = (
-                self.sim.pixel_to_retina(uv[None])[0] - self.sim.eye_center
-            )  # the target moves with the eye
+            g_eye = self.sim.to_eye(self.sim.pixel_to_retina(uv[None])[0])  # the target moves with the eye
             p0, c0 = self.sim.state.p.copy(), self.robot.eye_centre_at(self.robot.time)
             if fitted.get(eye):  # no eye to navigate on: recorded as refused, nothing flown
                 rec = TaskRecord(
@@ -169,7 +168,7 @@ class Bench:
             else:
                 rec = self.runner.navigate(float(uv[0]), float(uv[1]))
             self.records.append(rec)
-            g = g_eye + self.sim.eye_center
+            g = self.sim.from_eye(g_eye)
             p = self.sim.state.p
             tr = np.array(rec.truth) if rec.truth else np.zeros((0, 3))
             px = np.abs(self.sim.project(p[None])[0] - self.sim.project(g[None])[0])
@@ -203,7 +202,7 @@ class Bench:
 
     def _goal_at(self, g_eye: Array, t: float) -> Array:
         """The true goal at time t: the clicked retina point, which moves with the eye."""
-        return g_eye + self.robot.eye_centre_at(t)
+        return self.robot.eye_point_at(g_eye, t)
 
     # ---------------------------------------------------------------- localization
     def localize(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -225,6 +224,7 @@ class Bench:
                     radius_err=rec.result["radius"] - self.sim.radius,
                     true_centre=self.sim.eye_center.tolist(),
                     true_radius=self.sim.radius,
+                    surface_err=self._surface_errors(c, rec.result["radius"]),
                     result=rec.result,
                 )
                 if "survey" in rec.result:
@@ -239,6 +239,13 @@ class Bench:
                     )
             rows.append(row)
         return localize_summary(rows, self.perception.look_bias_mm), rows
+
+    def _surface_errors(self, centre: Array, radius: float) -> list[float]:
+        """The fitted sphere's distance [mm] from the true retina at the localization grid's pixels: the
+        retina the camera sees, where the tasks use the fit."""
+        g = self.sim.pixel_to_retina(self.runner.grid_pixels())
+        g = g[np.all(np.isfinite(g), axis=1)]
+        return np.abs(np.linalg.norm(g - centre, axis=1) - radius).tolist()
 
     def _look_bias(self, result: dict[str, Any]) -> list[float]:
         """A survey's points' median depth error (world z, + too shallow) against the ray cast of their
@@ -264,7 +271,7 @@ class Bench:
             # the clicked points move with the eye: kept in the eye's frame, placed at each pass's time
             g = self.sim.pixel_to_retina(uv)
             n = np.array([self.sim.inward_normal(p) for p in g])
-            hover_rel = g + cfg.hover_mm * n - self.sim.eye_center  # true hover points, in the eye's frame
+            hover_rel = self.sim.to_eye(g + cfg.hover_mm * n)  # true hover points, in the eye's frame
             rec = self.runner.follow_vessel(uv, cfg.hover_mm)
             self.records.append(rec)
             row: dict[str, Any] = {
@@ -281,7 +288,8 @@ class Bench:
                 path = np.array(rec.path)[:, 1:4]
                 passes = np.r_[res["path_start"] - 1, res["path_start"] + np.array(res["nodes"], int) - 1]
                 t_pass = np.array(rec.path)[passes, 0]
-                Wp = hover_rel + np.array([self.robot.eye_centre_at(t) for t in t_pass])  # true hover points
+                # the true hover points when the tip passed them
+                Wp = np.array([self.robot.eye_point_at(q, t) for q, t in zip(hover_rel, t_pass, strict=True)])
                 row.update(
                     tracking=np.abs(at - Wp).tolist(),
                     plan_tracking=np.abs(at - np.array(res["planned_waypoints"])).tolist(),
@@ -329,7 +337,7 @@ def run_bench(cfg: BenchConfig) -> BenchRun:
             b.render_ms(),
             time.time() - t0,
         )
-        out["config"] = config_record(cfg, b.sim_cfg.render, b.threads, b.cfg)
+        out["config"] = config_record(cfg, b.sim_cfg, b.robot.given, b.threads, b.cfg)
     finally:
         b.sim.close()
     return BenchRun(out, rows, b.images)

@@ -172,6 +172,11 @@ def localize_summary(rows: list[dict[str, Any]], look_bias_applied: Sequence[flo
         "done": len(done),
         "center_error_mm": axis_means(np.abs([r["centre_err"] for r in done])),
         "radius_error_mm": summary(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
+        # the fitted sphere against the true retina where the camera sees it (the tasks' use of it): a
+        # sphere's centre and radius mean little for an eye that is not one
+        "surface_error_mm": summary(
+            np.concatenate([r["surface_err"] for r in done] or [[]]), ("mean", "max")
+        ),
         "penetration_mm": {"max": max([r.get("penetration", 0.0) for r in rows], default=0.0)},
         "closest_mm": min([r["closest_mm"] for r in rows if "closest_mm" in r], default=None),
         # the ellipsoid fitted beside the sphere to the same points (the tasks fly on the sphere)

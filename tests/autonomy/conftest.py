@@ -5,28 +5,50 @@ from typing import Any
 import numpy as np
 import pytest
 
+from autonomy.calibration import CalibrationConfig, fit_correction
 from autonomy.perception import Estimate, OraclePerception
-from autonomy.robot import EyeMotion, SimRobot
+from autonomy.robot import EyeMotion, RobotGiven, SimRobot
 from autonomy.tasks import LocalizeConfig, TaskConfig, TaskRecord, TaskRunner
 from planning.lie import Array
+from sim.config import SimConfig
 from sim.simulator import EyeSim
 
 
 @pytest.fixture(scope="module")
 def sim() -> Iterator[EyeSim]:
-    s = EyeSim(eye_seed=3000, episode_seed=5)
+    """The nominal eye (a 25.4 mm sphere, its wall 0.75 mm) in a randomized episode: the tasks' mathematics
+    on a shape they model exactly; the eyes of every size and shape are the benchmark's."""
+    s = EyeSim(SimConfig(anatomy=None), eye_seed=3000, episode_seed=5)
     yield s
     s.close()
 
 
-def make_runner(sim: EyeSim, motion: EyeMotion | None = None, **kw: object) -> TaskRunner:
-    robot = SimRobot(sim, motion)
+# The tasks' mathematics under inputs they can be checked against exactly: a port registered without error
+# and sensed without delay or noise, an eye that translates (the port's shift is every retina point's). The
+# honest inputs' own errors are tests/autonomy/test_honest_robot.py's and the benchmark's.
+EXACT_PORT = RobotGiven(port_rms_mm=0.0, port_delay_s=0.0, port_noise_mm=0.0)
+TRANSLATING = EyeMotion(rotation_deg=0.0)
+
+
+def make_runner(
+    sim: EyeSim, motion: EyeMotion | None = None, given: RobotGiven = EXACT_PORT, **kw: object
+) -> TaskRunner:
+    robot = SimRobot(sim, motion, given=given)
     return TaskRunner(
         robot,
         OraclePerception(sim),
         truth=lambda: (sim.tip_clearance(), sim.sclera_error()),
         **kw,  # type: ignore[arg-type]
     )
+
+
+def calibrate_exactly(run: TaskRunner, sim: EyeSim) -> None:
+    """The runner's calibration corrected as a localization would, from exact points across the image."""
+    uv = np.stack(np.meshgrid(np.linspace(80, 560, 7), np.linspace(60, 420, 6)), -1).reshape(-1, 2)
+    g = sim.pixel_to_retina(uv)
+    fit = fit_correction(run.robot.project(g), uv, (319.5, 239.5), 320.0, CalibrationConfig())
+    assert fit is not None
+    run.correction = (run.robot.episode, fit)
 
 
 def path_speeds(rec: TaskRecord) -> Array:

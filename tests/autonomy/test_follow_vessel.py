@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
-from autonomy.robot import EyeMotion
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import SURVEY, Tampered, make_runner, path_speeds, vaguer_far
+from tests.autonomy.conftest import SURVEY, TRANSLATING, Tampered, make_runner, path_speeds, vaguer_far
 
 
 def test_a_vessel_flight_unlocalized_surveys_the_retina_and_its_waypoints_then_keeps_its_height(
@@ -43,7 +42,7 @@ def test_a_vessel_flight_after_a_survey_on_a_moving_eye_hovers_where_the_clicked
     clicked pixels as the frame shows them after the survey, the flight missed them by the eye's travel.
     An eye not localized is surveyed whole; one localized at rest first has only its waypoints surveyed
     (the tip 4 mm up sees none sharply), and its sphere moves on with the port meanwhile."""
-    run = make_runner(sim, EyeMotion(), cfg=SURVEY)
+    run = make_runner(sim, TRANSLATING, cfg=SURVEY)
     robot = run.robot
     robot.reset(3002, 9, False)  # type: ignore[attr-defined]
     W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
-from autonomy.robot import EyeMotion
 from autonomy.tasks import TaskConfig
 from benchmarks.table1.stats import ellipsoid_axis_errors
 from sim.config import EyeConfig, SimConfig
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import SURVEY, Tampered, localized, make_runner, vaguer_far
+from tests.autonomy.conftest import SURVEY, TRANSLATING, Tampered, localized, make_runner, vaguer_far
 
 
 def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
@@ -33,7 +32,9 @@ def test_localize_recovers_the_sphere(sim: EyeSim) -> None:
 def test_localize_fits_the_ellipsoid_of_an_ellipsoidal_eye_beside_its_sphere() -> None:
     """The ellipsoid fitted to the same points recovers an eye that is not a sphere (12.2 × 12.9 × 11.8 mm),
     each semi-axis along its own direction, where the best sphere through the back of it lies 0.8 mm off."""
-    s = EyeSim(SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8))), eye_seed=3001, episode_seed=7)
+    s = EyeSim(
+        SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8)), anatomy=None), eye_seed=3001, episode_seed=7
+    )
     try:
         rec = make_runner(s).localize()
         assert rec.status == "done", rec.reason
@@ -146,7 +147,7 @@ def test_a_survey_on_a_moving_eye_fits_the_eye_where_it_is_now(sim: EyeSim) -> N
     """The eye oscillates 0.3 mm while the survey flies (~10 s here): each point is taken back into the eye's
     frame by the port's travel since the survey began (the port rides on the eye), so the fit is exact
     where the eye is at the end; fitted as seen, the points would smear the sphere by the eye's travel."""
-    run = make_runner(sim, EyeMotion(), cfg=SURVEY)
+    run = make_runner(sim, TRANSLATING, cfg=SURVEY)
     run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
     run.perception = Tampered(run.perception, vaguer_far)
     rec = run.localize()
@@ -166,14 +167,16 @@ def test_the_sphere_point_of_a_pixel_is_the_retina_seen_there(sim: EyeSim) -> No
     for uv in ([320.0, 240.0], [120.0, 90.0], [520.0, 400.0]):
         q = run.sphere_point(eye, np.array(uv))
         assert q is not None
-        assert np.linalg.norm(run.robot.project(q[None])[0] - uv) < 1e-3
+        assert np.linalg.norm(run.project(q[None])[0] - uv) < 1e-3
+        # through the calibration the localization refined: the nominal one is ~7 px off in this episode
         assert np.linalg.norm(q - sim.pixel_to_retina(np.array([uv]))[0]) < 0.02
+        assert np.linalg.norm(run.robot.project(q[None])[0] - uv) > 3.0
     assert run.sphere_point(eye, np.array([-4000.0, 240.0])) is None  # beyond the eye's rim
 
 
 def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
     """On a moving eye the localization is kept where the eye is now: the fit moved by the port's travel."""
-    run = localized(sim, 23, EyeMotion())
+    run = localized(sim, 23, TRANSLATING)
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "done", rec.reason
     c0 = run.robot.eye_centre_at(0.0)  # type: ignore[attr-defined]

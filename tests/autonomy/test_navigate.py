@@ -9,13 +9,19 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
-from autonomy.robot import EyeMotion
 from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, TaskConfig, TaskRunner
 from autonomy.tasks.fusion import fuse
 from planning.lie import Array
 from planning.validation import PlanLimits
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import Tampered, localized, make_runner, path_speeds
+from tests.autonomy.conftest import (
+    TRANSLATING,
+    Tampered,
+    calibrate_exactly,
+    localized,
+    make_runner,
+    path_speeds,
+)
 
 
 @pytest.mark.parametrize("uv", [(200.0, 150.0), (460.0, 330.0), (330.0, 260.0)])
@@ -115,7 +121,7 @@ def test_a_frozen_approach_on_a_moving_eye_keeps_the_shaft_in_the_port(sim: EyeS
     from the first frame, so the goal freezes once it is within ``freeze_reach_mm`` in 3-D; the eye still
     carries the port along (0.3 mm at 0.2 Hz), and the frozen flight is replanned about the port where it
     is (it kept to the port of its first plans, and the sclera error grew to 0.14 mm)."""
-    run = make_runner(sim, EyeMotion())
+    run = make_runner(sim, TRANSLATING)
     _start_glide(run, sim)
     rec = run.navigate(*GLIDE_GOAL_UV)
     assert rec.status == "done", rec.reason
@@ -280,6 +286,7 @@ def test_a_landing_too_uncertain_near_the_goal_stops_short_of_it_and_is_refused(
     sim.place_tip_above(np.array([320.0, 260.0]), 0.2)  # 0.3 mm from the estimate, within its 0.4
     run.perception = Tampered(run.perception, deep_and_vague)
     p0 = sim.state.p.copy()
+    calibrate_exactly(run, sim)  # else the nominal calibration puts the tip ~7 px off: the click on the shaft
     rec = run.navigate(320.0, 260.0)
     assert rec.status == "refused" and "not moved" in rec.reason, rec.reason
     assert np.array_equal(sim.state.p, p0)

@@ -10,10 +10,10 @@ import pytest
 
 from autonomy.perception import Estimate
 from autonomy.pixel_tracker import PixelTracker, TrackerConfig, retina_features
-from autonomy.robot import EyeMotion, SimRobot
+from autonomy.robot import SimRobot
 from autonomy.tasks import EyeMotionConfig, TaskConfig, TaskRecord, TaskRunner
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import Tampered, make_runner
+from tests.autonomy.conftest import TRANSLATING, Tampered, make_runner
 
 
 def _shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
@@ -110,7 +110,7 @@ def test_tracker_keeps_the_last_pixel_when_it_cannot_find_the_point(sim: EyeSim)
 def _moving_landing(sim: EyeSim, cfg: TaskConfig) -> tuple[TaskRecord, np.ndarray, float, SimRobot]:
     """A landing on a moving eye (0.3 mm at 0.2 Hz), exact perception: the record, the clicked point in the
     eye's frame, how far from where the eye has taken it the tip lands, and the robot."""
-    run = make_runner(sim, EyeMotion(), cfg=cfg)
+    run = make_runner(sim, TRANSLATING, cfg=cfg)
     robot = run.robot
     assert isinstance(robot, SimRobot)
     robot.reset(3003, 11, False)
@@ -142,7 +142,7 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
         assert run.robot.time - t0 == pytest.approx(300 * sim.cfg.robot.dt)  # the eye moved on meanwhile
         return max(sclera), max(off)
 
-    run = make_runner(sim, EyeMotion())
+    run = make_runner(sim, TRANSLATING)
     robot = run.robot
     sclera_max, off_max = ride_3s(run)
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
@@ -167,7 +167,7 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     x0 = still.robot.state()
     still.ride(50)
     assert np.array_equal(still.robot.state(), x0)  # exactly: a resting tool on a still eye never creeps
-    sclera_max, off_max = ride_3s(make_runner(sim, EyeMotion(), stop=lambda: True))
+    sclera_max, off_max = ride_3s(make_runner(sim, TRANSLATING, stop=lambda: True))
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
 
 
@@ -199,7 +199,8 @@ def test_navigate_on_a_moving_eye_rides_the_port_to_the_clicked_point(sim: EyeSi
         if riding:
             for e in rec.predictions:  # each frame's pixel: the clicked point's, where the eye had it
                 seen = sim.project((g_eye + robot.eye_centre_at(e["t"]))[None])[0]
-                assert np.linalg.norm(np.array(e["uv"][0]) - seen) <= 0.1, (e["t"], e["uv"], seen)
+                # to 0.2 px: the pixel moves through the nominal calibration, whose scale is ~1 % off
+                assert np.linalg.norm(np.array(e["uv"][0]) - seen) <= 0.2, (e["t"], e["uv"], seen)
     assert errors[True] <= 0.01 and errors[False] > 0.02, errors
 
 
@@ -207,7 +208,7 @@ def test_vessel_flight_follows_a_moving_eye(sim: EyeSim) -> None:
     """Replanned when the eye has moved, the flight keeps its hover height and its pivot at the port."""
     out = {}
     for tracker in (TrackerConfig(), None):
-        run = make_runner(sim, EyeMotion(), cfg=TaskConfig(eye_motion=EyeMotionConfig(tracker=tracker)))
+        run = make_runner(sim, TRANSLATING, cfg=TaskConfig(eye_motion=EyeMotionConfig(tracker=tracker)))
         robot = run.robot
         robot.reset(3002, 9, False)
         W = np.array([[250.0, 200.0], [290.0, 220.0], [330.0, 230.0], [370.0, 225.0], [410.0, 240.0]])
@@ -232,7 +233,7 @@ def test_a_moving_eyes_vessel_flight_moves_its_sphere_as_the_port_did(sim: EyeSi
     hover: dict[bool, float] = {}
     for port_motion in (True, False):
         run = make_runner(
-            sim, EyeMotion(), cfg=TaskConfig(eye_motion=EyeMotionConfig(vessel_port_motion=port_motion))
+            sim, TRANSLATING, cfg=TaskConfig(eye_motion=EyeMotionConfig(vessel_port_motion=port_motion))
         )
         robot = run.robot
         robot.reset(3002, 9, False)

@@ -61,7 +61,7 @@ def test_stage_moves_the_eye_port_and_retina_together(nominal_sim: EyeSim) -> No
     nominal_sim.set_stage(c0 + shift)
     assert np.allclose(nominal_sim.port, port0 + shift)
     g1 = nominal_sim.pixel_to_retina(uv)[0]
-    assert abs(np.linalg.norm(g1 - nominal_sim.eye_center) - nominal_sim.radius) < 1e-9
+    assert abs(np.linalg.norm(nominal_sim.to_eye(g1) / nominal_sim.semi_axes) - 1.0) < 1e-9  # on the retina
     assert not np.allclose(g0, g1)
     nominal_sim.reset()
 
