@@ -34,8 +34,8 @@ class ImageCorrection:
     centre: tuple[float, float]
     half_width: float
     params: tuple[float, ...]  # t_u, t_v [px], θ [rad], s, k1, k2, p1, p2
-    rms_px: float  # the fitted points' residual (those within 3 px)
-    points: int
+    rms_px: float  # the fitted points' residual
+    points: int  # the points fitted (a few far off are set aside)
 
     @property
     def rotation(self) -> float:
@@ -75,15 +75,20 @@ def fit_correction(
     if len(P) < cfg.min_points or float(np.max(np.ptp(Q, axis=0))) < cfg.min_extent_px:
         return None
 
-    def residual(theta: Array) -> Array:
+    def residual(theta: Array) -> Array:  # of P, Q as they are when called (the refit narrows them)
         return np.asarray((_apply(theta, P, centre, half_width) - Q).ravel(), float)
 
     start = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # the identity: the nominal calibration
     res = least_squares(residual, start, loss="soft_l1", f_scale=1.0)
+    # then refitted to the points within 3 px of the robust fit: a few bad estimates set aside entirely
+    inl = np.linalg.norm(res.fun.reshape(-1, 2), axis=1) < 3.0
+    if inl.mean() < 0.8:
+        return None
+    P, Q = P[inl], Q[inl]
+    res = least_squares(residual, res.x)
     r = np.linalg.norm(res.fun.reshape(-1, 2), axis=1)
-    inl = r < 3.0  # px: a point further off is one of the few bad estimates the robust loss set aside
-    rms = float(np.sqrt(np.mean(r[inl] ** 2))) if inl.any() else float("inf")
-    if not res.success or inl.mean() < 0.8 or rms > cfg.max_rms_px:
+    rms = float(np.sqrt(np.mean(r**2)))
+    if not res.success or rms > cfg.max_rms_px:
         return None
     centre_f = (float(centre[0]), float(centre[1]))
-    return ImageCorrection(centre_f, float(half_width), tuple(float(t) for t in res.x), rms, len(P))
+    return ImageCorrection(centre_f, float(half_width), tuple(float(t) for t in res.x), rms, int(inl.sum()))

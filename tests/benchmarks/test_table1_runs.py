@@ -91,7 +91,8 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     assert b["vessel"]["hover_error_mm"]["max"] <= 0.01
     assert b["config"]["eye_seeds"] == [3003] and b["config"]["perception"] == "oracle"
     assert set(b["config"]) == {"perception", "checkpoint", "threads", "render", "eye_seeds",
-                                "eye_diameter_mm", "points", "moving_eye", "hover_mm", "max_spread_mm",
+                                "eye_diameter_mm", "anatomy", "robot", "points", "moving_eye", "hover_mm",
+                                "max_spread_mm",
                                 "task_set", "tasks", "task_config"}  # fmt: skip
     assert np.isfinite(b["timing"]["loop_hz"])
     for task in ("navigate", "distractor"):  # the oracle's estimates are the truth at every distance

@@ -99,7 +99,8 @@ def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
 def test_localize_and_vessel_tasks(client: TestClient) -> None:
     r = client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH)
     t = _wait(client, r.json()["id"])
-    assert t["status"] == "done" and abs(t["result"]["radius"] - 12.7) < 0.02
+    assert t["status"] == "done", t["reason"]
+    assert 10.5 < t["result"]["radius"] < 14.0  # the eye seed's own size: an adult eye's
     assert client.get("/api/v1/state").json()["eye_estimate"] is not None
     wp = [[260, 280], [300, 300], [340, 310]]  # below the tip: the shaft trails up, toward the port
     r = client.post(

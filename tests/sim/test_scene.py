@@ -8,9 +8,10 @@ from sim.config import EyeConfig, SimConfig
 from sim.simulator import EyeSim, SimFault
 
 SCENES = {
-    "sphere_25.4": SimConfig(),
-    "sphere_22": SimConfig(eye=EyeConfig.sphere(22.0)),
-    "ellipsoid": SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8))),
+    "anatomy": SimConfig(),  # the eye seed's own size and shape
+    "sphere_25.4": SimConfig(anatomy=None),
+    "sphere_22": SimConfig(eye=EyeConfig.sphere(22.0), anatomy=None),
+    "ellipsoid": SimConfig(eye=EyeConfig(semi_axes=(12.2, 12.9, 11.8)), anatomy=None),
 }
 
 
