@@ -214,8 +214,8 @@ class SimRobot:
         ts = np.array([r[0] for r in self._readings]) - t
         P = np.array([r[1] for r in self._readings])
         D = P - P[-1]  # about the latest reading: readings that agree give it exactly, and no velocity
-        if len(ts) < 2 or not np.any(D):
-            self._port_fit = (P[-1], np.zeros(3))
+        if len(ts) < g.port_window or not np.any(D):  # too few readings for a velocity: their mean, at rest
+            self._port_fit = (P[-1] + D.mean(axis=0), np.zeros(3))
             return
         tc = ts - ts.mean()
         v = tc @ (D - D.mean(axis=0)) / float(tc @ tc)

@@ -39,6 +39,9 @@ class FlightConfig:
     max_navigate_s: float = 20.0  # an approach not frozen by then (robot time) is a fault
     max_torque: float = 20.0  # commanded torque clamp; force and speed are clamped to ``limits``
     port_replan_mm: float = 0.01  # a flight is replanned when the moving eye has taken the port this far
+    # at rest, the tool follows the sensed port only beyond this: the trocar's noise (two readings differ by
+    # up to ~0.025 mm) moves nothing
+    ride_deadband_mm: float = 0.03
     # the roll term keeps DDP from spinning the tool about its shaft to turn it about a moving port
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4, roll=10.0))
     ddp: DDPConfig = field(default_factory=lambda: DDPConfig(max_iterations=300))  # long first plans converge
@@ -47,7 +50,12 @@ class FlightConfig:
     def __post_init__(self) -> None:
         if not (self.speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes and self.replan_every >= 1):
             raise ValueError(f"bad flight settings: {self}")
-        if not (self.max_navigate_s > 0 and self.max_torque > 0 and self.port_replan_mm >= 0):
+        if not (
+            self.max_navigate_s > 0
+            and self.max_torque > 0
+            and self.port_replan_mm >= 0
+            and self.ride_deadband_mm >= 0
+        ):
             raise ValueError(f"bad flight settings: {self}")
 
 

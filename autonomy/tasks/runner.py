@@ -138,9 +138,14 @@ class TaskRunner:
             r = self._rest
             if r is None or r[0] != robot.episode or not np.array_equal(r[1], x):  # moved by another since
                 r = (robot.episode, x, x[0:3].copy(), x[3:12].reshape(3, 3).copy(), port.copy())
-            # the rest moved as the port has since: exactly the rest itself on a still eye, where the hold's
-            # wrench is then exactly zero (port + (tip − port) is not: round-off set a stopped tool creeping)
-            u = self._hold.control(x, r[2] + (port - r[4]), v_port, r[3])
+            # the rest moved as the port has since, beyond the trocar's noise (``ride_deadband_mm``): exactly
+            # the rest itself on a still eye, where the hold's wrench is then exactly zero (port + (tip −
+            # port) is not: round-off set a stopped tool creeping)
+            moved = port - r[4]
+            beyond = max(
+                0.0, 1.0 - self.cfg.flight.ride_deadband_mm / max(float(np.linalg.norm(moved)), 1e-12)
+            )
+            u = self._hold.control(x, r[2] + beyond * moved, v_port if beyond > 0 else np.zeros(3), r[3])
             self._rest = (r[0], robot.apply(self.clamp(u, x)), r[2], r[3], r[4])
 
     def _hold_quietly(self) -> None:

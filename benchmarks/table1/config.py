@@ -46,7 +46,7 @@ class BenchConfig:
         if (
             not self.eye_seeds
             or self.points < 1
-            or (self.eye_diameter_mm or 1) <= 0
+            or (self.eye_diameter_mm is not None and not self.eye_diameter_mm > 0)
             or (self.threads or 0) < 0
         ):
             raise ValueError("need at least one eye seed, one point, a positive diameter and threads ≥ 0")

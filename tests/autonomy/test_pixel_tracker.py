@@ -11,7 +11,7 @@ import pytest
 from autonomy.perception import Estimate
 from autonomy.pixel_tracker import PixelTracker, TrackerConfig, retina_features
 from autonomy.robot import SimRobot
-from autonomy.tasks import EyeMotionConfig, TaskConfig, TaskRecord, TaskRunner
+from autonomy.tasks import EyeMotionConfig, FlightConfig, TaskConfig, TaskRecord, TaskRunner
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import TRANSLATING, Tampered, make_runner
 
@@ -142,7 +142,8 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
         assert run.robot.time - t0 == pytest.approx(300 * sim.cfg.robot.dt)  # the eye moved on meanwhile
         return max(sclera), max(off)
 
-    run = make_runner(sim, TRANSLATING)
+    exact = TaskConfig(flight=FlightConfig(ride_deadband_mm=0.0))  # no sensor noise to ride out: no dead band
+    run = make_runner(sim, TRANSLATING, cfg=exact)
     robot = run.robot
     sclera_max, off_max = ride_3s(run)
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
@@ -167,7 +168,7 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     x0 = still.robot.state()
     still.ride(50)
     assert np.array_equal(still.robot.state(), x0)  # exactly: a resting tool on a still eye never creeps
-    sclera_max, off_max = ride_3s(make_runner(sim, TRANSLATING, stop=lambda: True))
+    sclera_max, off_max = ride_3s(make_runner(sim, TRANSLATING, cfg=exact, stop=lambda: True))
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
 
 

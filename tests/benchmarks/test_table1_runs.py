@@ -79,7 +79,8 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     for task in ("navigate", "distractor", "near", "localized"):
         assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
         assert set(b[task]["xy_px"]) == {"x", "y"} and b[task]["n"] == 2
-        assert b[task]["success_rate"] == 1.0 and b[task]["penetration_mm"]["max"] <= 0.0
+        # the honest robot: the port's registration and sensing move even exact estimates' goals a little
+        assert b[task]["success_rate"] == 1.0 and b[task]["penetration_mm"]["max"] <= 0.05
     # the distractor flies navigation's episodes with the forceps added, which the oracle does not see
     rows = json.loads((tmp_path / "rows.json").read_text())
     assert [r["err"] for r in rows["distractor"]] == [r["err"] for r in rows["navigate"]]
@@ -88,7 +89,7 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     assert vs["ratio_90"] == {ax: [1.0, 1.0] for ax in "xyz"}
     assert set(b["localize"]["center_error_mm"]) == {"x", "y", "z"}
     assert set(b["vessel"]["tracking_error_mm"]) == {"x", "y", "z"}
-    assert b["vessel"]["hover_error_mm"]["max"] <= 0.01
+    assert b["vessel"]["hover_error_mm"]["max"] <= 0.02  # the sensed port's noise moves the sphere a little
     assert b["config"]["eye_seeds"] == [3003] and b["config"]["perception"] == "oracle"
     assert set(b["config"]) == {"perception", "checkpoint", "threads", "render", "eye_seeds",
                                 "eye_diameter_mm", "anatomy", "robot", "points", "moving_eye", "hover_mm",
@@ -98,8 +99,8 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     for task in ("navigate", "distractor"):  # the oracle's estimates are the truth at every distance
         bins = b[task]["estimates_by_distance"]
         assert sum(x["n"] for x in bins) >= 2 * b[task]["n"] and bins[0]["n"] > 0  # a replan at least
-        # (to within where the tracker puts the clicked point: ~1e-4 mm on some targets of other eyes)
-        assert all(x[f"{ax}_abs_mm"] < 1e-3 for x in bins if x["n"] for ax in "xyz")
+        # (to within where the sensed port moves the clicked point: ~0.01 mm)
+        assert all(x[f"{ax}_abs_mm"] < 0.03 for x in bins if x["n"] for ax in "xyz")
     figures = (
         "navigate.png",
         "distractor.png",
@@ -136,7 +137,8 @@ def test_bench_runs_on_a_moving_eye(tmp_path: Path) -> None:
     b = json.loads((tmp_path / "bench.json").read_text())
     assert b["config"]["moving_eye"] == json.loads(json.dumps(dataclasses.asdict(EyeMotion())))
     nav = b["navigate"]
-    assert nav["success_rate"] == 1.0 and nav["err3d_mm"]["max"] <= 0.02  # on the goal where it went
+    # on the goal where it went, to what the port's sensing and the eye's turn leave (~0.03 mm)
+    assert nav["success_rate"] == 1.0 and nav["err3d_mm"]["max"] <= 0.06
     (row,) = json.loads((tmp_path / "rows.json").read_text())["navigate"]
     assert row["eye_travel_mm"] > 0.05  # the eye moved under the flight
 
@@ -150,8 +152,12 @@ def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> N
     loc = json.loads((tmp_path / "bench.json").read_text())["localize"]
     assert loc["done"] == 1 and loc["closest_mm"] is not None  # it surveyed
     assert loc["look_bias_mm"]["applied"] == [0.0, 0.0]
-    assert np.allclose(loc["look_bias_mm"]["residual"], 0.0, atol=1e-3)
-    assert loc["port_anchor"]["used"] == 1 and loc["port_anchor"]["bend_mm_max"] < 1e-3  # exact: no bend
+    # to the sensed port's noise (the points ride on it) and the bend of a wall of unknown thickness; the
+    # stations' own pixels can all be left out: through the nominal calibration the tip above a station is
+    # drawn ~7 px off, and the station's pixel falls on the shaft's mask
+    station, round_it = loc["look_bias_mm"]["residual"]
+    assert (np.isnan(station) or abs(station) < 0.01) and abs(round_it) < 0.01
+    assert loc["port_anchor"]["used"] == 1 and loc["port_anchor"]["bend_mm_max"] < 0.05
 
 
 def test_the_bench_renders_as_the_networks_checkpoint_records(monkeypatch: pytest.MonkeyPatch) -> None:

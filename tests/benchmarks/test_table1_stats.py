@@ -107,7 +107,8 @@ def test_a_landing_summary_with_nothing_landed_is_nan_not_an_error() -> None:
 
 def test_a_localize_summary_of_two_eyes() -> None:
     def eye(centre: list[float], radius: float, **kw: Any) -> dict[str, Any]:
-        return {"status": "done", "centre_err": centre, "radius_err": radius, "result": {}} | kw
+        row = {"status": "done", "centre_err": centre, "radius_err": radius, "surface_err": [0.01, 0.03]}
+        return row | {"result": {}} | kw
 
     rows = [
         eye([0.1, -0.2, 0.0], -0.04, closest_mm=0.3, penetration=0.0, look_bias_mm=[0.01, -0.03],
@@ -124,6 +125,7 @@ def test_a_localize_summary_of_two_eyes() -> None:
         "z": pytest.approx(0.05),
     }
     assert s["radius_error_mm"] == pytest.approx(0.03)
+    assert s["surface_error_mm"] == {"mean": pytest.approx(0.02), "max": 0.03}
     assert s["penetration_mm"] == {"max": 0.05} and s["closest_mm"] == -0.05
     ell = s["ellipsoid"]
     assert ell["fitted"] == 1 and ell["radii_error_mm"] == {"mean": pytest.approx(0.2), "max": 0.3}

@@ -187,7 +187,8 @@ def test_a_vessel_tasks_own_localization_is_drawn(tmp_path: Path) -> None:
                 e.runner.current_eye(),
             )
         )
-        assert now is not None and np.linalg.norm(fit - now.centre) < 1e-4  # where the localization is now
+        # where the localization is now, to the sensed port's lag and noise on the moving eye
+        assert now is not None and np.linalg.norm(fit - now.centre) < 0.1
     finally:
         e.close()
 
@@ -209,8 +210,10 @@ def test_the_forceps_in_view_is_drawn_and_rides_on_the_eye(tmp_path: Path) -> No
             return np.array(line.points, float), np.array(line.position, float), f
 
         points, offset, (tip, axis) = e.call(where)
-        assert np.allclose(points[0, 1] + offset, tip, atol=1e-4)  # drawn at its tip as it is now …
-        assert np.allclose(points[0, 0] + offset, tip - 33.0 * axis, atol=1e-4)  # … its shaft behind
+        # drawn at its tip as it is now, its shaft behind, moved as the eye translates: the eye's ±0.5° turn
+        # is not drawn (0.1 mm at the tip, 0.3 at the shaft's far end)
+        assert np.allclose(points[0, 1] + offset, tip, atol=0.15)
+        assert np.allclose(points[0, 0] + offset, tip - 33.0 * axis, atol=0.35)
         assert np.linalg.norm(offset) > 0.05  # and the eye, with it, has moved since it was drawn
         e.reset(3003, 11, False)
         assert "/eye/forceps" not in e.call(lambda: _nodes(scene))
