@@ -214,8 +214,11 @@ class SimRobot:
         ts = np.array([r[0] for r in self._readings]) - t
         P = np.array([r[1] for r in self._readings])
         D = P - P[-1]  # about the latest reading: readings that agree give it exactly, and no velocity
-        if len(ts) < g.port_window or not np.any(D):  # too few readings for a velocity: their mean, at rest
-            self._port_fit = (P[-1] + D.mean(axis=0), np.zeros(3))
+        # a velocity from fewer readings than the window would be the noise's (two readings 0.01 s apart: up
+        # to 0.7 mm/s): until then the latest reading, at rest; a noiseless sensor's first two suffice
+        enough = 2 if g.port_noise_mm == 0 else g.port_window
+        if len(ts) < enough or not np.any(D):
+            self._port_fit = (P[-1], np.zeros(3))
             return
         tc = ts - ts.mean()
         v = tc @ (D - D.mean(axis=0)) / float(tc @ tc)

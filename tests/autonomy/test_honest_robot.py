@@ -47,14 +47,15 @@ class OnlyProtocol:
 
 
 @pytest.fixture()
-def watched(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[str]]:
-    """The names of the simulator's truth read while the fixture is live."""
-    reads: list[str] = []
+def watched(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[tuple[int, str]]]:
+    """(the simulator's id, the name) of each read of the simulator's truth while the fixture is live (a
+    service another test left running reads its own simulator's)."""
+    reads: list[tuple[int, str]] = []
     for name in TRUTH:
         real = getattr(EyeSim, name)
 
         def spy(self: EyeSim, *a: Any, _real: Any = real, _name: str = name, **k: Any) -> Any:
-            reads.append(_name)
+            reads.append((id(self), _name))
             return _real(self, *a, **k)
 
         monkeypatch.setattr(EyeSim, name, spy)
@@ -67,7 +68,7 @@ def test_protocol_is_what_the_docs_say() -> None:
 
 
 @pytest.mark.parametrize("motion", [None, EyeMotion()], ids=["still", "moving"])
-def test_a_network_task_reads_no_truth(motion: EyeMotion | None, watched: list[str]) -> None:
+def test_a_network_task_reads_no_truth(motion: EyeMotion | None, watched: list[tuple[int, str]]) -> None:
     from autonomy.perception import NetPerception
 
     net = NetPerception()
@@ -79,7 +80,8 @@ def test_a_network_task_reads_no_truth(motion: EyeMotion | None, watched: list[s
         runner = TaskRunner(OnlyProtocol(robot), net)  # type: ignore[arg-type]
         watched.clear()
         recs = [runner.navigate(float(uv[0]), float(uv[1])), runner.retract(1.0), runner.localize()]
-        assert watched == [], f"a network task read the simulator's truth: {sorted(set(watched))}"
+        read = sorted({name for who, name in watched if who == id(sim)})
+        assert read == [], f"a network task read the simulator's truth: {read}"
         for rec in recs:  # an AssertionError from OnlyProtocol would be recorded as an internal failure
             assert rec.fault != "internal", rec.reason
         assert recs[0].status == "done", recs[0].reason

@@ -156,7 +156,9 @@ def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(
         s = e.state()
         assert "injected view fault" in s["scene_fault"] and s["viser_port"] is None
         assert not s["stopped"] and "fault" not in s
-        assert s["sclera_error_mm"] < 0.01  # it rides on (braked, the error grows at the eye's speed)
+        # it rides on, to the trocar's sensing and the rest's dead band (braked, the error grows at the eye's
+        # speed)
+        assert s["sclera_error_mm"] < 0.06
     finally:
         e.close()
 

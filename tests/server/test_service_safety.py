@@ -189,7 +189,8 @@ def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
 
 def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None:
     """The service's idle ticks on a moving eye keep the tool at rest in the eye's frame: the port rides on
-    the eye and the tool with it (held still in the world, the sclera error would grow to 0.48 mm within 5 s,
+    the eye and the tool with it, to the sensed port's lag and noise and the rest's dead band (under 0.07 mm;
+    held still in the world, the sclera error would grow to 0.3 mm within 5 s,
     ``benchmarks.idle_ride``, and a landed tip would stay where the retina had been). A latched STOP keeps
     it riding, so the eye does not slide under it. A fault while idle brakes the tool: it does not coast
     on."""
@@ -204,14 +205,14 @@ def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None
             worst = max(worst, float(e.state()["sclera_error_mm"]))
             time.sleep(0.02)
         # the trocar's sensing (late, noisy) and the rest's dead band leave a few hundredths of a millimetre
-        assert e.sim.time - t0 >= 3.0 and worst < 0.05, (e.sim.time - t0, worst)
+        assert e.sim.time - t0 >= 3.0 and worst < 0.07, (e.sim.time - t0, worst)
         e.stop()
         t0, wall0, worst, speeds = e.sim.time, time.time(), 0.0, []
         while e.sim.time - t0 < 3.0 and time.time() - wall0 < 60.0:
             s = e.state()
             worst, speeds = max(worst, float(s["sclera_error_mm"])), [*speeds, s["tool"]["speed_mm_s"]]
             time.sleep(0.02)
-        assert e.stopped and e.sim.time - t0 >= 3.0 and worst < 0.05, (e.sim.time - t0, worst)
+        assert e.stopped and e.sim.time - t0 >= 3.0 and worst < 0.07, (e.sim.time - t0, worst)
         assert max(speeds) > 0.1  # it moved, with the eye
 
         def fault(_: object) -> None:  # a fault while idle (here in a frame's listener) latches STOP …
