@@ -15,6 +15,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from planning.lie import Array
+from sim.camera import distort
 
 
 @dataclass(frozen=True)
@@ -52,13 +53,7 @@ class ImageCorrection:
 def _apply(theta: Array, uv: Array, centre: tuple[float, float], half: float) -> Array:
     c = np.asarray(centre, float)
     q = (np.atleast_2d(np.asarray(uv, float)) - c) / half
-    x, y = q[:, 0], q[:, 1]
-    r2 = x * x + y * y
-    k1, k2, p1, p2 = theta[4], theta[5], theta[6], theta[7]
-    rad = 1.0 + k1 * r2 + k2 * r2 * r2
-    du = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    dv = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    d = np.stack([du, dv], 1)
+    d = distort(q[:, 0], q[:, 1], *theta[4:8])
     co, si = np.cos(theta[2]), np.sin(theta[2])
     R = np.array([[co, -si], [si, co]])
     return np.asarray(c + half * theta[3] * d @ R.T + theta[0:2], float)

@@ -57,6 +57,15 @@ class Pinhole:
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def distort(x: Array, y: Array, k1: float, k2: float, p1: float, p2: float) -> Array:
+    """A lens's radial (k1, k2) and tangential (p1, p2) terms on normalized coordinates x, y (N,) → (N, 2)."""
+    r2 = x * x + y * y
+    rad = 1.0 + k1 * r2 + k2 * r2 * r2
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.stack([xd, yd], -1)
+
+
 @dataclass(frozen=True)
 class Lens:
     """Displayed pixel ↔ pinhole pixel. Normalized coordinates: (uv − centre) / (width / 2)."""
@@ -80,11 +89,7 @@ class Lens:
         c, s = math.cos(-L.rotation), math.sin(-L.rotation)
         x = (c * q[:, 0] - s * q[:, 1]) / L.scale
         y = (s * q[:, 0] + c * q[:, 1]) / L.scale
-        r2 = x * x + y * y
-        rad = 1.0 + L.k1 * r2 + L.k2 * r2 * r2
-        xd = x * rad + 2 * L.p1 * x * y + L.p2 * (r2 + 2 * x * x)
-        yd = y * rad + L.p1 * (r2 + 2 * y * y) + 2 * L.p2 * x * y
-        return np.stack([xd, yd], -1) * self._s + self._c
+        return distort(x, y, L.k1, L.k2, L.p1, L.p2) * self._s + self._c
 
     def to_display(self, uv_pinhole: Array, iters: int = 30, tol: float = 1e-9) -> Array:
         """Inverse of ``to_pinhole`` by Newton's method with a finite-difference Jacobian (N, 2)."""

@@ -101,8 +101,11 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         if look[2] < rest[2]:
             run.fly_to(rec, look)
         uv = np.asarray(out["goal_uv"]) + patch
-        uv = uv[(uv >= 0).all(1) & (uv[:, 0] < w) & (uv[:, 1] < h)]
-        uv = uv[~run.on_the_needle(uv)[0]]
+        keep = (uv >= 0).all(1) & (uv[:, 0] < w) & (uv[:, 1] < h) & ~run.on_the_needle(uv)[0]
+        # the station stays first, whatever the mask says: the tip hovers over it, so it is not hidden,
+        # and a calibration not yet refined may put the shaft's image a few pixels onto it
+        keep[0] = True
+        uv = uv[keep]
         est = run.perceive(rec, uv)
         run.check_fresh(est)
         # the perception's look is biased in depth (the network's: too shallow), the station under the

@@ -5,10 +5,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from autonomy.calibration import CalibrationConfig, fit_correction
 from autonomy.perception import Estimate, OraclePerception
 from autonomy.robot import EyeMotion, RobotGiven, SimRobot
 from autonomy.tasks import LocalizeConfig, TaskConfig, TaskRecord, TaskRunner
+from autonomy.tasks.localize import calibrate
 from planning.lie import Array
 from sim.config import SimConfig
 from sim.simulator import EyeSim
@@ -45,10 +45,7 @@ def make_runner(
 def calibrate_exactly(run: TaskRunner, sim: EyeSim) -> None:
     """The runner's calibration corrected as a localization would, from exact points across the image."""
     uv = np.stack(np.meshgrid(np.linspace(80, 560, 7), np.linspace(60, 420, 6)), -1).reshape(-1, 2)
-    g = sim.pixel_to_retina(uv)
-    fit = fit_correction(run.robot.project(g), uv, (319.5, 239.5), 320.0, CalibrationConfig())
-    assert fit is not None
-    run.correction = (run.robot.episode, fit)
+    assert calibrate(run, np.hstack([uv, sim.pixel_to_retina(uv)]))["used"]
 
 
 def path_speeds(rec: TaskRecord) -> Array:

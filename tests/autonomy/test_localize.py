@@ -96,6 +96,26 @@ def test_localize_surveys_the_retina_when_one_frame_is_too_uncertain(sim: EyeSim
     assert np.linalg.norm(sim.state.p - p0) < 0.01 and np.linalg.norm(sim.state.v) == 0.0  # back, at rest
 
 
+def test_the_survey_keeps_each_station_though_the_needle_mask_covers_it(
+    sim: EyeSim, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A calibration not yet refined can put the shaft's image onto the pixel under the tip. The tip hovers
+    over the station, so the station is seen: each look keeps it first, and its retina estimate is the
+    retina under the station, never another pixel's."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
+    run.perception = Tampered(run.perception, vaguer_far)
+    # every pixel of a look (a station and its patch) on the needle; a click's own check (one pixel) passes
+    monkeypatch.setattr(run, "on_the_needle", lambda uv: (np.full(len(uv), len(uv) > 1), np.zeros(len(uv))))
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
+    done = [v for v in rec.result["survey"]["visits"] if v["status"] == "done"]
+    assert len(done) >= 10 and all(v["points"] == 1 for v in done)
+    for v in done:
+        assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
+    assert np.allclose(rec.result["pixels"], [v["uv"] for v in done], atol=1.0)
+
+
 def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) -> None:
     """A perception that says its looks see 0.05 mm too shallow (exact here): every point the survey keeps
     lies 0.05 mm deeper than the retina under its pixel, so the fitted sphere is the eye's moved 0.05 mm
