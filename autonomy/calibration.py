@@ -23,7 +23,7 @@ class CalibrationConfig:
     """When a localization's points refine the calibration."""
 
     min_points: int = 12  # fewer certain points: the nominal calibration is kept
-    min_extent_px: float = 120.0  # … or points spanning less than this across the image
+    min_extent_px: float = 120.0  # … or points spanning less than this across the image, either way
     max_rms_px: float = 1.5  # a fit whose points stay further off than this is not used
 
 
@@ -59,6 +59,11 @@ def _apply(theta: Array, uv: Array, centre: tuple[float, float], half: float) ->
     return np.asarray(c + half * theta[3] * d @ R.T + theta[0:2], float)
 
 
+def _spread(Q: Array, cfg: CalibrationConfig) -> bool:
+    """Enough points, spread across the image both ways: a line of points leaves a turn and a scale free."""
+    return len(Q) >= cfg.min_points and float(np.min(np.ptp(Q, axis=0))) >= cfg.min_extent_px
+
+
 def fit_correction(
     nominal_uv: Array, seen_uv: Array, centre: tuple[float, float], half_width: float, cfg: CalibrationConfig
 ) -> ImageCorrection | None:
@@ -67,7 +72,7 @@ def fit_correction(
     P, Q = np.asarray(nominal_uv, float), np.asarray(seen_uv, float)
     ok = np.all(np.isfinite(P), axis=1) & np.all(np.isfinite(Q), axis=1)
     P, Q = P[ok], Q[ok]
-    if len(P) < cfg.min_points or float(np.max(np.ptp(Q, axis=0))) < cfg.min_extent_px:
+    if not _spread(Q, cfg):
         return None
 
     def residual(theta: Array) -> Array:  # of P, Q as they are when called (the refit narrows them)
@@ -80,6 +85,8 @@ def fit_correction(
     if inl.mean() < 0.8:
         return None
     P, Q = P[inl], Q[inl]
+    if not _spread(Q, cfg):
+        return None
     res = least_squares(residual, res.x)
     r = np.linalg.norm(res.fun.reshape(-1, 2), axis=1)
     rms = float(np.sqrt(np.mean(r**2)))

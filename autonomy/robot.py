@@ -61,7 +61,8 @@ class Robot(Protocol):
 
     def sclera_velocity(self) -> Array:
         """The sclera port's mean velocity (3,) [mm/s] over the robot's last steps: it rides on the eye.
-        Zero before two steps of this episode (a real arm reads it off its port's track, as the sim does)."""
+        Zero until the port's track has enough readings to fit one (a real arm reads it off its trocar's
+        force sensor, as ``SimRobot`` models)."""
         ...
 
     def project(self, points: Array) -> Array:

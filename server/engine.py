@@ -164,8 +164,8 @@ class Engine:
         if not ok:
             raise RuntimeError("JPEG encoding failed")
         pub = Published(frame.frame_id, frame.time, time.time(), frame.episode, buf.tobytes())
-        # where the tip is in this frame: the robot's kinematics through the camera model (its lens inverse
-        # is iterative: once a frame, not at every control step)
+        # where the tip and the port are drawn in this frame, for clients (the simulator's truth, as a viewer
+        # sees the image; the runner never reads it): the lens inverse is iterative, so once a frame
         tip_uv, port_uv = self.sim.tip_and_port_pixels()
         self._tip_uv, self._port_uv = tip_uv.tolist(), port_uv.tolist()
         self.latest = pub

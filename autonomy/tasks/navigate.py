@@ -26,6 +26,8 @@ from planning.fitting import SphereFit
 from planning.lie import Array, unpack_state
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from autonomy.tasks.runner import PointTracker, TaskRunner
 
 SOLVER_REACH_MM = 1e-3  # how far past its aim a plan's last node may end (the solver's tolerance: 1e-5)
@@ -38,8 +40,9 @@ class RidingPixels:
     That needs the point's depth only roughly (the microscope is 150 mm above the eye: 1 mm of depth
     changes its scale by 0.7 %, 0.05 px on a 0.3 mm shift). ``update`` mirrors ``PixelTracker.update``."""
 
-    def __init__(self, robot: Robot, uv: Array) -> None:
+    def __init__(self, robot: Robot, uv: Array, project: Callable[[Array], Array]) -> None:
         self.robot, self.clicked = robot, np.atleast_2d(np.asarray(uv, float)).copy()
+        self.project = project  # the runner's calibration (``TaskRunner.project``)
         self.port = robot.sclera_point().copy()
         self.points: Array | None = None  # (K, 3) the points where they were at the click
 
@@ -59,7 +62,7 @@ class RidingPixels:
             return self.clicked.copy(), found
         if self.points is None:
             raise RuntimeError("a riding pixel moved before its point was seen")
-        P = self.robot.project(np.vstack([self.points, self.points + s]))
+        P = self.project(np.vstack([self.points, self.points + s]))
         K = len(self.clicked)
         return self.clicked + (P[K:] - P[:K]), found
 
@@ -146,7 +149,7 @@ class Navigation:
         motion = run.cfg.eye_motion
         # the clicked point rides on the port as the eye moves (None: image-tracked or not followed)
         self.riding = (
-            RidingPixels(run.robot, uv)
+            RidingPixels(run.robot, uv, run.project)
             if motion.navigate_port_motion and motion.tracker is not None
             else None
         )

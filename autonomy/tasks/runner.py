@@ -126,10 +126,13 @@ class TaskRunner:
 
     def ride(self, steps: int) -> None:
         """Idle for ``steps`` control steps at rest on the eye: the tool keeps its pose in the eye's frame,
-        following the sclera port, which rides on the eye and whose position the robot knows (the
-        simulator's eye translates): held still in the world, a moving eye would slide its port off the
-        shaft and its retina under a tip that landed (``benchmarks.idle_ride`` measures both). On a still eye
-        the wrench is exactly zero. A latched stop does not end the ride: it halts a task, and what is left
+        following the sclera port as the robot senses it, which rides on the eye: held still in the world, a
+        moving eye would slide its port off the shaft and its retina under a tip that landed
+        (``benchmarks.idle_ride`` measures both). The port carries the eye's translation, not its turn about
+        its centre, which moves a landed tip's retina point otherwise. Within ``ride_deadband_mm`` of where
+        it was at the rest the tool holds still (the trocar's noise is not followed: on a still eye the
+        wrench is exactly zero); from twice that on it follows the port in full, and between the two ever
+        more of it. A latched stop does not end the ride: it halts a task, and what is left
         at rest on the eye stays at rest on it. Moved by anything else since its last step (a task, a
         reset), it rides on from where it is now."""
         robot = self.robot
@@ -138,14 +141,13 @@ class TaskRunner:
             r = self._rest
             if r is None or r[0] != robot.episode or not np.array_equal(r[1], x):  # moved by another since
                 r = (robot.episode, x, x[0:3].copy(), x[3:12].reshape(3, 3).copy(), port.copy())
-            # the rest moved as the port has since, beyond the trocar's noise (``ride_deadband_mm``): exactly
-            # the rest itself on a still eye, where the hold's wrench is then exactly zero (port + (tip −
-            # port) is not: round-off set a stopped tool creeping)
-            moved = port - r[4]
-            beyond = max(
-                0.0, 1.0 - self.cfg.flight.ride_deadband_mm / max(float(np.linalg.norm(moved)), 1e-12)
-            )
-            u = self._hold.control(x, r[2] + beyond * moved, v_port if beyond > 0 else np.zeros(3), r[3])
+            # the rest moved as the port has since, the trocar's noise (``ride_deadband_mm``) left out:
+            # exactly the rest itself on a still eye, where the hold's wrench is then exactly zero (port +
+            # (tip − port) is not: round-off set a stopped tool creeping); the port's full motion from twice
+            # the band on, so that a moving eye's tool does not trail it by the band
+            moved, band = port - r[4], self.cfg.flight.ride_deadband_mm
+            share = float(np.clip(np.linalg.norm(moved) / band - 1.0, 0.0, 1.0)) if band > 0 else 1.0
+            u = self._hold.control(x, r[2] + share * moved, share * v_port, r[3])
             self._rest = (r[0], robot.apply(self.clamp(u, x)), r[2], r[3], r[4])
 
     def _hold_quietly(self) -> None:

@@ -139,6 +139,30 @@ def test_sensed_port_follows_a_moving_eye_late_and_noisy_but_close() -> None:
         sim.close()
 
 
+def test_each_trocar_reading_is_the_port_as_it_was_late_with_noise() -> None:
+    """A reading is the true port ``port_delay_s`` ago, offset by the registration error, with white noise;
+    the fit through the window leads it on by the delay."""
+    sim = EyeSim(eye_seed=3000, episode_seed=2)
+    try:
+        for noise in (0.0, 0.005):
+            robot = SimRobot(sim, EyeMotion(), given=RobotGiven(port_noise_mm=noise))
+            robot.reset(3000, 2)
+            lag = round(robot.given.port_delay_s / robot.config.dt)
+            truth, off = [], []
+            for _ in range(120):
+                robot.apply(np.zeros(6))
+                truth.append(sim.port.copy())
+                if len(truth) > lag:
+                    off.append(robot._readings[-1][1] - robot.port_error - truth[-1 - lag])  # noqa: SLF001
+            e = np.array(off)
+            if noise == 0:
+                assert np.abs(e).max() < 1e-12  # exactly the port that many steps ago
+            else:
+                assert abs(e.std() - noise) < 0.25 * noise and np.abs(e.mean(axis=0)).max() < 0.002
+    finally:
+        sim.close()
+
+
 def test_the_eye_turns_about_its_centre() -> None:
     sim = EyeSim(eye_seed=3000, episode_seed=2)
     try:
@@ -150,7 +174,10 @@ def test_the_eye_turns_about_its_centre() -> None:
         assert np.allclose(sim.eye_center, c0)  # no translation: only the turn
         assert np.linalg.norm(sim.port - port0) > 0.03  # the port goes round with the eye
         assert np.isclose(np.linalg.norm(sim.port - c0), np.linalg.norm(port0 - c0))
-        g = robot.eye_point_at(q, sim.time)  # a retina point, turned with it, still on the retina
-        assert abs(np.linalg.norm(sim.to_eye(g) / sim.semi_axes) - 1.0) < 1e-9
+        g = robot.eye_point_at(q, sim.time)  # a retina point, turned with it …
+        g0 = sim.pixel_to_retina(np.array([[320.0, 240.0]]))[0]
+        assert np.linalg.norm(g - g0) > 0.02  # … is no longer under the pixel it was seen at
+        uv = sim.project(g[None])  # … and the simulator's frame shows it where it went
+        assert np.linalg.norm(sim.pixel_to_retina(uv)[0] - g) < 1e-6
     finally:
         sim.close()

@@ -129,8 +129,9 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     in the world, the eye slides the port off the shaft by over 0.1 mm. On a still eye riding moves
     nothing. A latched stop does not end the ride: braked in the world, the tool would slide as above."""
 
-    def ride_3s(run: TaskRunner) -> tuple[float, float]:
-        """Ride 3 s from 1 mm above a point: the worst sclera error and drift from the point in the eye."""
+    def ride_3s(run: TaskRunner) -> tuple[float, float, float]:
+        """Ride 3 s from 1 mm above a point: the worst sclera error and drift from the point in the eye, and
+        the drift's median."""
         run.robot.reset(3003, 11, False)  # type: ignore[attr-defined]
         sim.place_tip_above(np.array([300.0, 220.0]), 1.0)
         tip_eye, t0 = sim.state.p - sim.eye_center, run.robot.time
@@ -140,12 +141,12 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
             sclera.append(sim.sclera_error())
             off.append(float(np.linalg.norm(sim.state.p - sim.eye_center - tip_eye)))
         assert run.robot.time - t0 == pytest.approx(300 * sim.cfg.robot.dt)  # the eye moved on meanwhile
-        return max(sclera), max(off)
+        return max(sclera), max(off), float(np.median(off))
 
     exact = TaskConfig(flight=FlightConfig(ride_deadband_mm=0.0))  # no sensor noise to ride out: no dead band
     run = make_runner(sim, TRANSLATING, cfg=exact)
     robot = run.robot
-    sclera_max, off_max = ride_3s(run)
+    sclera_max, off_max, _ = ride_3s(run)
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
     # the robot kept the port's track while idle: a task's first plan leads the port at its speed
     v = robot.sclera_velocity()
@@ -168,8 +169,11 @@ def test_at_rest_on_a_moving_eye_the_tool_rides_with_it(sim: EyeSim) -> None:
     x0 = still.robot.state()
     still.ride(50)
     assert np.array_equal(still.robot.state(), x0)  # exactly: a resting tool on a still eye never creeps
-    sclera_max, off_max = ride_3s(make_runner(sim, TRANSLATING, cfg=exact, stop=lambda: True))
+    sclera_max, off_max, _ = ride_3s(make_runner(sim, TRANSLATING, cfg=exact, stop=lambda: True))
     assert sclera_max < 0.01 and off_max < 0.01, (sclera_max, off_max)
+    # the dead band that rides out a trocar's noise (0.03 mm) holds the tool only near its rest: once the
+    # port has moved twice as far the tool follows it in full, not trailing it by the band
+    assert ride_3s(make_runner(sim, TRANSLATING))[2] < 0.005
 
 
 def test_navigate_lands_on_the_clicked_point_of_a_moving_eye(sim: EyeSim) -> None:

@@ -152,11 +152,10 @@ def test_a_surveyed_localization_reports_the_look_bias_left(tmp_path: Path) -> N
     loc = json.loads((tmp_path / "bench.json").read_text())["localize"]
     assert loc["done"] == 1 and loc["closest_mm"] is not None  # it surveyed
     assert loc["look_bias_mm"]["applied"] == [0.0, 0.0]
-    # to the sensed port's noise (the points ride on it) and the bend of a wall of unknown thickness; the
-    # stations' own pixels can all be left out: through the nominal calibration the tip above a station is
-    # drawn ~7 px off, and the station's pixel falls on the shaft's mask
+    # to the sensed port's noise (the points ride on it) and the bend of a wall of unknown thickness; each
+    # station's own pixel is kept, though through the nominal calibration the shaft's mask may cover it
     station, round_it = loc["look_bias_mm"]["residual"]
-    assert (np.isnan(station) or abs(station) < 0.01) and abs(round_it) < 0.01
+    assert abs(station) < 0.01 and abs(round_it) < 0.01
     assert loc["port_anchor"]["used"] == 1 and loc["port_anchor"]["bend_mm_max"] < 0.05
 
 

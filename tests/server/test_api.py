@@ -96,11 +96,13 @@ def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
     assert s["tip_to_retina_mm"] > 0.5 and s["sclera_error_mm"] < 0.05
 
 
-def test_localize_and_vessel_tasks(client: TestClient) -> None:
+def test_localize_and_vessel_tasks(client: TestClient, engine: Engine) -> None:
     r = client.post("/api/v1/tasks", json={"type": "localize"}, headers=AUTH)
     t = _wait(client, r.json()["id"])
     assert t["status"] == "done", t["reason"]
-    assert 10.5 < t["result"]["radius"] < 14.0  # the eye seed's own size: an adult eye's
+    # the eye seed's own size: a sphere through an ellipsoid's back, within half a millimetre of its axes
+    ax = engine.sim.semi_axes
+    assert min(ax) - 0.5 < t["result"]["radius"] < max(ax) + 0.5
     assert client.get("/api/v1/state").json()["eye_estimate"] is not None
     wp = [[260, 280], [300, 300], [340, 310]]  # below the tip: the shaft trails up, toward the port
     r = client.post(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 
 from sim import geometry
@@ -37,8 +38,14 @@ def test_the_port_is_on_the_outer_wall_and_the_eye_its_seed_s() -> None:
             assert np.allclose(sim.semi_axes, eye.semi_axes)
             depth = -geometry.retina_clearance(sim.to_eye(sim.port), np.zeros(3), sim.semi_axes)
             assert abs(depth - eye.wall_mm) < 0.02 * eye.wall_mm  # the wall's thickness outside the retina
-            g = sim.pixel_to_retina(np.array([[320.0, 240.0]]))[0]  # the centre sees this eye's retina
-            assert abs(np.linalg.norm(sim.to_eye(g) / sim.semi_axes) - 1.0) < 1e-9
+            # the compiled scene's retina is this eye's: a ray through the image's centre meets its mesh
+            # where the ground truth's ray cast meets this eye's ellipsoid (within the mesh's facets)
+            g = sim.pixel_to_retina(np.array([[320.0, 240.0]]))[0]
+            o = np.asarray(sim.pinhole.position, float)
+            ray = (g - o) / np.linalg.norm(g - o)
+            rid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "retina")
+            hit = mujoco.mj_rayMesh(sim.model, sim.data, rid, o, ray)
+            assert abs(hit - np.linalg.norm(g - o)) < 0.05
             assert abs(sim.tip_clearance() - sim.cfg.tool.start_height_mm) < 1e-9
     finally:
         sim.close()
