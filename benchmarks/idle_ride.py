@@ -1,13 +1,13 @@
-"""``python -m benchmarks.idle_ride``: the tool at rest between tasks on a moving eye (0.3 mm at 0.2 Hz), as
-the service's idle ticks leave it, riding with the eye (``TaskRunner.ride``) and, for reference in the
-same run, still in the world (zero wrench).
+"""``python -m benchmarks.idle_ride``: the tool at rest between tasks on a moving eye (``EyeMotion``: 0.3 mm
+at 0.2 Hz, turning ±0.5° at 0.13 Hz), as the service's idle ticks leave it, riding with the eye
+(``TaskRunner.ride``) and, for reference in the same run, still in the world (zero wrench).
 
-On each eye (test eyes by default; the eye's look varies, its shape is the diameter's) the tip starts
-2.5 mm above a point beside that eye's clicked pixel (``CLICKS``, in turn), idles
-``--seconds``, lands on the clicked pixel (exact perception: the landing itself is not what is measured),
-and idles ``--seconds`` more. Reported per mode: the sclera error's max while idle before and after the
-landing, the landed tip's clearance range (mm; negative: in the retina), and how far the landed tip slid
-from its point in the eye's frame. Prints one JSON object."""
+On each eye (test eyes by default, each its own anatomy) the tip starts 2.5 mm above a point beside that
+eye's clicked pixel (``CLICKS``, in turn), idles ``--seconds``, lands on the clicked pixel (exact
+perception: the landing itself is not what is measured), and idles ``--seconds`` more. Reported per mode:
+the sclera error's max while idle before and after the landing (against the true port), the landed tip's
+clearance range (mm; negative: in the retina), and how far the landed tip slid from its point in the eye's
+(turning) frame. Prints one JSON object."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def _idle(
         sclera.append(sim.sclera_error())
         if tip_eye is not None:
             clear.append(sim.tip_clearance())
-            slide.append(float(np.linalg.norm(sim.state.p - sim.eye_center - tip_eye)))
+            slide.append(float(np.linalg.norm(sim.to_eye(sim.state.p) - tip_eye)))
     out = {"sclera_max_mm": max(sclera)}
     if tip_eye is not None:
         out |= {"clearance_min_mm": min(clear), "clearance_max_mm": max(clear), "slide_max_mm": max(slide)}
@@ -64,7 +64,7 @@ def main() -> None:
             sim.place_tip_above(click + BESIDE, 2.5)
             before = _idle(run, sim, a.seconds, None, ride)
             rec = run.navigate(*click)
-            after = _idle(run, sim, a.seconds, sim.state.p - sim.eye_center, ride)
+            after = _idle(run, sim, a.seconds, sim.to_eye(sim.state.p), ride)
             rows.append(
                 {
                     "eye_seed": seed,
