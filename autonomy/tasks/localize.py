@@ -120,7 +120,10 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         retina[i] = seen.tolist()
         if look[2] < rest[2]:
             run.fly_to(rec, rest)
-        visit.update(status="done", points=int(ok.sum()), tip=out["tip"], retina=retina[i])
+        # looked_uv: the station's pixel as the look saw it (the click follows the port the robot senses)
+        visit.update(
+            status="done", points=int(ok.sum()), tip=out["tip"], retina=retina[i], looked_uv=uv[0].tolist()
+        )
     run.fly_to(rec, start + moved())
     now = moved()  # … and back to where the eye is now
     retina = [None if q is None else (np.asarray(q) + now).tolist() for q in retina]

@@ -252,7 +252,7 @@ class Bench:
         pixels, for its stations' own pixels and for the pixels round them (a still eye's frame)."""
         P, U = np.array(result["points"]), np.array(result["pixels"])
         dz = P[:, 2] - self.sim.pixel_to_retina(U)[:, 2]
-        stations = {tuple(v["uv"]) for v in result["survey"]["visits"] if v["status"] == "done"}
+        stations = {tuple(v["looked_uv"]) for v in result["survey"]["visits"] if v["status"] == "done"}
         at = np.array([tuple(u) in stations for u in U.tolist()])
         return [float(np.median(dz[m])) if m.any() else float("nan") for m in (at, ~at)]
 
