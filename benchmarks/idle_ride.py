@@ -52,11 +52,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--eye-seeds", default="3000,3001,3002,3003,3004")
     ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument(
+        "--rotation-deg", type=float, default=EyeMotion.rotation_deg, help="the eye's turn (0: none)"
+    )
     a = ap.parse_args()
     sim = EyeSim()
-    report: dict[str, object] = {"seconds": a.seconds, "motion": dataclasses.asdict(EyeMotion())}
+    motion = EyeMotion(rotation_deg=a.rotation_deg)
+    report: dict[str, object] = {"seconds": a.seconds, "motion": dataclasses.asdict(motion)}
     for ride in (True, False):
-        run = TaskRunner(SimRobot(sim, EyeMotion()), OraclePerception(sim), TaskConfig())
+        run = TaskRunner(SimRobot(sim, motion), OraclePerception(sim), TaskConfig())
         rows = []
         for j, seed in enumerate(int(s) for s in a.eye_seeds.split(",")):
             click = CLICKS[j % len(CLICKS)]

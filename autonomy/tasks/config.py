@@ -39,8 +39,8 @@ class FlightConfig:
     max_navigate_s: float = 20.0  # an approach not frozen by then (robot time) is a fault
     max_torque: float = 20.0  # commanded torque clamp; force and speed are clamped to ``limits``
     port_replan_mm: float = 0.01  # a flight is replanned when the moving eye has taken the port this far
-    # at rest, the tool follows the sensed port only beyond this: the trocar's noise (two readings differ by
-    # up to ~0.025 mm) moves nothing
+    # at rest, the tool holds still while the sensed port stays within this of where it was, and follows it
+    # in full from twice this on: the trocar's noise (two readings differ by up to ~0.025 mm) moves nothing
     ride_deadband_mm: float = 0.03
     # the roll term keeps DDP from spinning the tool about its shaft to turn it about a moving port
     reach: ReachWeights = field(default_factory=lambda: ReachWeights(sclera=1e4, roll=10.0))
