@@ -129,7 +129,8 @@ class TaskRunner:
         following the sclera port as the robot senses it, which rides on the eye: held still in the world, a
         moving eye would slide its port off the shaft and its retina under a tip that landed
         (``benchmarks.idle_ride`` measures both). The port carries the eye's translation, not its turn about
-        its centre, which moves a landed tip's retina point otherwise. Within ``ride_deadband_mm`` of where
+        its centre, which moves a landed tip's retina point otherwise: on a turning eye a riding landed tip
+        goes into the retina (docs/SAFETY.md, property 13). Within ``ride_deadband_mm`` of where
         it was at the rest the tool holds still (the trocar's noise is not followed: on a still eye the
         wrench is exactly zero); from twice that on it follows the port in full, and between the two ever
         more of it. A latched stop does not end the ride: it halts a task, and what is left
