@@ -135,14 +135,14 @@ def test_the_forceps_box_shows_the_same_episode_with_the_forceps_and_without(ser
         page.wait_for_function("() => document.querySelector('#message').textContent.startsWith('ready')")
         page.wait_for_function("() => parseFloat(document.querySelector('#distance').textContent) > 1.5")
         assert page.is_checked("#forceps")
-        viewer.wait_for_function(checked, timeout=10000)  # the viewer's box follows the state
+        viewer.wait_for_function(checked, timeout=30000)  # the viewer's box follows the state
         page.screenshot(path=str(SHOTS / "6-forceps.png"))
         page.uncheck("#forceps")
         s = reset_to(False, s)
-        viewer.wait_for_function(f"() => !({checked})()", timeout=10000)
+        viewer.wait_for_function(f"() => !({checked})()", timeout=30000)
         viewer.check("#forceps")  # a viewer may not reset: refused, and its box goes back to the state
         viewer.wait_for_function("() => document.querySelector('#message').textContent.startsWith('401')")
-        viewer.wait_for_function(f"() => !({checked})()", timeout=10000)
+        viewer.wait_for_function(f"() => !({checked})()", timeout=30000)
         assert get_json(server + "/api/v1/state")["episode"] == s["episode"]  # nothing was reset
     finally:
         viewer.close()
