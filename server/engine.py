@@ -65,7 +65,6 @@ class Engine:
     def __init__(self, settings: Settings, perception: Perception | None = None) -> None:
         self.settings = settings
         self.store = TaskStore(settings.db)
-        self.interrupted = self.store.fail_interrupted()
         # STOPs (and idle faults) are numbered as they are acknowledged; a reset clears those numbered up to
         # when it was received, so one acknowledged while a reset is under way stays latched
         self._stop_lock = threading.Lock()
@@ -399,6 +398,11 @@ class Engine:
 
     def wait_idle(self, timeout: float | None = None) -> bool:
         return self._done.wait(timeout)
+
+    @property
+    def interrupted(self) -> int:
+        """Tasks a crash of the last run cut short, failed as interrupted when the store opened."""
+        return self.store.interrupted
 
     @property
     def stopped(self) -> bool:

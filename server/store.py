@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sqlite3
 import threading
 import time
@@ -33,6 +34,15 @@ CREATE TABLE IF NOT EXISTS tasks (
 );
 CREATE INDEX IF NOT EXISTS tasks_seq ON tasks (seq);
 """
+BULKY_RESULT = ("points", "pixels")  # a result's fields a listing leaves out (a localization's points)
+# A record's summary, read in SQL: its reason, fault and result without the bulky fields (a record that
+# is not JSON, none)
+SUMMARY = (
+    "CASE WHEN json_valid(record) THEN json_object('reason', coalesce(record ->> '$.reason', ''), "
+    "'fault', coalesce(record ->> '$.fault', ''), 'result', "
+    f"json(json_remove(record -> '$.result', {', '.join(repr('$.' + k) for k in BULKY_RESULT)}))) "
+    "ELSE json_object('reason', '', 'fault', '', 'result', NULL) END"
+)
 REQUEST_TIMEOUT_S = 2.0  # a request thread waits at most this long on a locked database
 WRITE_TIMEOUT_S = 0.2  # the writer's wait on a lock before it backs off and retries
 BACKOFF_S = (0.05, 2.0)  # the writer's first and longest wait between failed writes
@@ -53,22 +63,86 @@ class _Pending:
 
 
 class TaskStore:
+    """Task records in SQLite. A database that cannot be opened for writing at start-up (a read-only file
+    or disk, a folder that cannot be made) does not stop the service: ``failure`` says why (``/health``
+    is not ok and no task starts), reads show what the file holds, and the writer tries to open it again
+    with backoff until it can."""
+
     def __init__(self, path: Path | str) -> None:
-        memory = str(path) == ":memory:"
-        if not memory:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self._db = _connect(path, REQUEST_TIMEOUT_S)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.executescript(SCHEMA)
+        self._path = path
+        self._memory = str(path) == ":memory:"
         self._lock = threading.Lock()  # the request connection's
-        self._wdb = self._db if memory else _connect(path, WRITE_TIMEOUT_S)  # the writer's own connection
-        self._wlock = self._lock if memory else threading.Lock()
+        self._wlock = threading.Lock()  # the writer connection's (the same lock in memory)
         self._cond = threading.Condition()  # guards what follows
         self._pending: dict[str, _Pending] = {}
         self._failure: str | None = None  # why the last write failed, while records wait
         self._closing = False
+        self.interrupted = 0  # tasks a crash cut short, failed when the database opened for writing
+        self._wdb: sqlite3.Connection | None = None  # None until the database opens for writing
+        try:
+            self._db, self._wdb = self._open()
+        except (sqlite3.Error, OSError) as e:
+            self._failure = f"the database cannot be opened for writing: {type(e).__name__}: {e}"
+            _log.error("%s; the service runs without starting tasks until it can", self._failure)
+            self._db = self._read_only()
+        if self._memory:
+            self._wlock = self._lock
         self._writer = threading.Thread(target=self._write_loop, name="retinav-store", daemon=True)
         self._writer.start()
+
+    def _open(self) -> tuple[sqlite3.Connection, sqlite3.Connection]:
+        """The request and writer connections, the schema in place and writing proven; tasks a crash cut
+        short failed (``interrupted``)."""
+        if not self._memory:
+            Path(self._path).parent.mkdir(parents=True, exist_ok=True)
+        db = _connect(self._path, REQUEST_TIMEOUT_S)
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.executescript(SCHEMA)
+            version = db.execute("PRAGMA user_version").fetchone()[0]
+            db.execute(f"PRAGMA user_version = {int(version)}")  # a write: a read-only file fails here
+            _strict_records(db)
+            self.interrupted = _fail_interrupted(db)
+            return db, (db if self._memory else _connect(self._path, WRITE_TIMEOUT_S))
+        except sqlite3.Error:
+            db.close()
+            raise
+
+    def _read_only(self) -> sqlite3.Connection:
+        """For reads while the database cannot be written: the file opened read-only, or (no file, or none
+        of ours) an empty table in memory."""
+        db: sqlite3.Connection | None = None
+        try:
+            db = sqlite3.connect(
+                f"{Path(self._path).resolve().as_uri()}?mode=ro",
+                uri=True,
+                timeout=REQUEST_TIMEOUT_S,
+                check_same_thread=False,
+                isolation_level=None,
+            )
+            db.execute("SELECT 1 FROM tasks LIMIT 1")
+            return db
+        except (sqlite3.Error, OSError, ValueError):
+            if db is not None:
+                db.close()
+            db = _connect(":memory:", REQUEST_TIMEOUT_S)
+            db.executescript(SCHEMA)
+            return db
+
+    def _reopen(self) -> bool:
+        """The writer's retry of a database that could not be opened for writing."""
+        try:
+            db, wdb = self._open()
+        except (sqlite3.Error, OSError):
+            return False
+        with self._lock:
+            old, self._db = self._db, db
+        with self._wlock:
+            self._wdb = wdb
+        old.close()
+        _log.warning("the database is open for writing (%s)", self._failure)
+        self._failure = None
+        return True
 
     def close(self) -> None:
         """Let waiting records land (``CLOSE_TIMEOUT_S`` at most; any left are logged as lost), then close."""
@@ -82,7 +156,8 @@ class TaskStore:
         if lost:
             _log.error("task records not written at close (%s): %s", self._failure, ", ".join(lost))
         with self._wlock:
-            self._wdb.close()
+            if self._wdb is not None:
+                self._wdb.close()
         with self._lock:
             self._db.close()
 
@@ -109,6 +184,8 @@ class TaskStore:
 
     def create(self, task_id: str, kind: str, request: dict[str, Any]) -> None:
         """Insert the task's row now, on the caller's thread; StoreError where the database refuses it."""
+        if self._wdb is None:
+            raise StoreError(self._failure or "the database is not open for writing")
         now = time.time()
         try:
             with self._lock:
@@ -123,7 +200,7 @@ class TaskStore:
     def update(self, task_id: str, status: str, record: dict[str, Any], final: bool = False) -> None:
         """Hand the task's record to the writer (never blocks on the database). ``final``: its last one,
         shown by reads until written. Serialized here: the caller goes on changing the record."""
-        text = json.dumps(record)
+        text = _dumps(record)
         with self._cond:
             old = self._pending.get(task_id)
             self._pending[task_id] = _Pending(status, text, final or (old is not None and old.final))
@@ -135,43 +212,49 @@ class TaskStore:
         return None if row is None else self._overlay(_row(row))
 
     def list(self, limit: int = 100) -> list[dict[str, Any]]:
-        with self._lock:
-            rows = self._db.execute("SELECT * FROM tasks ORDER BY seq DESC LIMIT ?", (limit,)).fetchall()
-        return [self._overlay(_row(r)) for r in rows]
-
-    def fail_interrupted(self) -> int:
-        """At start-up: tasks a crash cut short (pending or running) become failed, their path kept."""
+        """The latest tasks, newest first, each with its record's summary only (``SUMMARY``): a listing
+        never decodes the paths, plans and predictions it does not show."""
         with self._lock:
             rows = self._db.execute(
-                "SELECT id, record FROM tasks WHERE status IN ('pending', 'running')"
+                f"SELECT id, seq, kind, status, request, {SUMMARY}, created, updated FROM tasks "
+                "ORDER BY seq DESC LIMIT ?",
+                (limit,),
             ).fetchall()
-            for task_id, rec in rows:
-                r = json.loads(rec)
-                r.update(
-                    status="failed", reason="interrupted: the server stopped mid-task", fault="interrupted"
-                )
-                self._db.execute(
-                    "UPDATE tasks SET status = 'failed', record = ?, updated = ? WHERE id = ?",
-                    (json.dumps(r), time.time(), task_id),
-                )
-        return len(rows)
+        return [self._overlay(_row(r), summary=True) for r in rows]
 
-    def _overlay(self, row: dict[str, Any]) -> dict[str, Any]:
+    def count(self) -> int:
+        with self._lock:
+            return int(self._db.execute("SELECT COUNT(*) FROM tasks").fetchone()[0])
+
+    def _overlay(self, row: dict[str, Any], summary: bool = False) -> dict[str, Any]:
         """A row as the task ended, where its final record still waits for the writer."""
         p = self._pending.get(row["id"])
         if p is not None and p.final:
-            row.update(status=p.status, record=json.loads(p.record), updated=p.updated)
+            rec = json.loads(p.record)
+            if summary:
+                result = {k: v for k, v in (rec.get("result") or {}).items() if k not in BULKY_RESULT}
+                rec = {"reason": rec.get("reason", ""), "fault": rec.get("fault", ""), "result": result}
+            row.update(status=p.status, record=rec, updated=p.updated)
         return row
 
     def _write_loop(self) -> None:
         backoff = BACKOFF_S[0]
         while True:
             with self._cond:
-                while not self._pending and not self._closing:
+                while not self._pending and not self._closing and self._wdb is not None:
                     self._cond.wait()
-                if not self._pending:
+                if self._closing and (not self._pending or self._wdb is None):
                     return
                 batch = dict(self._pending)
+            if self._wdb is None:  # not open for writing yet (no task has started, so nothing waits)
+                if not self._reopen():
+                    with self._cond:
+                        self._cond.wait(backoff)
+                    backoff = min(2 * backoff, BACKOFF_S[1])
+                    continue
+                backoff = BACKOFF_S[0]
+                if not batch:
+                    continue
             try:
                 self._write(batch)
             except sqlite3.Error as e:
@@ -194,6 +277,7 @@ class TaskStore:
 
     def _write(self, batch: dict[str, _Pending]) -> None:
         with self._wlock:
+            assert self._wdb is not None
             self._wdb.execute("BEGIN IMMEDIATE")
             try:
                 for task_id, p in batch.items():
@@ -206,6 +290,46 @@ class TaskStore:
                 if self._wdb.in_transaction:
                     self._wdb.execute("ROLLBACK")
                 raise
+
+
+def _dumps(record: dict[str, Any]) -> str:
+    """A record as strict JSON, a non-finite number as null (as clients get it): SQLite's JSON functions,
+    which read a listing's summaries, take nothing else."""
+    text = json.dumps(record)
+    return json.dumps(_finite(record)) if "NaN" in text or "Infinity" in text else text
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
+def _strict_records(db: sqlite3.Connection) -> None:
+    """Records written with non-finite numbers in them (``NaN``, not JSON) rewritten strict."""
+    for task_id, rec in db.execute("SELECT id, record FROM tasks WHERE NOT json_valid(record)").fetchall():
+        try:
+            text = _dumps(json.loads(rec))
+        except ValueError:  # not even Python's JSON: listed without a summary (``SUMMARY``)
+            continue
+        db.execute("UPDATE tasks SET record = ? WHERE id = ?", (text, task_id))
+
+
+def _fail_interrupted(db: sqlite3.Connection) -> int:
+    """Tasks a crash cut short (pending or running) become failed, their path kept."""
+    rows = db.execute("SELECT id, record FROM tasks WHERE status IN ('pending', 'running')").fetchall()
+    for task_id, rec in rows:
+        r = json.loads(rec)
+        r.update(status="failed", reason="interrupted: the server stopped mid-task", fault="interrupted")
+        db.execute(
+            "UPDATE tasks SET status = 'failed', record = ?, updated = ? WHERE id = ?",
+            (_dumps(r), time.time(), task_id),
+        )
+    return len(rows)
 
 
 def _connect(path: Path | str, timeout: float) -> sqlite3.Connection:

@@ -32,6 +32,6 @@ def metrics(engine: EngineDep) -> MetricsOut:
     return MetricsOut(
         control_loop=LoopStatsOut.model_validate(engine.loop_stats()),
         render=engine.sim.cfg.render,  # how frames are made (as the network's training)
-        tasks=len(engine.store.list(100000)),
+        tasks=engine.store.count(),
         frame_id=engine.state()["frame_id"],
     )

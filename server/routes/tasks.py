@@ -10,13 +10,17 @@ from pydantic import Field
 from server.deps import ControlDep, EngineDep, GuardedRoute, hold_claim
 from server.engine import Engine
 from server.schemas import TaskCreated, TaskRequest, TaskView, errors, task_url
+from server.store import BULKY_RESULT
 
 router = APIRouter(tags=["tasks"], route_class=GuardedRoute)
 
 
+RECORD_KEYS = ("plans", "path", "predictions", "timings", "holds")  # what a full view adds
+
+
 def _view(row: dict[str, Any], full: bool, engine: Engine) -> TaskView:
-    """A stored task as clients see it; ``full`` adds the record (plans, path, predictions, timings) and the
-    bulky result fields that a listing leaves out."""
+    """A stored task as clients see it; ``full`` adds the record (plans, path, predictions, timings, the
+    brakes on slow calls) and the bulky result fields that a listing leaves out."""
     rec = row["record"] or {}
     progress: float | None = 1.0 if row["status"] == "done" else None
     active = engine.state().get("active_task")
@@ -30,11 +34,13 @@ def _view(row: dict[str, Any], full: bool, engine: Engine) -> TaskView:
         progress=progress,
         reason=rec.get("reason", ""),
         fault=rec.get("fault", ""),
-        result={k: v for k, v in (rec.get("result") or {}).items() if full or k not in ("points", "pixels")},
+        result={k: v for k, v in (rec.get("result") or {}).items() if full or k not in BULKY_RESULT},
         created=row["created"],
         updated=row["updated"],
         url=task_url(row["id"]),
-        record={k: rec.get(k) for k in ("plans", "path", "predictions", "timings")} if full else None,
+        record={k: rec.get(k) for k in ("plans", "path", "predictions", "timings", "holds")}
+        if full
+        else None,
     )
 
 
