@@ -110,7 +110,7 @@ class GuardConfig:
 
     max_spread_mm: float = 0.5  # a prediction less certain than this is not acted on
     max_estimate_age_s: float = 0.25  # an estimate older than this (robot time) is never acted on
-    max_compute_s: float = 1.0  # a perception or planning call longer than this (wall) in flight: fault
+    max_compute_s: float = 1.0  # a perception or planning call in flight longer than this brakes the tool
     track_tolerance_mm: float = 0.15  # tip further than this from the plan …
     track_fault_s: float = 0.05  # … for longer than this is a tracking fault
     max_goal_off_retina_mm: float = 0.5  # a goal this far off the localized retina is refused

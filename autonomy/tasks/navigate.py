@@ -360,7 +360,11 @@ class Navigation:
             # (the first estimate to agree with a localized eye's sphere, or the first sharp enough to land
             # on, may come at a standoff, and freeze the goal there: replanned once to it)
             ends_off = float(np.linalg.norm(plan.X[-1, 0:3] - self.aim_at(self.led(goal, remaining), est)))
-            if remaining < cfg.flight.min_replan_nodes and ends_off <= cfg.landing.freeze_depth_mm:
+            if (
+                remaining < cfg.flight.min_replan_nodes
+                and ends_off <= cfg.landing.freeze_depth_mm
+                and not run.braked  # braked by a slow call: replanned from rest
+            ):
                 continue
             n = receding_horizon(run, aim, x, landing)
             # A led goal lies off the sphere where the eye is now, as far as the lead's travel crosses it,

@@ -10,7 +10,7 @@ from typing import Any
 class TaskStatus(enum.StrEnum):
     """A task's state: pending and running, then one of four ends. Done; refused (a plan or an estimate
     failed a check before anything moved along it, the tool holds where it is); stopped (the caller's
-    stop flag, polled every control step); failed (a fault: tracking, a stall, the simulator, a bug)."""
+    stop flag, polled every control step); failed (a fault: tracking, the simulator, a bug)."""
 
     PENDING = "pending"
     RUNNING = "running"
@@ -25,7 +25,7 @@ class TaskRefused(Exception):
 
 
 class TaskFault(Exception):
-    """A fault while the task ran; ``code`` names its kind (tracking, stall, speed, timeout, …)."""
+    """A fault while the task ran; ``code`` names its kind (tracking, speed, timeout, …)."""
 
     def __init__(self, code: str, message: str) -> None:
         super().__init__(f"{code}: {message}")
@@ -51,6 +51,7 @@ class TaskRecord:
     truth: list[list[float]] = field(default_factory=list)  # [t, clearance, sclera error] (sim only)
     predictions: list[dict[str, Any]] = field(default_factory=list)
     timings: dict[str, list[float]] = field(default_factory=lambda: {"predict_ms": [], "plan_ms": []})
+    holds: list[dict[str, Any]] = field(default_factory=list)  # slow calls that braked the tool in flight
 
     def __post_init__(self) -> None:
         self.status = TaskStatus(self.status)  # a plain string names one too
@@ -68,4 +69,5 @@ class TaskRecord:
             "truth": self.truth,
             "predictions": self.predictions,
             "timings": self.timings,
+            "holds": self.holds,
         }

@@ -73,6 +73,7 @@ class TaskRunner:
         # what ``ride`` keeps: (episode, the state its last step left, where the tip rests and its rotation,
         # the port then)
         self._rest: tuple[int, Array, Array, Array, Array] | None = None
+        self.braked = False  # a slow call braked the tool in flight: no plan made before flies on
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -96,6 +97,7 @@ class TaskRunner:
     def run(self, record: TaskRecord, body: Callable[[TaskRecord], dict[str, Any]]) -> TaskRecord:
         record.status = TaskStatus.RUNNING
         self._rest = None  # the tool rides on from wherever the task leaves it
+        self.braked = False
         try:
             record.result = body(record)
             record.status = TaskStatus.DONE
@@ -210,7 +212,7 @@ class TaskRunner:
         est = self.perception.predict(frame, goals_uv, x)
         dt = time.perf_counter() - t0
         record.timings["predict_ms"].append(1e3 * dt)
-        self._check_stall("perception", dt, x)
+        self._brake_if_slow(record, "perception", dt, x)
         record.predictions.append(
             {
                 "frame_id": est.frame_id,
@@ -223,14 +225,17 @@ class TaskRunner:
         )
         return est
 
-    def _check_stall(self, what: str, seconds: float, x: Array) -> None:
-        """A slow call while the tool moves stalls the control loop; at rest (a localization's batch of
-        predictions, a first plan) it only keeps the surgeon waiting."""
-        if seconds > self.cfg.guards.max_compute_s and np.any(x[12:18] != 0.0):
-            raise TaskFault(
-                "stall",
-                f"{what} took {seconds:.2f} s (limit {self.cfg.guards.max_compute_s} s): the loop stalled",
-            )
+    def _brake_if_slow(self, record: TaskRecord, what: str, seconds: float, x: Array) -> bool:
+        """A call slower than ``guards.max_compute_s`` while the tool moves leaves the arm without a command
+        in time: it brakes (a real arm's command watchdog; at once here), the record's ``holds`` says so,
+        and the task goes on from rest: its next plan starts there, and no plan made before flies on
+        (``braked``). At rest a slow call only keeps the surgeon waiting. True where it braked."""
+        if seconds <= self.cfg.guards.max_compute_s or not np.any(x[12:18] != 0.0):
+            return False
+        self.robot.hold()
+        self.braked = True
+        record.holds.append({"t": self.robot.time, "what": what, "s": seconds})
+        return True
 
     def check_fresh(self, est: Estimate) -> None:
         """Property: no motion on a stale estimate (too old, or from before a reset)."""
@@ -320,7 +325,13 @@ class TaskRunner:
         t0 = time.perf_counter()
         res = solve(problem, x0, init, ddp or self.cfg.flight.ddp)
         ms = 1e3 * (time.perf_counter() - t0)
-        self._check_stall("planning", ms / 1e3, x0)
+        if self._brake_if_slow(record, "planning", ms / 1e3, x0):  # solved again from rest, warm from it
+            record.timings["plan_ms"].append(ms)
+            x0 = self.robot.state()
+            t0 = time.perf_counter()
+            res = solve(problem, x0, WarmStart(res.X, res.U, res.K), ddp or self.cfg.flight.ddp)
+            ms = 1e3 * (time.perf_counter() - t0)
+        self.braked = False  # this plan starts where the tool is
         record.timings["plan_ms"].append(ms)
         record.plans.append(
             {
@@ -394,6 +405,8 @@ class TaskRunner:
 
     def execute(self, record: TaskRecord, plan: DDPResult, k0: int, k1: int) -> None:
         """Fly nodes k0 → k1 of ``plan`` with its feedback gains, watching stop and tracking."""
+        if self.braked:  # a task's bug, not the tool's: its next plan had to start from rest
+            raise TaskFault("internal", "a plan made before the tool braked was about to fly on")
         ctl = TrackingController(plan, self.dynamics)
         off_since: float | None = None
         x = self.robot.state()

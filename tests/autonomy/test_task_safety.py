@@ -137,7 +137,20 @@ def test_p9_a_predicted_goal_off_the_fitted_retina_pauses(sim: EyeSim) -> None:
     assert np.array_equal(sim.state.p, p0)
 
 
-def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
+def _braked_then_flew_on(rec: Any, what: str) -> None:
+    """One hold, of ``what``, in the record: the tool braked there (the step after it moved far less than
+    the step before) and the task flew on from rest to land."""
+    assert rec.status == "done", rec.reason
+    assert [h["what"] for h in rec.holds] == [what] and rec.holds[0]["s"] > 0.2, rec.holds
+    t = np.array([p[0] for p in rec.path])
+    xyz = np.array([p[1:] for p in rec.path])
+    i = int(np.searchsorted(t, rec.holds[0]["t"], side="right"))  # the first step flown after the brake
+    assert 1 <= i < len(t) - 1
+    before, after = (float(np.linalg.norm(xyz[j] - xyz[j - 1])) for j in (i - 1, i))
+    assert before > 0 and after < 0.5 * before, (before, after)
+
+
+def test_a_slow_perception_call_in_flight_brakes_the_tool_and_the_task_goes_on(sim: EyeSim) -> None:
     run = make_runner(sim, cfg=TaskConfig(guards=GuardConfig(max_compute_s=0.2)))
     _start(run, sim, 28)
     calls = {"n": 0}
@@ -149,9 +162,35 @@ def test_a_stalled_perception_call_faults_the_task(sim: EyeSim) -> None:
         return e
 
     run.perception = Tampered(run.perception, slow)
+    goal = sim.pixel_to_retina(np.array([UV]))[0]
     rec = run.navigate(*UV)
-    assert rec.status == "failed" and rec.fault == "stall", rec.reason
+    _braked_then_flew_on(rec, "perception")
+    assert np.linalg.norm(sim.state.p - goal) < 0.05  # landed all the same
+    assert np.array(rec.truth)[:, 1].min() >= 0.0
     assert np.linalg.norm(sim.state.v) == 0.0
+
+
+def test_a_slow_plan_in_flight_brakes_the_tool_and_is_solved_again_from_rest(
+    sim: EyeSim, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first replan is slow: the tool brakes, the plan is solved again from where it stopped (never
+    flown from the moving state it was made for), and the landing goes on."""
+    run = make_runner(sim, cfg=TaskConfig(guards=GuardConfig(max_compute_s=0.2)))
+    _start(run, sim, 28)
+    real, starts = tasks_mod.solve, []
+
+    def solve(problem: Any, x0: Any, *a: Any, **kw: Any) -> Any:
+        starts.append(np.array(x0))
+        if len(starts) == 2:
+            time.sleep(0.3)
+        return real(problem, x0, *a, **kw)
+
+    monkeypatch.setattr(tasks_mod, "solve", solve)
+    rec = run.navigate(*UV)
+    _braked_then_flew_on(rec, "planning")
+    assert np.any(starts[1][12:18] != 0.0) and not np.any(starts[2][12:18])  # solved again from rest
+    assert np.array_equal(starts[2][0:3], starts[1][0:3])  # where the brake held it
+    assert len(rec.timings["plan_ms"]) == len(rec.plans) + 1  # the slow solve's time is kept too
 
 
 def test_an_approach_that_never_closes_in_is_a_timeout_fault(sim: EyeSim) -> None:

@@ -302,7 +302,7 @@ def test_a_full_database_holds_no_control_step_and_loses_no_record(
 @pytest.mark.parametrize(
     ("what", "how"), [(w, h) for w in ("perception", "planning") for h in ("slow", "raise")]
 )
-def test_perception_or_planning_slow_or_raising_in_flight_fails_the_task_and_holds_the_tool(
+def test_perception_or_planning_slow_in_flight_brakes_and_goes_on_or_raising_fails_and_holds(
     client: TestClient,
     engine: Engine,
     monkeypatch: pytest.MonkeyPatch,
@@ -310,8 +310,9 @@ def test_perception_or_planning_slow_or_raising_in_flight_fails_the_task_and_hol
     what: str,
     how: str,
 ) -> None:
-    """The second call (the tool in flight, the first replan) is made slow (over the compute limit: a
-    stall) or raises (a bug: fault ``internal``)."""
+    """The second call (the tool in flight, the first replan) is made slow (over the compute limit: the
+    tool brakes, the record's ``holds`` says so, and the task goes on from rest to its end) or raises (a
+    bug: the task fails, fault ``internal``)."""
     calls: list[int] = []
 
     def faulty(real: Callable[..., Any]) -> Callable[..., Any]:
@@ -335,10 +336,13 @@ def test_perception_or_planning_slow_or_raising_in_flight_fails_the_task_and_hol
     assert r.status_code == 201, r.text
     t = _wait(client, r.json()["id"])
     monkeypatch.undo()
-    assert len(calls) >= 2 and t["status"] == "failed", t
+    assert len(calls) >= 2, t
     if how == "slow":
-        assert t["fault"] == "stall" and what in t["reason"], t
+        assert t["status"] == "done", t["reason"]
+        holds = t["record"]["holds"]
+        assert [h["what"] for h in holds] == [what] and holds[0]["s"] >= quick_guards, holds
     else:
+        assert t["status"] == "failed", t
         assert t["fault"] == "internal" and f"injected {what}" in t["reason"], t
     _held(engine)
     _next_task_runs(client, engine)
@@ -407,6 +411,30 @@ def test_a_task_cut_short_by_a_kill_is_failed_as_interrupted_after_a_restart(
             _next_task_runs(c2, restarted)
     finally:
         restarted.close()
+
+
+def test_a_database_not_writable_at_start_up_serves_the_view_refuses_tasks_and_recovers(
+    tmp_path: Path,
+) -> None:
+    """The database's folder cannot be made (a file is in its way): the service starts, streams frames,
+    says on /health why it is not ok, refuses a task with the reason; once the way is clear, it runs the
+    next task (``tests/server/test_store.py`` has the read-only file)."""
+    blocker = tmp_path / "data"
+    blocker.write_text("not a folder")
+    e = Engine(make_settings(blocker / "tasks.db"))
+    try:
+        with TestClient(create_app(e.settings, e)) as c:
+            status, h = _health(c)
+            assert status == 503 and any("cannot be opened for writing" in r for r in h["reasons"]), h
+            assert c.get("/api/v1/frame.jpg").status_code == 200
+            r = c.post("/api/v1/tasks", json={"type": "retract", "mm": 0.5}, headers=AUTH)
+            assert r.status_code == 409 and "cannot be opened for writing" in r.json()["detail"], r.text
+            _held(e)
+            blocker.unlink()
+            _until(lambda: _health(c)[0] == 200, 10.0, "the store to open")
+            _next_task_runs(c, e)
+    finally:
+        e.close()
 
 
 # ------------------------------------------------------------------------------------------- liveness
