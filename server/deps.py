@@ -5,7 +5,6 @@ engine of its own and the routes never reach for a global."""
 from __future__ import annotations
 
 import secrets
-import threading
 from collections.abc import Callable, Coroutine
 from typing import Annotated, Any
 
@@ -73,25 +72,6 @@ def require_control(
 
 
 ControlDep = Annotated[str, Depends(require_control)]
-
-
-def hold_claim(engine: Engine, client: str, task_id: str) -> None:
-    """Keep ``client``'s claim live while its task runs. A REST caller is heard only when it calls, and a
-    claim lapses ``control_lease_s`` after that: without this, another client could take control (and
-    reset) in the middle of a task it did not start. Once the task ends, the lapse counts from its end."""
-    period = min(0.25, engine.settings.control_lease_s / 4)
-
-    def runs() -> bool:
-        active = engine.state().get("active_task")
-        return active is not None and active["id"] == task_id
-
-    def hold() -> None:
-        while runs():
-            engine.touch(client)  # refreshes only a claim the client still holds
-            engine.wait_idle(period)
-        engine.touch(client)
-
-    threading.Thread(target=hold, name=f"retinav-claim-{task_id}", daemon=True).start()
 
 
 class HeldBody(Request):

@@ -94,6 +94,7 @@ class Engine:
         self._done.set()
         self._submit_lock = threading.Lock()  # one task at a time, even under concurrent requests
         self._controller: tuple[str, float] | None = None  # (client id, last heard, monotonic s)
+        self._owner: str | None = None  # the client whose task runs
         self._startup_error: BaseException | None = None
         self.scene: Scene3D | None = None
         self._scene_fault: str | None = None  # why the 3-D view is off, where it failed
@@ -297,11 +298,17 @@ class Engine:
         now = time.monotonic()
         with self._submit_lock:
             c = self._controller
-            if c is not None and c[0] != client and now - c[1] < self.settings.control_lease_s:
+            live = c is not None and (now - c[1] < self.settings.control_lease_s or self._owns_active(c[0]))
+            if c is not None and c[0] != client and live:
                 raise Conflict(
                     "another client is in control; its claim ends when it disconnects or goes quiet"
                 )
             self._controller = (client, now)
+
+    def _owns_active(self, client: str) -> bool:
+        """``client`` submitted the task that runs: its claim holds until the task ends (a REST caller is
+        heard only when it calls), and lapses ``control_lease_s`` after that."""
+        return self.active is not None and self._owner == client
 
     def touch(self, client: str) -> None:
         c = self._controller
@@ -319,7 +326,8 @@ class Engine:
                 self._controller = None
 
     # ------------------------------------------------------------------ tasks
-    def submit(self, kind: str, params: dict[str, Any]) -> str:
+    def submit(self, kind: str, params: dict[str, Any], owner: str | None = None) -> str:
+        """Start a task for ``owner`` (the client in control, whose claim it holds while it runs)."""
         with self._submit_lock:
             if self.stopped:
                 raise Conflict("STOP is latched: POST /api/v1/reset before new tasks")
@@ -337,7 +345,7 @@ class Engine:
                 self.store.create(task_id, kind, rec.request)  # recorded before anything moves
             except StoreError as e:
                 raise Conflict(f"the task cannot be recorded: {e}") from e
-            self.active = (task_id, rec)
+            self.active, self._owner = (task_id, rec), owner
             self._done.clear()
             self._jobs.put(lambda: self._run(task_id, rec))
         return task_id
@@ -379,6 +387,8 @@ class Engine:
             keep = ("kind", "request", "status", "reason", "fault")
             self.store.update(task_id, rec.status, {k: rec.to_dict()[k] for k in keep}, final=True)
         self._draw(lambda scene: self._scene_task(scene, rec, ended=True))
+        if self._owner is not None:
+            self.touch(self._owner)  # its claim's lapse counts from the task's end
         self.active = None
         try:
             self.robot.camera()

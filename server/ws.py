@@ -195,7 +195,7 @@ class Session:
                 return {"type": "reset", "episode": engine.state()["episode"]}
             req = TASK_REQUEST.validate_python(dict(msg, type=TASK_KINDS[kind]))
             engine.claim(self.client_id)
-            task_id = engine.submit(req.type, req.model_dump(exclude={"type"}))
+            task_id = engine.submit(req.type, req.model_dump(exclude={"type"}), owner=self.client_id)
         except ValidationError as e:
             return error(422, [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()])
         except Conflict as e:

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, HTTPException, Response
 from pydantic import Field
 
-from server.deps import ControlDep, EngineDep, GuardedRoute, hold_claim
+from server.deps import ControlDep, EngineDep, GuardedRoute
 from server.engine import Engine
 from server.schemas import TaskCreated, TaskRequest, TaskView, errors, task_url
 from server.store import BULKY_RESULT
@@ -51,8 +51,7 @@ def _view(row: dict[str, Any], full: bool, engine: Engine) -> TaskView:
 )
 def create_task(body: TaskRequest, response: Response, engine: EngineDep, client: ControlDep) -> TaskCreated:
     """The caller keeps control while the task runs (it is heard only when it calls)."""
-    task_id = engine.submit(body.type, body.model_dump(exclude={"type"}))
-    hold_claim(engine, client, task_id)
+    task_id = engine.submit(body.type, body.model_dump(exclude={"type"}), owner=client)
     response.headers["Location"] = task_url(task_id)
     return TaskCreated(id=task_id, url=task_url(task_id), status="pending")
 
