@@ -18,6 +18,7 @@ from benchmarks.table1.config import BenchConfig
 from benchmarks.table1.targets import NEAR_PX, NEAR_START_MM
 from sim.config import SimConfig
 
+TASK_ORDER = ("navigate", "distractor", "near", "localized", "localize", "vessel")  # as BENCH.md lists them
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
     "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},
@@ -219,6 +220,23 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"perceive+plan loop {f(t['loop_hz'], 1)} Hz (planner {f(t['planner_hz'], 0)} Hz, perception "
         f"{f(t['perception_hz'], 1)} Hz); "
         f"render {f(t['render_ms'], 1)} ms",
+        "- time from the click to rest of the tasks that finished, median / p95 (robot time; in brackets the "
+        "perception's and planner's wall time in the task): "
+        + "; ".join(
+            f"{task} {f(b[task]['time_s']['median'], 1)} / {f(b[task]['time_s']['p95'], 1)} s "
+            f"[{f(b[task]['compute_s']['median'], 1)} / {f(b[task]['compute_s']['p95'], 1)}]"
+            for task in TASK_ORDER
+            if "time_s" in b.get(task, {})
+        ),
+        "- refused or failed, by reason (the commonest three of each task): "
+        + (
+            "; ".join(
+                f"{task}: " + ", ".join(f"{n}× {why}" for why, n in list(b[task]["refusals"].items())[:3])
+                for task in TASK_ORDER
+                if b.get(task, {}).get("refusals")
+            )
+            or "none"
+        ),
         "",
     ]
     return "\n".join(lines)

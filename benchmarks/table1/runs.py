@@ -161,6 +161,7 @@ class Bench:
                 self._start_near(uv, np.random.default_rng([eye, i, 0]))  # this target's own start draws
             g_eye = self.sim.to_eye(self.sim.pixel_to_retina(uv[None])[0])  # the target moves with the eye
             p0, c0 = self.sim.state.p.copy(), self.robot.eye_centre_at(self.robot.time)
+            t_click = self.robot.time
             if fitted.get(eye):  # no eye to navigate on: recorded as refused, nothing flown
                 rec = TaskRecord(
                     "navigate", {"u": float(uv[0]), "v": float(uv[1])}, TaskStatus.REFUSED, fitted[eye]
@@ -179,6 +180,7 @@ class Bench:
                     "uv": uv.tolist(),
                     "status": rec.status,
                     "reason": rec.reason,
+                    **_times(rec, self.robot.time - t_click),
                     "err": (p - g).tolist(),
                     # the most the eye moved from where it was when the task began (0 on a still eye)
                     "eye_travel_mm": max(
@@ -211,9 +213,15 @@ class Bench:
         rows = []
         for j, eye in enumerate(self.bench_cfg.eye_seeds):
             self.robot.reset(eye, 20_000 + j, False)
+            t_click = self.robot.time
             rec = self.runner.localize()
             self.records.append(rec)
-            row: dict[str, Any] = {"eye_seed": eye, "status": rec.status, "reason": rec.reason}
+            row: dict[str, Any] = {
+                "eye_seed": eye,
+                "status": rec.status,
+                "reason": rec.reason,
+                **_times(rec, self.robot.time - t_click),
+            }
             if rec.truth:  # a survey flew (none: closest_mm None): how near the retina it came
                 clear = float(np.array(rec.truth)[:, 1].min())
                 row.update(closest_mm=clear, penetration=max(0.0, -clear))
@@ -272,12 +280,14 @@ class Bench:
             g = self.sim.pixel_to_retina(uv)
             n = np.array([self.sim.inward_normal(p) for p in g])
             hover_rel = self.sim.to_eye(g + cfg.hover_mm * n)  # true hover points, in the eye's frame
+            t_click = self.robot.time
             rec = self.runner.follow_vessel(uv, cfg.hover_mm)
             self.records.append(rec)
             row: dict[str, Any] = {
                 "eye_seed": eye,
                 "status": rec.status,
                 "reason": rec.reason,
+                **_times(rec, self.robot.time - t_click),
                 "uv": uv.tolist(),
             }
             if rec.status == "done":
@@ -311,6 +321,11 @@ class Bench:
             self.sim.render()
             ts.append(time.perf_counter() - t0)
         return 1e3 * float(np.median(ts))
+
+
+def _times(rec: TaskRecord, robot_s: float) -> dict[str, float]:
+    """A task's robot time from the click to rest, and its perception's and planner's wall time."""
+    return {"time_s": robot_s, "compute_s": 1e-3 * sum(rec.timings["predict_ms"] + rec.timings["plan_ms"])}
 
 
 def run_bench(cfg: BenchConfig) -> BenchRun:

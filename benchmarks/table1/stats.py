@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -27,6 +28,27 @@ def summary(a: Any, keys: tuple[str, ...] = ("mean", "median", "p95", "max")) ->
         "max": np.max,
     }
     return {k: float(fns[k](a)) if a.size else float("nan") for k in keys}
+
+
+def time_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Of the tasks that finished: robot time from the click to rest (``time_s``), and the perception's and
+    planner's wall time in the task (``compute_s``: the simulated robot's clock stands still during a call,
+    so a real robot's time lies between the two and their sum)."""
+    done = [r for r in rows if r["status"] == "done"]
+    return {
+        "time_s": summary([r["time_s"] for r in done], ("median", "p95")),
+        "compute_s": summary([r["compute_s"] for r in done], ("median", "p95")),
+    }
+
+
+def refusal_counts(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """The refusals and faults by reason, their numbers left out (``#``), most frequent first."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        if r["status"] in ("refused", "failed"):
+            why = re.sub(r"-?\d+(\.\d+)?", "#", r["reason"])
+            counts[why] = counts.get(why, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def axis_means(A: Any) -> dict[str, float]:
@@ -154,6 +176,8 @@ def landing_summary(rows: list[dict[str, Any]], max_spread_mm: float) -> dict[st
         "penetration_mm": {"max": float(pen.max())},
         "success_rate": float(np.mean(ok)),
         "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
+        **time_summary(rows),
+        "refusals": refusal_counts(rows),
         "estimates_by_distance": estimate_error_bins(
             [e for r in rows for e in r["estimates"]], max_spread_mm
         ),
@@ -170,6 +194,8 @@ def localize_summary(rows: list[dict[str, Any]], look_bias_applied: Sequence[flo
     return {
         "n": len(rows),
         "done": len(done),
+        **time_summary(rows),
+        "refusals": refusal_counts(rows),
         "center_error_mm": axis_means(np.abs([r["centre_err"] for r in done])),
         "radius_error_mm": summary(np.abs([r["radius_err"] for r in done]), ("mean",))["mean"],
         # the fitted sphere against the true retina where the camera sees it (the tasks' use of it): a
@@ -214,6 +240,8 @@ def vessel_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "n": len(rows),
         "done": len(done),
+        **time_summary(rows),
+        "refusals": refusal_counts(rows),
         "tracking_error_mm": axis_means(cat("tracking")),  # against the true hover points
         "plan_tracking_error_mm": axis_means(cat("plan_tracking")),  # against the plan's (the paper's)
         "hover_error_mm": summary(cat("hover_err"), ("mean", "max")),

@@ -86,3 +86,19 @@ def test_the_outputs_read_back_as_written(tmp_path: Path) -> None:
     assert back == b
     assert json.loads((tmp_path / "new" / "rows.json").read_text()) == rows
     assert (tmp_path / "new" / "BENCH.md").read_text() == bench_markdown(b)
+
+
+def test_times_and_refusals_are_listed_by_task() -> None:
+    b = bench()
+    b["navigate"] |= {"time_s": {"median": 4.25, "p95": 9.5}, "compute_s": {"median": 1.5, "p95": 3.0},
+                      "refusals": {"spread # mm": 3, "tracking": 1, "stall": 1, "fourth": 1}}  # fmt: skip
+    b["localize"] |= {"time_s": {"median": 20.0, "p95": 31.0}, "compute_s": {"median": 5.0, "p95": 6.0},
+                      "refusals": {}}  # fmt: skip
+    lines = bench_markdown(b).splitlines()
+    (times,) = [x for x in lines if x.startswith("- time from the click to rest")]
+    assert times.endswith("navigate 4.2 / 9.5 s [1.5 / 3.0]; localize 20.0 / 31.0 s [5.0 / 6.0]"), times
+    (why,) = [x for x in lines if x.startswith("- refused or failed")]
+    assert why.endswith("navigate: 3× spread # mm, 1× tracking, 1× stall"), why
+    del b["navigate"]["refusals"]
+    (why,) = [x for x in bench_markdown(b).splitlines() if x.startswith("- refused or failed")]
+    assert why.endswith(": none")

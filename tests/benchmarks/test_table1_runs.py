@@ -29,13 +29,14 @@ _LANDING = {
     "sclera_error_mm": {"mean", "max"},
     "penetration_mm": {"max"},
     "success_rate": None,
+    "time_s": {"median", "p95"},
 }
 # the keys (and plan_tracking_error_mm, the paper's tracking error): each task's key maps to
 # None (the value is a number) or to the sub-keys its dict must hold, numbers each
 KEYS: dict[str, dict[str, set[str] | None]] = {
     "navigate": _LANDING,
     "distractor": _LANDING,
-    "localize": {"center_error_mm": XYZ, "radius_error_mm": None},
+    "localize": {"center_error_mm": XYZ, "radius_error_mm": None, "time_s": {"median", "p95"}},
     "vessel": {"tracking_error_mm": XYZ, "plan_tracking_error_mm": XYZ, "hover_error_mm": {"mean", "max"},
                "sclera_error_mm": {"mean", "max"}, "penetration_mm": {"max"}},
     "timing": {"predict_ms": None, "plan_ms": None, "loop_hz": None},

@@ -73,8 +73,9 @@ def test_estimate_errors_use_the_tip_and_the_goal_at_each_estimates_time() -> No
 
 
 def _landing(i: int, status: str, err: list[float], pen: float = 0.0, **kw: Any) -> dict[str, Any]:
-    row = {"i": i, "status": status, "err": err, "err_px": [abs(e) * 25 for e in err[:2]], "penetration": pen,
-           "sclera_mean": 0.1 * i, "sclera_max": 0.2 * i, "estimates": []}  # fmt: skip
+    row = {"i": i, "status": status, "reason": "", "err": err, "err_px": [abs(e) * 25 for e in err[:2]],
+           "penetration": pen, "sclera_mean": 0.1 * i, "sclera_max": 0.2 * i, "estimates": [], "time_s": 1.0,
+           "compute_s": 0.1}  # fmt: skip
     return row | kw
 
 
@@ -100,6 +101,23 @@ def test_a_landing_summary_counts_every_target_and_measures_the_finished() -> No
     assert first["n"] == 1 and first["z_signed_mm"] == -0.02
 
 
+def test_times_are_of_the_finished_tasks_and_refusals_are_counted_by_reason() -> None:
+    rows = [
+        _landing(0, "done", [0.0] * 3, time_s=2.0, compute_s=1.0),
+        _landing(1, "done", [0.0] * 3, time_s=4.0, compute_s=3.0),
+        _landing(2, "done", [0.0] * 3, time_s=12.0, compute_s=5.0),
+        _landing(3, "refused", [0.0] * 3, time_s=0.0, compute_s=0.5, reason="spread 1.93 mm above 0.5 mm"),
+        _landing(4, "refused", [0.0] * 3, time_s=3.0, compute_s=0.5, reason="spread 2.4 mm above 0.5 mm"),
+        _landing(5, "failed", [0.0] * 3, time_s=1.0, compute_s=0.5, reason="tracking: tip 0.2 mm off"),
+        _landing(6, "stopped", [0.0] * 3, time_s=1.0, compute_s=0.5, reason="stopped by request"),
+    ]
+    s = landing_summary(rows, max_spread_mm=0.5)
+    assert s["time_s"] == {"median": 4.0, "p95": pytest.approx(4.0 + 0.9 * 8.0)}  # the three landed only
+    assert s["compute_s"] == {"median": 3.0, "p95": pytest.approx(3.0 + 0.9 * 2.0)}
+    assert s["refusals"] == {"spread # mm above # mm": 2, "tracking: tip # mm off": 1}
+    assert list(s["refusals"]) == ["spread # mm above # mm", "tracking: tip # mm off"]  # most first
+
+
 def test_a_landing_summary_with_nothing_landed_is_nan_not_an_error() -> None:
     s = landing_summary([_landing(0, "stopped", [1.0, 1.0, 1.0])], max_spread_mm=0.5)
     assert s["done"] == 0 and s["success_rate"] == 0.0 and math.isnan(s["err3d_mm"]["mean"])
@@ -107,7 +125,8 @@ def test_a_landing_summary_with_nothing_landed_is_nan_not_an_error() -> None:
 
 def test_a_localize_summary_of_two_eyes() -> None:
     def eye(centre: list[float], radius: float, **kw: Any) -> dict[str, Any]:
-        row = {"status": "done", "centre_err": centre, "radius_err": radius, "surface_err": [0.01, 0.03]}
+        row = {"status": "done", "reason": "", "time_s": 9.0, "compute_s": 1.0, "centre_err": centre,
+               "radius_err": radius, "surface_err": [0.01, 0.03]}  # fmt: skip
         return row | {"result": {}} | kw
 
     rows = [
@@ -115,10 +134,12 @@ def test_a_localize_summary_of_two_eyes() -> None:
             ellipsoid_centre_err=[0.0, 0.1, 0.1], ellipsoid_radii_err=[0.1, -0.3, 0.2],
             result={"port_anchor": {"used": True, "bend_mm": 0.02}}),
         eye([0.3, 0.0, -0.1], 0.02, result={"port_anchor": {"used": False, "bend_mm": None}}),
-        {"status": "failed", "closest_mm": -0.05, "penetration": 0.05},
+        {"status": "failed", "reason": "stall", "time_s": 3.0, "compute_s": 2.0, "closest_mm": -0.05,
+         "penetration": 0.05},
     ]  # fmt: skip
     s = localize_summary(rows, look_bias_applied=(0.1, 0.2))
     assert s["n"] == 3 and s["done"] == 2
+    assert s["time_s"] == {"median": 9.0, "p95": 9.0} and s["refusals"] == {"stall": 1}
     assert s["center_error_mm"] == {
         "x": pytest.approx(0.2),
         "y": pytest.approx(0.1),
@@ -142,14 +163,17 @@ def test_a_localize_summary_of_two_eyes() -> None:
 def test_a_vessel_summary_pools_the_waypoints_of_the_finished_flights() -> None:
     done = {"status": "done", "tracking": [[0.01, 0.02, 0.03], [0.03, 0.0, 0.01]],
             "plan_tracking": [[0.001, 0.0, 0.0], [0.003, 0.0, 0.002]], "hover_err": [0.01, 0.03, 0.02],
-            "sclera": [0.1, 0.3], "penetration": 0.0}  # fmt: skip
-    s = vessel_summary([done, {"status": "refused"}])
+            "sclera": [0.1, 0.3], "penetration": 0.0, "reason": "", "time_s": 6.0,
+            "compute_s": 2.0}  # fmt: skip
+    refused = {"status": "refused", "reason": "waypoints not surveyed", "time_s": 0.0, "compute_s": 1.0}
+    s = vessel_summary([done, refused])
+    assert s["time_s"] == {"median": 6.0, "p95": 6.0} and s["refusals"] == {"waypoints not surveyed": 1}
     assert s["n"] == 2 and s["done"] == 1
     assert s["tracking_error_mm"] == {"x": 0.02, "y": 0.01, "z": 0.02}
     assert s["plan_tracking_error_mm"] == {"x": 0.002, "y": 0.0, "z": 0.001}
     assert s["hover_error_mm"] == {"mean": pytest.approx(0.02), "max": 0.03}
     assert s["sclera_error_mm"] == {"mean": 0.2, "max": 0.3} and s["penetration_mm"] == {"max": 0.0}
-    assert math.isnan(vessel_summary([{"status": "refused"}])["hover_error_mm"]["max"])
+    assert math.isnan(vessel_summary([refused])["hover_error_mm"]["max"])
 
 
 def test_timing_is_medians_and_the_rates_they_allow() -> None:
