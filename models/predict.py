@@ -29,7 +29,7 @@ class ThreadTuner:
     """Chooses torch's intra-op thread count by measuring, and keeps measuring, because the best count
     depends on what else the machine runs: on 2 cores, two threads are faster while both cores are free,
     but with another process busy on one core OpenMP's workers wait on the stolen core and two threads are
-    several times slower than one, with single calls over 1 s that stall perception and fault the task
+    several times slower than one, with single calls over 1 s that brake the tool in flight
     (``retinav bench-predict``, docs/BENCHMARKS.md). Each count's time is the median of its
     last ``window`` calls; every ``explore_every``-th call tries another count (a count twice as slow as
     the best only every ``4 × explore_every``-th); see ``record`` for how a change is taken up at once."""

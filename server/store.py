@@ -35,14 +35,18 @@ CREATE TABLE IF NOT EXISTS tasks (
 CREATE INDEX IF NOT EXISTS tasks_seq ON tasks (seq);
 """
 BULKY_RESULT = ("points", "pixels")  # a result's fields a listing leaves out (a localization's points)
-# A record's summary, read in SQL: its reason, fault and result without the bulky fields (a record that
-# is not JSON, none)
+# A record's summary, read in SQL where the record is strict JSON (its reason, fault and result without
+# the bulky fields); any other record comes whole, for Python to summarize
 SUMMARY = (
-    "CASE WHEN json_valid(record) THEN json_object('reason', coalesce(record ->> '$.reason', ''), "
-    "'fault', coalesce(record ->> '$.fault', ''), 'result', "
-    f"json(json_remove(record -> '$.result', {', '.join(repr('$.' + k) for k in BULKY_RESULT)}))) "
-    "ELSE json_object('reason', '', 'fault', '', 'result', NULL) END"
+    "CASE WHEN json_valid(record) THEN json_object("
+    "'reason', coalesce(json_extract(record, '$.reason'), ''), "
+    "'fault', coalesce(json_extract(record, '$.fault'), ''), "
+    "'result', CASE json_type(record, '$.result') WHEN 'object' THEN "
+    "json(json_remove(json_extract(record, '$.result'), "
+    + ", ".join(f"'$.{k}'" for k in BULKY_RESULT)
+    + ")) END) ELSE record END"
 )
+STRICT_VERSION = 1  # the schema's user_version from which every record is strict JSON
 REQUEST_TIMEOUT_S = 2.0  # a request thread waits at most this long on a locked database
 WRITE_TIMEOUT_S = 0.2  # the writer's wait on a lock before it backs off and retries
 BACKOFF_S = (0.05, 2.0)  # the writer's first and longest wait between failed writes
@@ -81,7 +85,7 @@ class TaskStore:
         self._wdb: sqlite3.Connection | None = None  # None until the database opens for writing
         try:
             self._db, self._wdb = self._open()
-        except (sqlite3.Error, OSError) as e:
+        except (sqlite3.Error, OSError, ValueError) as e:
             self._failure = f"the database cannot be opened for writing: {type(e).__name__}: {e}"
             _log.error("%s; the service runs without starting tasks until it can", self._failure)
             self._db = self._read_only()
@@ -91,49 +95,61 @@ class TaskStore:
         self._writer.start()
 
     def _open(self) -> tuple[sqlite3.Connection, sqlite3.Connection]:
-        """The request and writer connections, the schema in place and writing proven; tasks a crash cut
-        short failed (``interrupted``)."""
+        """The request and writer connections, the schema in place and writing proven, in one transaction:
+        records made strict JSON once (``STRICT_VERSION``), tasks a crash cut short failed
+        (``interrupted``)."""
         if not self._memory:
             Path(self._path).parent.mkdir(parents=True, exist_ok=True)
         db = _connect(self._path, REQUEST_TIMEOUT_S)
         try:
             db.execute("PRAGMA journal_mode=WAL")
-            db.executescript(SCHEMA)
-            version = db.execute("PRAGMA user_version").fetchone()[0]
-            db.execute(f"PRAGMA user_version = {int(version)}")  # a write: a read-only file fails here
-            _strict_records(db)
-            self.interrupted = _fail_interrupted(db)
-            return db, (db if self._memory else _connect(self._path, WRITE_TIMEOUT_S))
-        except sqlite3.Error:
+            db.executescript(SCHEMA)  # idempotent (and it commits: before the transaction)
+            db.execute("BEGIN IMMEDIATE")
+            version = int(db.execute("PRAGMA user_version").fetchone()[0])
+            if version < STRICT_VERSION:
+                _strict_records(db)
+            db.execute(f"PRAGMA user_version = {max(version, STRICT_VERSION)}")  # a read-only file fails here
+            interrupted = _fail_interrupted(db)
+            db.execute("COMMIT")
+            wdb = db if self._memory else _connect(self._path, WRITE_TIMEOUT_S)
+        except BaseException:
             db.close()
             raise
+        self.interrupted = interrupted
+        return db, wdb
 
     def _read_only(self) -> sqlite3.Connection:
         """For reads while the database cannot be written: the file opened read-only, or (no file, or none
         of ours) an empty table in memory."""
-        db: sqlite3.Connection | None = None
-        try:
-            db = sqlite3.connect(
-                f"{Path(self._path).resolve().as_uri()}?mode=ro",
-                uri=True,
-                timeout=REQUEST_TIMEOUT_S,
-                check_same_thread=False,
-                isolation_level=None,
-            )
-            db.execute("SELECT 1 FROM tasks LIMIT 1")
-            return db
-        except (sqlite3.Error, OSError, ValueError):
-            if db is not None:
-                db.close()
-            db = _connect(":memory:", REQUEST_TIMEOUT_S)
-            db.executescript(SCHEMA)
-            return db
+        # read-only; on a read-only disk, where WAL's shared-memory file cannot be made, as immutable
+        for query in ("mode=ro", "mode=ro&immutable=1"):
+            db: sqlite3.Connection | None = None
+            try:
+                db = sqlite3.connect(
+                    f"{Path(self._path).resolve().as_uri()}?{query}",
+                    uri=True,
+                    timeout=REQUEST_TIMEOUT_S,
+                    check_same_thread=False,
+                    isolation_level=None,
+                )
+                db.execute("SELECT 1 FROM tasks LIMIT 1")
+                return db
+            except (sqlite3.Error, OSError, ValueError):
+                if db is not None:
+                    db.close()
+        db = _connect(":memory:", REQUEST_TIMEOUT_S)
+        db.executescript(SCHEMA)
+        return db
 
     def _reopen(self) -> bool:
         """The writer's retry of a database that could not be opened for writing."""
         try:
             db, wdb = self._open()
-        except (sqlite3.Error, OSError):
+        except Exception:  # noqa: BLE001 — whatever the reason, the writer tries again later
+            return False
+        if self._closing:  # close() has given up waiting for the writer: nobody would close these
+            db.close()
+            wdb.close()
             return False
         with self._lock:
             old, self._db = self._db, db
@@ -200,7 +216,7 @@ class TaskStore:
     def update(self, task_id: str, status: str, record: dict[str, Any], final: bool = False) -> None:
         """Hand the task's record to the writer (never blocks on the database). ``final``: its last one,
         shown by reads until written. Serialized here: the caller goes on changing the record."""
-        text = _dumps(record)
+        text = json.dumps(record)
         with self._cond:
             old = self._pending.get(task_id)
             self._pending[task_id] = _Pending(status, text, final or (old is not None and old.final))
@@ -216,11 +232,16 @@ class TaskStore:
         never decodes the paths, plans and predictions it does not show."""
         with self._lock:
             rows = self._db.execute(
-                f"SELECT id, seq, kind, status, request, {SUMMARY}, created, updated FROM tasks "
-                "ORDER BY seq DESC LIMIT ?",
+                f"SELECT id, seq, kind, status, request, {SUMMARY}, created, updated, json_valid(record) "
+                "FROM tasks ORDER BY seq DESC LIMIT ?",
                 (limit,),
             ).fetchall()
-        return [self._overlay(_row(r), summary=True) for r in rows]
+        out = []
+        for *row, valid in rows:
+            if not valid:
+                row[5] = json.dumps(_summary(row[5]))
+            out.append(self._overlay(_row(tuple(row)), summary=True))
+        return out
 
     def count(self) -> int:
         with self._lock:
@@ -230,10 +251,7 @@ class TaskStore:
         """A row as the task ended, where its final record still waits for the writer."""
         p = self._pending.get(row["id"])
         if p is not None and p.final:
-            rec = json.loads(p.record)
-            if summary:
-                result = {k: v for k, v in (rec.get("result") or {}).items() if k not in BULKY_RESULT}
-                rec = {"reason": rec.get("reason", ""), "fault": rec.get("fault", ""), "result": result}
+            rec = _summary(p.record) if summary else json.loads(p.record)
             row.update(status=p.status, record=rec, updated=p.updated)
         return row
 
@@ -283,7 +301,7 @@ class TaskStore:
                 for task_id, p in batch.items():
                     self._wdb.execute(
                         "UPDATE tasks SET status = ?, record = ?, updated = ? WHERE id = ?",
-                        (p.status, p.record, p.updated, task_id),
+                        (p.status, _strict(p.record), p.updated, task_id),
                     )
                 self._wdb.execute("COMMIT")
             except sqlite3.Error:
@@ -292,11 +310,23 @@ class TaskStore:
                 raise
 
 
-def _dumps(record: dict[str, Any]) -> str:
-    """A record as strict JSON, a non-finite number as null (as clients get it): SQLite's JSON functions,
-    which read a listing's summaries, take nothing else."""
-    text = json.dumps(record)
-    return json.dumps(_finite(record)) if "NaN" in text or "Infinity" in text else text
+def _strict(text: str) -> str:
+    """A record's JSON made strict, a non-finite number as null (as clients get it): SQLite's JSON
+    functions, which read a listing's summaries, take nothing else (the writer's work, off the loop)."""
+    return json.dumps(_finite(json.loads(text))) if "NaN" in text or "Infinity" in text else text
+
+
+def _summary(text: str) -> dict[str, Any]:
+    """``SUMMARY`` in Python, for a record SQLite cannot read (one waiting for the writer, or not strict:
+    a read-only database's older records); empty for one that is not JSON at all."""
+    try:
+        rec = json.loads(text)
+    except ValueError:
+        rec = {}
+    result = rec.get("result")
+    if isinstance(result, dict):
+        result = {k: v for k, v in result.items() if k not in BULKY_RESULT}
+    return {"reason": rec.get("reason") or "", "fault": rec.get("fault") or "", "result": result}
 
 
 def _finite(x: Any) -> Any:
@@ -313,8 +343,8 @@ def _strict_records(db: sqlite3.Connection) -> None:
     """Records written with non-finite numbers in them (``NaN``, not JSON) rewritten strict."""
     for task_id, rec in db.execute("SELECT id, record FROM tasks WHERE NOT json_valid(record)").fetchall():
         try:
-            text = _dumps(json.loads(rec))
-        except ValueError:  # not even Python's JSON: listed without a summary (``SUMMARY``)
+            text = _strict(rec)
+        except ValueError:  # not even Python's JSON: listed without a summary (``_summary``)
             continue
         db.execute("UPDATE tasks SET record = ? WHERE id = ?", (text, task_id))
 
@@ -323,11 +353,14 @@ def _fail_interrupted(db: sqlite3.Connection) -> int:
     """Tasks a crash cut short (pending or running) become failed, their path kept."""
     rows = db.execute("SELECT id, record FROM tasks WHERE status IN ('pending', 'running')").fetchall()
     for task_id, rec in rows:
-        r = json.loads(rec)
+        try:
+            r = json.loads(rec)
+        except ValueError:  # unreadable: its outcome is still told
+            r = {}
         r.update(status="failed", reason="interrupted: the server stopped mid-task", fault="interrupted")
         db.execute(
             "UPDATE tasks SET status = 'failed', record = ?, updated = ? WHERE id = ?",
-            (_dumps(r), time.time(), task_id),
+            (_strict(json.dumps(r)), time.time(), task_id),
         )
     return len(rows)
 

@@ -322,14 +322,18 @@ class TaskRunner:
         label: str,
         ddp: DDPConfig | None = None,
     ) -> DDPResult:
+        if self.braked and not np.array_equal(x0, self.robot.state()):
+            raise TaskFault("internal", "a plan was asked from a state the brake has since changed")
         t0 = time.perf_counter()
         res = solve(problem, x0, init, ddp or self.cfg.flight.ddp)
         ms = 1e3 * (time.perf_counter() - t0)
-        if self._brake_if_slow(record, "planning", ms / 1e3, x0):  # solved again from rest, warm from it
+        if self._brake_if_slow(record, "planning", ms / 1e3, x0):  # solved again from rest
             record.timings["plan_ms"].append(ms)
             x0 = self.robot.state()
+            finite = np.all(np.isfinite(res.X)) and np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.K))
+            warm = WarmStart(res.X, res.U, res.K) if finite else init  # warm from the slow plan if it is one
             t0 = time.perf_counter()
-            res = solve(problem, x0, WarmStart(res.X, res.U, res.K), ddp or self.cfg.flight.ddp)
+            res = solve(problem, x0, warm, ddp or self.cfg.flight.ddp)
             ms = 1e3 * (time.perf_counter() - t0)
         self.braked = False  # this plan starts where the tool is
         record.timings["plan_ms"].append(ms)

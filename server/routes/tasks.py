@@ -38,9 +38,7 @@ def _view(row: dict[str, Any], full: bool, engine: Engine) -> TaskView:
         created=row["created"],
         updated=row["updated"],
         url=task_url(row["id"]),
-        record={k: rec.get(k) for k in ("plans", "path", "predictions", "timings", "holds")}
-        if full
-        else None,
+        record={k: rec.get(k) for k in RECORD_KEYS} if full else None,
     )
 
 

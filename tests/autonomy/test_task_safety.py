@@ -242,7 +242,7 @@ def test_an_implausible_eye_fit_is_refused_and_not_used(sim: EyeSim) -> None:
     assert run.current_eye() is None
 
 
-def test_a_slow_call_with_the_tool_at_rest_is_not_a_stall(sim: EyeSim) -> None:
+def test_a_slow_call_with_the_tool_at_rest_does_not_brake(sim: EyeSim) -> None:
     """A localization predicts many pixels at once with the tool still: slow is not dangerous there."""
     run = make_runner(sim, cfg=TaskConfig(guards=GuardConfig(max_compute_s=0.2)))
     _start(run, sim, 30)
@@ -254,3 +254,4 @@ def test_a_slow_call_with_the_tool_at_rest_is_not_a_stall(sim: EyeSim) -> None:
     run.perception = Tampered(run.perception, slow)
     rec = run.localize()
     assert rec.status == "done", rec.reason
+    assert rec.holds == [] and max(rec.timings["predict_ms"]) > 300

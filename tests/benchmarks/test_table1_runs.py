@@ -38,7 +38,7 @@ KEYS: dict[str, dict[str, set[str] | None]] = {
     "distractor": _LANDING,
     "localize": {"center_error_mm": XYZ, "radius_error_mm": None, "time_s": {"median", "p95"}},
     "vessel": {"tracking_error_mm": XYZ, "plan_tracking_error_mm": XYZ, "hover_error_mm": {"mean", "max"},
-               "sclera_error_mm": {"mean", "max"}, "penetration_mm": {"max"}},
+               "sclera_error_mm": {"mean", "max"}, "penetration_mm": {"max"}, "time_s": {"median", "p95"}},
     "timing": {"predict_ms": None, "plan_ms": None, "loop_hz": None},
 }  # fmt: skip
 

@@ -1,5 +1,5 @@
 """The task store on its own: a database that cannot be opened for writing at start-up (docs/SAFETY.md,
-property 34) leaves the store up, saying why, showing what the file holds, and writing once it can."""
+property 31) leaves the store up, saying why, showing what the file holds, and writing once it can."""
 
 from __future__ import annotations
 
@@ -87,17 +87,24 @@ def test_a_read_only_database_at_start_up_shows_its_records_and_writes_once_writ
     s.create("cut", "navigate", {"u": 1.0, "v": 2.0})
     assert s.flush(5.0)
     s.close()
+    c = sqlite3.connect(db)  # as an older version wrote it: a non-finite number, not strict JSON
+    c.execute("UPDATE tasks SET record = ? WHERE id = 'old'", ('{"reason": "", "result": {"r": NaN}}',))
+    c.execute("PRAGMA user_version = 0")
+    c.commit()
+    c.close()
     monkeypatch.setattr(store_module, "_connect", _read_only_connect)
     s = TaskStore(db)
     try:
         assert s.failure is not None and "readonly" in s.failure, s.failure
         assert s.interrupted == 0  # nothing can be failed yet
         assert {r["id"]: r["status"] for r in s.list()} == {"old": "done", "cut": "pending"}
+        assert math.isnan(s.list()[1]["record"]["result"]["r"])  # summarized in Python (not strict JSON)
         with pytest.raises(StoreError):
             s.create("new", "retract", {"mm": 1.0})
         monkeypatch.undo()  # the file is writable again
         _until(lambda: s.failure is None)
         assert s.interrupted == 1 and s.get("cut")["status"] == "failed"
+        assert s.get("old")["record"]["result"] == {"r": None}  # made strict once writable
         s.create("new", "retract", {"mm": 1.0})
         assert s.get("new")["status"] == "pending"
     finally:
@@ -172,6 +179,7 @@ def test_non_finite_numbers_are_stored_as_null_and_old_records_with_them_are_mad
     c = sqlite3.connect(db)
     c.execute("UPDATE tasks SET record = ? WHERE id = 'a'", ('{"reason": "old", "result": {"r": NaN}}',))
     c.execute("INSERT INTO tasks VALUES ('b', 2, 'retract', 'done', '{}', 'not json', 0, 0)")
+    c.execute("PRAGMA user_version = 0")  # as an older version left it
     c.commit()
     c.close()
     s = TaskStore(db)
