@@ -225,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
             "tasks_run": len(tally.ids),
             "statuses": statuses,
             "faults": [r["fault"] for r in records.values() if r["status"] == "failed"],
+            # slow perception or planning calls in flight, each braking the tool (the task went on)
+            "brakes": sum(len((r["record"] or {}).get("holds") or []) for r in records.values()),
             "records_missing": len(tally.ids) - len(records),  # must be 0
             "records_incomplete": len(incomplete),  # must be 0: every task ended and has its record
             "stops_acked": tally.stops_acked,
