@@ -67,7 +67,7 @@ def require_control(
     if not has_token(None if creds is None else creds.credentials, settings):
         raise HTTPException(401, NO_TOKEN, {"WWW-Authenticate": "Bearer"})
     client = "rest:" + x_client_id
-    engine.claim(client)
+    engine.control.claim(client)
     return client
 
 

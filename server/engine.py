@@ -30,6 +30,8 @@ import numpy as np
 from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, Frame, SimRobot
 from autonomy.tasks import LandingConfig, TaskConfig, TaskRecord, TaskRunner, TaskStatus
+from server.control import Control
+from server.errors import Conflict, Invalid
 from server.settings import Settings
 from server.store import StoreError, TaskStore
 from sim.config import RenderConfig, SimConfig, ToolConfig
@@ -39,14 +41,6 @@ if TYPE_CHECKING:
 
 _log = logging.getLogger(__name__)
 SNAPSHOT_EVERY = 5  # control steps between state snapshots in a task (and at each published frame)
-
-
-class Conflict(Exception):
-    """The request is well formed but the system's state forbids it now (HTTP 409)."""
-
-
-class Invalid(Exception):
-    """The request names something that does not exist (HTTP 404)."""
 
 
 @dataclass(frozen=True)
@@ -93,8 +87,10 @@ class Engine:
         self._done = threading.Event()  # set while no task runs
         self._done.set()
         self._submit_lock = threading.Lock()  # one task at a time, even under concurrent requests
-        self._controller: tuple[str, float] | None = None  # (client id, last heard, monotonic s)
         self._owner: str | None = None  # the client whose task runs
+        self.control = Control(
+            lambda: self.settings.control_lease_s, lambda: self._owner if self.active is not None else None
+        )
         self._startup_error: BaseException | None = None
         self.scene: Scene3D | None = None
         self._scene_fault: str | None = None  # why the 3-D view is off, where it failed
@@ -292,39 +288,6 @@ class Engine:
                 self._last_scene = time.time()
                 self._draw(lambda scene: self._scene_task(scene, rec))
 
-    # ------------------------------------------------------------------ control
-    def claim(self, client: str) -> None:
-        """One controller at a time: ``client`` takes control unless another holds a live claim."""
-        now = time.monotonic()
-        with self._submit_lock:
-            c = self._controller
-            live = c is not None and (now - c[1] < self.settings.control_lease_s or self._owns_active(c[0]))
-            if c is not None and c[0] != client and live:
-                raise Conflict(
-                    "another client is in control; its claim ends when it disconnects or goes quiet"
-                )
-            self._controller = (client, now)
-
-    def _owns_active(self, client: str) -> bool:
-        """``client`` submitted the task that runs: its claim holds until the task ends (a REST caller is
-        heard only when it calls), and lapses ``control_lease_s`` after that."""
-        return self.active is not None and self._owner == client
-
-    def touch(self, client: str) -> None:
-        c = self._controller
-        if c is not None and c[0] == client:
-            self._controller = (client, time.monotonic())
-
-    def release_all(self) -> None:
-        """Drop any claim (an operator's override, and between tests)."""
-        with self._submit_lock:
-            self._controller = None
-
-    def release(self, client: str) -> None:
-        with self._submit_lock:
-            if self._controller is not None and self._controller[0] == client:
-                self._controller = None
-
     # ------------------------------------------------------------------ tasks
     def submit(self, kind: str, params: dict[str, Any], owner: str | None = None) -> str:
         """Start a task for ``owner`` (the client in control, whose claim it holds while it runs)."""
@@ -388,7 +351,7 @@ class Engine:
             self.store.update(task_id, rec.status, {k: rec.to_dict()[k] for k in keep}, final=True)
         self._draw(lambda scene: self._scene_task(scene, rec, ended=True))
         if self._owner is not None:
-            self.touch(self._owner)  # its claim's lapse counts from the task's end
+            self.control.touch(self._owner)  # its claim's lapse counts from the task's end
         self.active = None
         try:
             self.robot.camera()

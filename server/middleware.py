@@ -12,7 +12,7 @@ from fastapi.routing import APIRoute
 from starlette.applications import Starlette
 from starlette.routing import Match, Mount, Route
 
-from server.engine import Conflict, Invalid
+from server.errors import Conflict, Invalid
 from server.schemas import MAX_BODY
 
 CallNext = Callable[[Request], Awaitable[Response]]

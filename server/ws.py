@@ -190,11 +190,11 @@ class Session:
         try:
             if kind == "reset":
                 rr = ResetRequest.model_validate({k: v for k, v in msg.items() if k != "type"})
-                engine.claim(self.client_id)
+                engine.control.claim(self.client_id)
                 engine.reset(rr.eye_seed, rr.episode_seed, rr.distractor)
                 return {"type": "reset", "episode": engine.state()["episode"]}
             req = TASK_REQUEST.validate_python(dict(msg, type=TASK_KINDS[kind]))
-            engine.claim(self.client_id)
+            engine.control.claim(self.client_id)
             task_id = engine.submit(req.type, req.model_dump(exclude={"type"}), owner=self.client_id)
         except ValidationError as e:
             return error(422, [{"loc": x["loc"], "msg": x["msg"]} for x in e.errors()])
@@ -272,7 +272,7 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
             if msg["type"] == "websocket.disconnect":
                 raise WebSocketDisconnect(msg.get("code", 1000))
             session.last_heard = time.monotonic()
-            engine.touch(session.client_id)
+            engine.control.touch(session.client_id)
             text = msg.get("text")
             if len(text.encode() if text is not None else msg.get("bytes") or b"") > MAX_BODY:
                 await sock.close(code=1009, reason=f"message over {MAX_BODY} bytes")
@@ -299,6 +299,6 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
         for t in tasks:
             t.cancel()
         engine.remove_listener(slot.put)
-        engine.release(session.client_id)
+        engine.control.release(session.client_id)
         if session.owns_active_task():
             engine.stop()  # the controlling socket closed mid-task

@@ -33,7 +33,7 @@ def client(engine: Engine) -> Iterator[TestClient]:
     engine.stop()
     engine.wait_idle(30)
     engine.reset(None, None, None)  # each test starts unlatched, idle, with no one in control
-    engine.release_all()
+    engine.control.release_all()
 
 
 def next_message(ws: Any, kind: str, limit: int = 1000) -> dict[str, Any]:
