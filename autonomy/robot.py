@@ -13,6 +13,7 @@ import collections
 import math
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -137,8 +138,10 @@ class SimRobot:
         motion: EyeMotion | None = None,
         on_frame: Callable[[Frame], None] | None = None,
         given: RobotGiven | None = None,
+        timed: Callable[[str], AbstractContextManager[None]] = lambda _part: nullcontext(),
     ) -> None:
         self.sim = sim
+        self.timed = timed  # wraps each render ("render"): the service times where its thread's time goes
         self.motion = motion
         self.given = given or RobotGiven()
         self.on_frame = on_frame  # told of every new frame (the service streams them)
@@ -191,7 +194,8 @@ class SimRobot:
         if self._frame is None or self._frame.time != self.sim.time:
             self._frame_id += 1
             t0 = time.perf_counter()
-            image = self.sim.render()
+            with self.timed("render"):
+                image = self.sim.render()
             self.render_s.append(time.perf_counter() - t0)
             self._frame = Frame(image, self._frame_id, self.sim.time, self._episode)
             if self.on_frame is not None:

@@ -1,9 +1,12 @@
 """``retinav bench-stream``: 1, 4 and 16 WebSocket viewers on loopback while tasks run; frames per
 second per viewer and frame latency (publish → receipt, p50/p95). Starts its own ``retinav serve``.
-The bar (issue #6): one viewer ≥ 15 fps and p95 ≤ 150 ms while a task runs: ``fps_while_running`` counts
-the frames over the spans the state messages showed a task running. With ``--perception net`` the goals
-are clicked near the tip, where the network is sure enough to fly. Latency is the receipt time minus the
-publish wall time the frame header carries (one clock on loopback). Prints JSON."""
+``fps_while_running`` counts the frames over the spans the state messages showed a task running. With
+``--perception net`` the goals are clicked near the tip, where the network is sure enough to fly. Latency
+is the receipt time minus the publish wall time the frame header carries (one clock on loopback).
+Each round also reports where the server's simulator thread spent the round's task time (``budget``:
+render, publish, perception, planning, the 3-D view, waiting for the real-time pace, the control loop
+itself; ``server.budget``), and the run starts with the render-only bound: frames rendered and
+JPEG-encoded back to back in this process before the server starts. Prints JSON."""
 
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import numpy as np
 
 from benchmarks.table1.targets import near_target
 from planning.lie import Array
+from server.budget import breakdown
 from server.launch import free_port, get_json, post_json, start_server
 from sim.config import CameraConfig
 
@@ -112,6 +116,7 @@ async def _round(
 ) -> dict[str, Any]:
     log: list[dict[str, Any]] = []
     until = time.time() + seconds + 0.5
+    before = get_json(base + "/api/v1/metrics")["budget"]
     busy = asyncio.create_task(_keep_busy(base, token, until, near, log))
     await asyncio.sleep(0.3)
     res = await asyncio.gather(*[_viewer(ws_url, seconds) for _ in range(viewers)])
@@ -124,6 +129,7 @@ async def _round(
     post_json(base + "/api/v1/reset", {}, token)
     m = get_json(base + "/api/v1/metrics")
     render = m["control_loop"].get("render_p50_ms")
+    budget = breakdown(before, m["budget"])
     fps = [r["fps"] for r in res]
     running = [r["running_frames"] / r["running_s"] for r in res if r["running_s"] > 0]
     lat = np.concatenate([r["latency_ms"] for r in res]) if res else np.zeros(0)
@@ -142,7 +148,43 @@ async def _round(
         "render_p50_ms": render,
         "render_bound_fps": None if not render else 1e3 / render,
         "render": m["render"],
+        "budget": budget,
     }
+
+
+def render_only(net: bool, seconds: float = 5.0) -> dict[str, Any]:
+    """Frames a second when nothing else runs (before the server starts): the server's render (the
+    shipped checkpoint's with ``net``) and its JPEG encoding back to back, the tool moving between
+    frames."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import cv2
+
+    from sim.config import RenderConfig, SimConfig
+    from sim.simulator import EyeSim
+
+    render = RenderConfig()
+    if net:
+        from models.checkpoint import checkpoint_render, load_goalnet
+
+        render = checkpoint_render(load_goalnet()[1])
+    sim = EyeSim(SimConfig(render=render), eye_seed=3000)
+    try:
+        p0, R = sim.state.p.copy(), sim.state.R.copy()
+        sim.render()  # the first frame pays one-off costs
+        times: list[float] = []
+        t_end = time.perf_counter() + seconds
+        while time.perf_counter() < t_end:
+            sim.set_tool_pose(p0 + [0.05 * (len(times) % 10), 0.0, 0.0], R)
+            t0 = time.perf_counter()
+            img = sim.render()
+            cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 80])
+            times.append(time.perf_counter() - t0)
+    finally:
+        sim.close()
+    ms = 1e3 * float(np.median(times))
+    return {"render_only": {"frame_ms": ms, "fps": 1e3 / ms, "frames": len(times)}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -154,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     port = free_port()
     token = "bench"
     env = {"RETINAV_DB": f"/tmp/retinav-bench-{port}.db", "RETINAV_VISER_PORT": "0"}
+    print(json.dumps(render_only(a.perception == "net")), flush=True)
     proc, base = start_server(port, ["--token", token, "--perception", a.perception], env)
     try:
         ws_url = f"ws://127.0.0.1:{port}/api/v1/ws"

@@ -30,6 +30,7 @@ import numpy as np
 from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, Frame, SimRobot
 from autonomy.tasks import LandingConfig, TaskConfig, TaskRecord, TaskRunner, TaskStatus
+from server.budget import Budget, TimedPerception, frame_fits
 from server.control import Control
 from server.errors import Conflict, Invalid
 from server.settings import Settings
@@ -41,6 +42,7 @@ if TYPE_CHECKING:
 
 _log = logging.getLogger(__name__)
 SNAPSHOT_EVERY = 5  # control steps between state snapshots in a task (and at each published frame)
+FRAME_COSTS = 20  # recent frames whose median time (render and publish) says whether the next one fits
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,10 @@ class Engine:
         self._snapshot: dict[str, Any] = {}
         self._pace: tuple[float, float] | None = None  # (wall, sim time) when pacing started
         self._last_pub = -1.0
+        self._frame_due = 0.0  # sim time the next live-view frame of a task is due (on a 1 / camera_fps grid)
+        self._frame_cost: collections.deque[float] = collections.deque(maxlen=FRAME_COSTS)  # [s] wall
+        self._plans_seen = 0  # the running task's plans already counted in the budget
+        self.budget = Budget()  # where the simulator thread's time goes while tasks run (/metrics)
         self._tip_uv: list[float] | None = None  # the tip's pixel in the latest frame
         self._port_uv: list[float] | None = None  # the sclera port's (often off the image)
         self._steps = 0  # control steps of tasks, for the snapshot's cadence
@@ -124,14 +130,16 @@ class Engine:
             episode_seed=s.episode_seed,
             distractor=s.distractor,
         )
-        self.robot = SimRobot(self.sim, EyeMotion() if s.moving_eye else None, on_frame=self._on_frame)
+        self.robot = SimRobot(
+            self.sim, EyeMotion() if s.moving_eye else None, on_frame=self._on_frame, timed=self.budget.part
+        )
         if perception is None:
             perception = OraclePerception(self.sim)
         self.perception = perception
         self.task_config = TaskConfig(landing=LandingConfig(approach_stages=s.approach_stages))
         self.runner = TaskRunner(
             self.robot,
-            perception,
+            TimedPerception(perception, self.budget),
             self.task_config,
             stop=lambda: self.stopped or self._resets > 0,
             on_step=self._on_step,
@@ -152,6 +160,11 @@ class Engine:
                 self._listeners.remove(fn)
 
     def _on_frame(self, frame: Frame) -> None:
+        with self.budget.part("publish"):
+            self._publish(frame)
+        self.budget.count("frames")
+
+    def _publish(self, frame: Frame) -> None:
         ok, buf = cv2.imencode(
             ".jpg",
             cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR),
@@ -266,18 +279,24 @@ class Engine:
         if self._prev_step is not None:
             self._step_wall.append(now - self._prev_step)
         self._prev_step = now
-        if self._pace is not None and s.realtime > 0:
-            wall0, t0 = self._pace
-            ahead = (t - t0) / s.realtime - (time.time() - wall0)
-            if ahead > 0:
-                time.sleep(ahead)
-        frame_due = t - self._last_pub >= 1.0 / s.camera_fps - 1e-9
-        if frame_due:
-            self.robot.camera()
-        self._steps += 1
-        if frame_due or self._steps % SNAPSHOT_EVERY == 0:  # not all 100 a second: clients read 5 a second
-            self._update_snapshot()
         active = self.active
+        if active is not None:  # the plans the runner made since the last step: their time, in the budget
+            plan_ms = active[1].timings["plan_ms"]
+            for ms in plan_ms[self._plans_seen :]:
+                self.budget.add("planning", ms / 1e3)
+            self._plans_seen = len(plan_ms)
+        paced = self._pace is not None and s.realtime > 0
+        drawn = False
+        if t >= self._frame_due - 1e-9:
+            self._frame_due = max(self._frame_due + 1.0 / s.camera_fps, t)
+            drawn = self._draw_frame(t, self._ahead() if paced else None)
+        if paced and (ahead := self._ahead()) > 0:
+            with self.budget.part("wait"):
+                time.sleep(ahead)
+        self._steps += 1
+        if drawn or self._steps % SNAPSHOT_EVERY == 0:  # not all 100 a second: clients read 5 a second
+            with self.budget.part("snapshot"):
+                self._update_snapshot()
         if active is not None:
             task_id, rec = active
             n = len(rec.path)
@@ -286,7 +305,31 @@ class Engine:
                 self.store.update(task_id, "running", rec.to_dict())
             if self.scene is not None and time.time() - self._last_scene > 0.1:
                 self._last_scene = time.time()
-                self._draw(lambda scene: self._scene_task(scene, rec))
+                with self.budget.part("view3d"):
+                    self._draw(lambda scene: self._scene_task(scene, rec))
+
+    def _ahead(self) -> float:
+        """How far [s] the simulator is ahead of its real-time pace (negative: behind)."""
+        assert self._pace is not None
+        wall0, t0 = self._pace
+        return (self.sim.time - t0) / self.settings.realtime - (time.time() - wall0)
+
+    def _draw_frame(self, t: float, ahead: float | None) -> bool:
+        """Draw the live view's due frame if the loop has the time for it (``budget.frame_fits``; the cost is
+        the median time, render and publish, of the last frames). The frames the network is shown are drawn
+        whatever this says."""
+        cost = float(np.median(self._frame_cost)) if self._frame_cost else 0.0
+        s = self.settings
+        if not frame_fits(ahead, cost, t - self._last_pub, s.camera_fps, s.idle_fps):
+            self.budget.count("skipped")
+            return False
+        if ahead is not None and ahead > cost:  # published at its own time, not early
+            with self.budget.part("wait"):
+                time.sleep(ahead - cost)
+        t0 = time.perf_counter()
+        self.robot.camera()
+        self._frame_cost.append(time.perf_counter() - t0)
+        return True
 
     # ------------------------------------------------------------------ tasks
     def submit(self, kind: str, params: dict[str, Any], owner: str | None = None) -> str:
@@ -319,7 +362,9 @@ class Engine:
         for the next task; the final record is always handed to the store."""
         try:
             self._pace = (time.time(), self.sim.time)
-            self._last_persist = 0
+            self._frame_due = self.sim.time
+            self._last_persist = self._plans_seen = 0
+            self.budget.begin(self.sim.time)
             rec.status = TaskStatus.RUNNING
             self.store.update(task_id, "running", rec.to_dict())
             p = rec.request
@@ -335,6 +380,7 @@ class Engine:
                 rec.status, rec.reason = TaskStatus.FAILED, f"unknown task kind {rec.kind!r}"
         except Exception as e:  # noqa: BLE001 — the runner ends its own faults; this is the engine's
             self._task_fault(rec, "set-up", e)
+        self.budget.end(self.sim.time)
         self._pace = None
         self._prev_step = None
         try:  # the state shows where the task left the tool before its end is published: a client that

@@ -184,6 +184,8 @@ class LoopStatsOut(BaseModel):
 
 class MetricsOut(BaseModel):
     control_loop: LoopStatsOut
+    # cumulative since start: where the simulator thread's time went while tasks ran (server.budget)
+    budget: dict[str, Any]
     render: RenderConfig  # how frames are made (as the network's training)
     tasks: int  # task records in the store
     frame_id: int | None

@@ -29,7 +29,8 @@ class Settings(BaseSettings):
     db: Path = Path("out/retinav.db")  # task records (SQLite), kept across restarts
     token: str = Field(default_factory=lambda: secrets.token_urlsafe(16))  # bearer token for control
     allowed_origins: list[str] = Field(default_factory=list)  # extra page origins (CORS, WebSocket)
-    camera_fps: float = Field(15.0, gt=0, le=60)  # frames published while a task runs
+    # the live view's rate while a task runs, at most: a frame is drawn only in time the loop has to spare
+    camera_fps: float = Field(30.0, gt=0, le=60)
     idle_fps: float = Field(5.0, gt=0, le=60)  # frames published while nothing moves
     jpeg_quality: int = Field(80, ge=30, le=100)  # of the published frames
     realtime: float = Field(1.0, ge=0)  # sim seconds per wall second at most (0: as fast as possible)

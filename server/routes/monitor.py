@@ -31,6 +31,7 @@ def metrics(engine: EngineDep) -> MetricsOut:
     """Control-loop timing (wall-clock period while tasks run) and counts, for monitoring and the soak."""
     return MetricsOut(
         control_loop=LoopStatsOut.model_validate(engine.loop_stats()),
+        budget=engine.budget.totals(),
         render=engine.sim.cfg.render,  # how frames are made (as the network's training)
         tasks=engine.store.count(),
         frame_id=engine.state()["frame_id"],

@@ -142,24 +142,24 @@ def test_an_exception_in_a_tasks_set_up_fails_it_and_the_next_task_runs(
 
 
 def test_an_exception_in_a_tasks_clean_up_fails_it_and_the_next_task_runs(
-    client: TestClient, engine: Engine
+    client: TestClient, engine: Engine, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A frame listener that raises once the task has ended, at the frame the engine publishes as it
-    cleans up: the task fails with the reason (and what it had ended as); the loop lives on."""
+    """The state snapshot the engine takes as it cleans up, once the task has ended, raises: the task
+    fails with the reason (and what it had ended as); the loop lives on."""
     fired: list[str] = []
+    real = engine._update_snapshot
 
-    def listener(_: object) -> None:
+    def snapshot() -> None:
         active = engine.active
         if active is not None and active[1].status in FINAL and not fired:
             fired.append(active[0])
             raise RuntimeError("injected clean-up fault")
+        real()
 
-    engine.add_listener(listener)
-    try:
-        task_id = _retract(client)
-        t = _wait(client, task_id)
-    finally:
-        engine.remove_listener(listener)
+    monkeypatch.setattr(engine, "_update_snapshot", snapshot)
+    task_id = _retract(client)
+    t = _wait(client, task_id)
+    monkeypatch.undo()
     assert fired == [task_id]
     assert t["status"] == "failed" and t["fault"] == "internal", t
     assert "clean-up" in t["reason"] and "injected" in t["reason"] and "ended done" in t["reason"], t[

@@ -31,7 +31,7 @@ def test_state_health_metrics_validate_and_keep_the_engines_keys(client: TestCli
     assert health["perception"] == "oracle" and health["stopped"] is False and health["frame_id"] >= 1
     metrics = client.get("/api/v1/metrics").json()
     _round_trip(MetricsOut, metrics)
-    assert set(metrics) == {"control_loop", "render", "tasks", "frame_id"}
+    assert set(metrics) == {"control_loop", "budget", "render", "tasks", "frame_id"}
 
 
 def test_optional_state_and_loop_fields_appear_only_when_the_engine_has_them(

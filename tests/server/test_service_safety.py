@@ -169,6 +169,7 @@ def test_p16_the_simulator_renders_as_the_networks_checkpoint_records(
     class Trained:  # a network that says how its frames are to be rendered
         name = "net"
         render = FIRST_RENDER
+        look_bias_mm = (0.0, 0.0)
 
         def __init__(self, checkpoint: object) -> None:
             pass
