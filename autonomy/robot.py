@@ -190,6 +190,16 @@ class SimRobot:
     def episode(self) -> int:
         return self._episode
 
+    @property
+    def frames(self) -> int:
+        """Frame ids given out so far (the last frame's id)."""
+        return self._frame_id
+
+    def next_frame_id(self) -> int:
+        """A frame id for a frame drawn elsewhere (the service's view), in the order of this robot's own."""
+        self._frame_id += 1
+        return self._frame_id
+
     def camera(self) -> Frame:
         if self._frame is None or self._frame.time != self.sim.time:
             self._frame_id += 1

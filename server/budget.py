@@ -31,7 +31,8 @@ class Budget:
         self.process_cpu = dict.fromkeys(PARTS, 0.0)  # [s] every thread's CPU during each part
         self.calls = dict.fromkeys(PARTS, 0)
         self.span = {"wall_s": 0.0, "thread_cpu_s": 0.0, "process_cpu_s": 0.0, "sim_s": 0.0}
-        self.counts = {"frames": 0, "skipped": 0}  # live-view frames published, and left out for want of time
+        # live-view frames published, those of them the painter drew, and those left out for want of time
+        self.counts = {"frames": 0, "painted": 0, "skipped": 0}
         self._open: tuple[float, float, float, float] | None = None
 
     def begin(self, sim_time: float) -> None:
@@ -130,6 +131,7 @@ def breakdown(before: dict[str, Any], after: dict[str, Any]) -> dict[str, Any]:
         "wall_s": wall,
         "sim_per_wall": (after["sim_s"] - before["sim_s"]) / wall,  # 1: the loop kept real time
         "frames_per_s": (after["frames"] - before["frames"]) / wall,
+        "painted_per_s": (after["painted"] - before["painted"]) / wall,  # of them, drawn by the painter
         "skipped_per_s": (after["skipped"] - before["skipped"]) / wall,  # due, left out: no time to draw
         # the process's CPU (all its threads) over the wall time: how many of the cores it kept busy
         "cores_busy": (after["process_cpu_s"] - before["process_cpu_s"]) / wall,

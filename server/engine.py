@@ -21,18 +21,19 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import cv2
 import numpy as np
 
 from autonomy.perception import NetPerception, OraclePerception, Perception
 from autonomy.robot import EyeMotion, Frame, SimRobot
 from autonomy.tasks import LandingConfig, TaskConfig, TaskRecord, TaskRunner, TaskStatus
+from planning.lie import Array
 from server.budget import Budget, TimedPerception, frame_fits
 from server.control import Control
 from server.errors import Conflict, Invalid
+from server.live import Published, Stream
+from server.painter import Painter
 from server.settings import Settings
 from server.store import StoreError, TaskStore
 from sim.config import RenderConfig, SimConfig, ToolConfig
@@ -43,18 +44,6 @@ if TYPE_CHECKING:
 _log = logging.getLogger(__name__)
 SNAPSHOT_EVERY = 5  # control steps between state snapshots in a task (and at each published frame)
 FRAME_COSTS = 20  # recent frames whose median time (render and publish) says whether the next one fits
-
-
-@dataclass(frozen=True)
-class Published:
-    frame_id: int
-    time: float  # simulator time [s]
-    wall: float  # wall time it was published
-    episode: int
-    jpeg: bytes
-
-
-FrameListener = Callable[[Published], None]
 
 
 class Engine:
@@ -69,19 +58,14 @@ class Engine:
         self._resets = 0  # resets under way: each halts the running task and bars new ones
         self._sim_tick = self._control_tick = time.monotonic()  # last pass of the loop, last control step
         self.active: tuple[str, TaskRecord] | None = None
-        self.latest: Published | None = None
-        self._ring: collections.deque[Published] = collections.deque(maxlen=256)
-        self._listeners: list[FrameListener] = []
-        self._listeners_lock = threading.Lock()
+        # the frames out (to the sockets and streams), of the robot's episode now
+        self.stream = Stream(settings.jpeg_quality, lambda: self.robot.episode)
         self._snapshot: dict[str, Any] = {}
         self._pace: tuple[float, float] | None = None  # (wall, sim time) when pacing started
-        self._last_pub = -1.0
         self._frame_due = 0.0  # sim time the next live-view frame of a task is due (on a 1 / camera_fps grid)
         self._frame_cost: collections.deque[float] = collections.deque(maxlen=FRAME_COSTS)  # [s] wall
         self._plans_seen = 0  # the running task's plans already counted in the budget
         self.budget = Budget()  # where the simulator thread's time goes while tasks run (/metrics)
-        self._tip_uv: list[float] | None = None  # the tip's pixel in the latest frame
-        self._port_uv: list[float] | None = None  # the sclera port's (often off the image)
         self._steps = 0  # control steps of tasks, for the snapshot's cadence
         self._last_persist = 0
         self._last_scene = 0.0
@@ -133,6 +117,8 @@ class Engine:
         self.robot = SimRobot(
             self.sim, EyeMotion() if s.moving_eye else None, on_frame=self._on_frame, timed=self.budget.part
         )
+        cam = self.sim.cfg.camera
+        self.painter = Painter(cam.height, cam.width, self._painted)  # the view's frames between the net's
         if perception is None:
             perception = OraclePerception(self.sim)
         self.perception = perception
@@ -150,47 +136,30 @@ class Engine:
         self._update_snapshot()
 
     # ------------------------------------------------------------------ frames
-    def add_listener(self, fn: FrameListener) -> None:
-        with self._listeners_lock:
-            self._listeners.append(fn)
-
-    def remove_listener(self, fn: FrameListener) -> None:
-        with self._listeners_lock:
-            if fn in self._listeners:
-                self._listeners.remove(fn)
+    @property
+    def latest(self) -> Published | None:
+        return self.stream.latest
 
     def _on_frame(self, frame: Frame) -> None:
+        """A frame the simulator thread rendered (the network's, or the view's where it drew one)."""
         with self.budget.part("publish"):
-            self._publish(frame)
-        self.budget.count("frames")
+            # where the tip and the port are drawn in this frame, for clients (the simulator's truth, as
+            # a viewer sees the image; the runner never reads it): the lens inverse is iterative: once a frame
+            if self.stream.publish(frame, np.array(self.sim.tip_and_port_pixels())):
+                self.budget.count("frames")
 
-    def _publish(self, frame: Frame) -> None:
-        ok, buf = cv2.imencode(
-            ".jpg",
-            cv2.cvtColor(frame.image, cv2.COLOR_RGB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, self.settings.jpeg_quality],
-        )
-        if not ok:
-            raise RuntimeError("JPEG encoding failed")
-        pub = Published(frame.frame_id, frame.time, time.time(), frame.episode, buf.tobytes())
-        # where the tip and the port are drawn in this frame, for clients (the simulator's truth, as a viewer
-        # sees the image; the runner never reads it): the lens inverse is iterative, so once a frame
-        tip_uv, port_uv = self.sim.tip_and_port_pixels()
-        self._tip_uv, self._port_uv = tip_uv.tolist(), port_uv.tolist()
-        self.latest = pub
-        self._ring.append(pub)
-        self._last_pub = frame.time
-        with self._listeners_lock:
-            listeners = list(self._listeners)
-        for fn in listeners:
-            fn(pub)
+    def _painted(self, frame: Frame, pixels: Array) -> None:
+        """A frame the painter drew (its thread)."""
+        if self.stream.publish(frame, pixels):
+            self.budget.count("painted")
+            self.budget.count("frames")
 
     def check_frame(self, frame_id: int) -> None:
         """A click names the frame it was made on: it must exist, be of this episode and be recent."""
         latest = self.latest
         if latest is None or frame_id > latest.frame_id or frame_id < 1:
             raise Invalid(f"unknown frame id {frame_id}")
-        pub = next((p for p in self._ring if p.frame_id == frame_id), None)
+        pub = self.stream.find(frame_id)
         if pub is None or pub.episode != self.robot.episode:
             raise Conflict(
                 f"frame {frame_id} is stale (from before a reset, or too old): click on a live frame"
@@ -288,8 +257,7 @@ class Engine:
         paced = self._pace is not None and s.realtime > 0
         drawn = False
         if t >= self._frame_due - 1e-9:
-            self._frame_due = max(self._frame_due + 1.0 / s.camera_fps, t)
-            drawn = self._draw_frame(t, self._ahead() if paced else None)
+            drawn = self._view_frame(t, self._ahead() if paced else None)
         if paced and (ahead := self._ahead()) > 0:
             with self.budget.part("wait"):
                 time.sleep(ahead)
@@ -314,21 +282,37 @@ class Engine:
         wall0, t0 = self._pace
         return (self.sim.time - t0) / self.settings.realtime - (time.time() - wall0)
 
+    def _view_frame(self, t: float, ahead: float | None) -> bool:
+        """The live view's due frame (due on a 1 / ``camera_fps`` grid of simulator time). The painter draws
+        it from a copy of this state, at the first step it is free: a painter slower than the grid is handed
+        a view whenever it is free. This thread draws it where the view's last frame is an idle frame's
+        period old, or where the painter has stopped (if it fits, else it is left out). True: drawn here."""
+        painter, period = self.painter, 1.0 / self.settings.camera_fps
+        if painter.fault is None and t - self.stream.last_time < 1.0 / self.settings.idle_fps - 1e-9:
+            if not painter.free or (ahead is not None and ahead < -period):
+                return False  # still due at the next step (the painter's time is not taken from a late loop)
+            painter.submit(self.sim.view(), self.robot.next_frame_id(), self.robot.episode)
+            self._frame_due = max(self._frame_due + period, t)
+            return False
+        self._frame_due = max(self._frame_due + period, t)
+        return self._draw_frame(t, ahead)
+
     def _draw_frame(self, t: float, ahead: float | None) -> bool:
         """Draw the live view's due frame if the loop has the time for it (``budget.frame_fits``; the cost is
         the median time, render and publish, of the last frames). The frames the network is shown are drawn
         whatever this says."""
         cost = float(np.median(self._frame_cost)) if self._frame_cost else 0.0
         s = self.settings
-        if not frame_fits(ahead, cost, t - self._last_pub, s.camera_fps, s.idle_fps):
+        if not frame_fits(ahead, cost, t - self.stream.last_time, s.camera_fps, s.idle_fps):
             self.budget.count("skipped")
             return False
         if ahead is not None and ahead > cost:  # published at its own time, not early
             with self.budget.part("wait"):
                 time.sleep(ahead - cost)
-        t0 = time.perf_counter()
+        t0, n = time.perf_counter(), self.robot.frames
         self.robot.camera()
-        self._frame_cost.append(time.perf_counter() - t0)
+        if self.robot.frames != n:  # drawn now, not the frame the network was just shown
+            self._frame_cost.append(time.perf_counter() - t0)
         return True
 
     # ------------------------------------------------------------------ tasks
@@ -450,7 +434,8 @@ class Engine:
                 raise Conflict("the running task did not stop in time")
 
             def do() -> None:
-                self.robot.reset(eye_seed, episode_seed, distractor)
+                with self.painter.lock:  # the model is not changed while the painter draws from it
+                    self.robot.reset(eye_seed, episode_seed, distractor)
                 self._new_episode_scene()
                 with self._stop_lock:
                     self._cleared = max(self._cleared, seen)
@@ -488,8 +473,8 @@ class Engine:
                 "axis": st.axis.tolist(),
                 "R": st.R.tolist(),
                 "speed_mm_s": float(np.linalg.norm(st.v)),
-                "tip_uv": self._tip_uv,
-                "port_uv": self._port_uv,
+                "tip_uv": self.stream.tip_uv,
+                "port_uv": self.stream.port_uv,
             },
             "tip_to_retina_mm": self.sim.tip_clearance(),  # the simulator's truth
             "tip_to_estimate_mm": (eye.radius - float(np.linalg.norm(st.p - eye.centre))) if eye else None,
@@ -600,6 +585,7 @@ class Engine:
         self.wait_idle(10.0)
         self._closing.set()
         self._thread.join(10.0)
+        self.painter.close()
         if self.scene is not None:
             self.scene.close()
         self.store.close()

@@ -27,8 +27,9 @@ from fastapi import WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
 from server.deps import has_token
-from server.engine import Conflict, Engine, Invalid, Published
+from server.engine import Conflict, Engine, Invalid
 from server.limits import Clients
+from server.live import Published
 from server.schemas import MAX_BODY, TASK_REQUEST, ResetRequest, task_url
 from server.settings import Settings
 
@@ -238,7 +239,7 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
     slot = FrameSlot(asyncio.get_running_loop())
     if engine.latest is not None:
         slot.put(engine.latest)
-    engine.add_listener(slot.put)
+    engine.stream.add_listener(slot.put)
 
     async def send_frames() -> None:
         last = 0
@@ -298,7 +299,7 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
     finally:
         for t in tasks:
             t.cancel()
-        engine.remove_listener(slot.put)
+        engine.stream.remove_listener(slot.put)
         engine.control.release(session.client_id)
         if session.owns_active_task():
             engine.stop()  # the controlling socket closed mid-task

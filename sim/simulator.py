@@ -6,12 +6,10 @@ Faults are loud: a non-finite state or any MuJoCo warning raises ``SimFault``; n
 
 from __future__ import annotations
 
-import atexit
+import copy
 import math
-import weakref
 from dataclasses import dataclass, replace
 
-import cv2
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +20,7 @@ from sim.config import EyeConfig, LensConfig, SimConfig
 from sim.fundus import FundusLayout, make_fundus
 from sim.scene import PARKED, build_spec, camera_fovy_deg, scene_option
 from sim.tool import RobotState
+from sim.view import View, distort, draw, open_renderer
 
 Array = NDArray[np.float64]
 
@@ -155,6 +154,7 @@ class EyeSim:
         self._randomize = randomize
         self._eye_seed = -1  # no retina yet: reset() paints the eye's texture into the compiled model
         self._renderer: mujoco.Renderer | None = None
+        self._texture_version = 0  # the fundus texture's pixels: counted up as each eye paints its own
         self.eye_R = np.eye(3)  # the eye's orientation in world (it rotates about its centre)
         self.pinhole = Pinhole.from_config(self.cfg.camera, camera_fovy_deg(self.cfg.camera, self.cfg.eye))
         self._build(sample_eye(self.cfg, eye_seed))
@@ -232,6 +232,7 @@ class EyeSim:
                     gl.make_current()
                 mujoco.mjr_uploadTexture(self.model, ctx, self._tex)
         self._eye_seed = int(eye_seed)
+        self._texture_version += 1
         self.texture = tex
         self.layout = layout
 
@@ -372,7 +373,7 @@ class EyeSim:
     @property
     def renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            self._renderer = _open_renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
+            self._renderer = open_renderer(self.model, self.cfg.camera.height, self.cfg.camera.width)
         return self._renderer
 
     def render_pinhole(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
@@ -381,27 +382,31 @@ class EyeSim:
         ``ghost_tool`` draws the needle fully transparent: MuJoCo still puts it in the shadow map,
         so the frame shows its whole shadow with nothing hiding it (for measurements).
         """
-        r = self.renderer
-        r.update_scene(self.data, camera="microscope", scene_option=self._scene_option)
-        scn = r.scene
-        for i in range(scn.ngeom if ghost_tool or self._unshadowed else 0):
-            g = scn.geoms[i]
-            if g.objtype != mujoco.mjtObj.mjOBJ_GEOM:
-                continue
-            if ghost_tool and g.objid in self.tool_geoms:
-                g.rgba[3] = 0.0
-            if g.objid in self._unshadowed:
-                g.category = mujoco.mjtCatBit.mjCAT_DECOR  # MuJoCo leaves decor out of the shadow map
-        return r.render().copy()
+        ghosts = self.tool_geoms if ghost_tool else set()
+        return draw(self.renderer, self.data, self._scene_option, self._unshadowed, ghosts)
 
     def render(self, ghost_tool: bool = False) -> NDArray[np.uint8]:
         """The microscope frame (H, W, 3) uint8 RGB, through the lens."""
         return self.distort(self.render_pinhole(ghost_tool))
 
     def distort(self, img: NDArray, nearest: bool = False) -> NDArray:
-        mx, my = self._remap
-        interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
-        return cv2.remap(img, mx, my, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return distort(img, self._remap, nearest)
+
+    def view(self) -> View:
+        """A copy of what this frame needs, for a ``ViewRenderer`` on another thread."""
+        return View(
+            self.model,
+            copy.copy(self.data),
+            self._scene_option,
+            frozenset(self._unshadowed),
+            self._remap,
+            self._tex,
+            self._texture_version,
+            self.time,
+            np.array([self.state.p, self.port]),
+            self.lens,
+            self.pinhole,
+        )
 
     def segmentation(self, lens: bool = True) -> NDArray[np.int32]:
         """Geom id per pixel (H, W), −1 where nothing is seen; through the lens unless ``lens`` is False."""
@@ -478,28 +483,6 @@ class EyeSim:
 
     def shadow_tip_pixel(self) -> Array:
         return self.project(self.shadow_point(self.state.p)[None])[0]
-
-
-# Renderers still open (their simulator neither closed nor collected), closed at interpreter exit.
-_OPEN_RENDERERS: weakref.WeakSet[mujoco.Renderer] = weakref.WeakSet()
-
-
-def _close_open_renderers() -> None:
-    for r in list(_OPEN_RENDERERS):
-        r.close()
-    _OPEN_RENDERERS.clear()
-
-
-def _open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
-    """A renderer that is closed at exit while its GL display still exists. MuJoCo's EGL backend registers
-    ``eglTerminate`` with atexit when it makes its first context; atexit runs the last registered first, so
-    the close is registered again after every new context, to run before it (a renderer freed after it
-    prints EGL errors at exit)."""
-    r = mujoco.Renderer(model, height, width)
-    _OPEN_RENDERERS.add(r)
-    atexit.unregister(_close_open_renderers)
-    atexit.register(_close_open_renderers)
-    return r
 
 
 def _quat(R: Array) -> Array:

@@ -10,8 +10,9 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.types import Receive, Scope, Send
 
 from server.deps import ClientsDep, EngineDep, GuardedRoute
-from server.engine import Engine, Published
+from server.engine import Engine
 from server.limits import Slots
+from server.live import Published
 from server.schemas import errors
 
 router = APIRouter(tags=["frames"], route_class=GuardedRoute)

@@ -273,7 +273,7 @@ def test_goals_refused_back_to_back_do_not_freeze_the_live_view(client: TestClie
     """The camera stays live by the clock: a client sending goal after goal that is refused at once (a
     corner pixel, where no retina is seen) keeps the simulator's queue busy, and frames must keep coming."""
     published: list[Any] = []
-    engine.add_listener(published.append)
+    engine.stream.add_listener(published.append)
     try:
         t0, started = time.time(), []
         while time.time() - t0 < 2.0:  # 409 while one is still running: post again at once
@@ -285,7 +285,7 @@ def test_goals_refused_back_to_back_do_not_freeze_the_live_view(client: TestClie
             if r.status_code == 201:
                 started.append(r.json()["id"])
     finally:
-        engine.remove_listener(published.append)
+        engine.stream.remove_listener(published.append)
     assert len(started) >= 5 and _wait(client, started[-1])["status"] == "refused"
     # idle frames are due every 1 / idle_fps = 50 ms; rendering bounds the rate (about 15 fps on two cores,
     # 9 frames in the 2 s on one). Frozen, the view gave 1 frame in 2 s: the bar is freezing, not speed

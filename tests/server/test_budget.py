@@ -49,10 +49,10 @@ def test_a_view_frame_is_drawn_only_in_the_time_the_loop_is_ahead_of_its_pace(en
         def go() -> tuple[bool, int]:
             engine._frame_cost.clear()
             engine._frame_cost.extend([0.02] * 5)
-            engine._last_pub = engine.sim.time - since_last
-            n = engine.robot._frame_id
+            engine.stream.last_time = engine.sim.time - since_last
+            n = engine.robot.frames
             engine.sim.time += 1e-3  # a new sim time: a frame drawn is a new render
-            return engine._draw_frame(engine.sim.time, ahead), engine.robot._frame_id - n
+            return engine._draw_frame(engine.sim.time, ahead), engine.robot.frames - n
 
         return engine.call(go)  # type: ignore[no-any-return]
 
@@ -78,7 +78,8 @@ def test_metrics_report_the_budget_of_the_tasks_that_ran(client: TestClient, eng
     assert calls["perception"] == len(rec["timings"]["predict_ms"]) > 0
     assert calls["planning"] == len(rec["timings"]["plan_ms"]) > 0
     assert calls["render"] >= calls["perception"]  # each prediction's frame at least, each published
-    assert after["frames"] - before["frames"] == calls["publish"] == calls["render"]
+    assert calls["publish"] == calls["render"]  # the simulator thread's frames
+    assert after["frames"] - before["frames"] == calls["publish"] + after["painted"] - before["painted"]
     assert after["sim_s"] - before["sim_s"] == pytest.approx(
         len(rec["path"]) * engine.robot.config.dt, abs=0.05
     )

@@ -217,10 +217,10 @@ def test_p13_on_a_moving_eye_the_idle_tool_rides_with_it(tmp_path: Path) -> None
         assert max(speeds) > 0.1  # it moved, with the eye
 
         def fault(_: object) -> None:  # a fault while idle (here in a frame's listener) latches STOP …
-            e.remove_listener(fault)
+            e.stream.remove_listener(fault)
             raise RuntimeError("injected idle fault")
 
-        e.add_listener(fault)
+        e.stream.add_listener(fault)
         _until(lambda: "fault" in e.state(), 30.0)
         t1 = e.sim.time
         _until(lambda: e.sim.time - t1 > 0.2, 60.0)  # a tick's snapshot since
