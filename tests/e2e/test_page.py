@@ -75,6 +75,44 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
     assert get_json(server + "/api/v1/state")["tip_to_retina_mm"] > 0.2
 
 
+SMOOTH_GAP_S = 0.5  # the page's main thread is never held longer than this while the needle flies
+SMOOTH_FPS = 4.0  # frames the page shows a second, at least, while it flies (the view idles at 5)
+WATCH = """() => {
+  window.__gap = 0; window.__shown = []; let last = performance.now();
+  setInterval(() => {
+    const now = performance.now(); window.__gap = Math.max(window.__gap, now - last); last = now;
+  }, 50);
+  new MutationObserver(() => window.__shown.push(performance.now()))
+    .observe(document.querySelector('#frame-id'), { childList: true, characterData: true, subtree: true });
+}"""  # the longest gap of a 50 ms timer on the page's main thread, and when each new frame was shown
+
+
+def test_the_view_the_plot_and_the_3d_view_stay_smooth_while_the_needle_flies(server: str, page: Any) -> None:
+    """A flight with the 3-D view open beside the live view: the page shows the frames as they come and its
+    main thread, which draws the view and the plot, is never held (a 50 ms timer's longest gap), and the
+    plot is redrawn as the distance to the retina changes."""
+    page.wait_for_function("() => document.querySelector('#viser').src !== ''", timeout=10000)
+    page.evaluate(WATCH)
+    plot_before = page.evaluate("() => document.querySelector('#plot').toDataURL()")
+    page.check("input[value=navigate]")
+    click_live(page, server, at=(150, 130))  # far from the tip: a flight of a few seconds
+    t0 = time.time()
+    while time.time() - t0 < 20 and get_json(server + "/api/v1/state")["active_task"] is None:
+        time.sleep(0.02)
+    start = page.evaluate("() => performance.now()")
+    task = wait_task(server, "navigate", page=page)
+    end = page.evaluate("() => performance.now()")
+    assert task["status"] == "done", task["reason"]
+    shown = [t for t in page.evaluate("() => window.__shown") if start <= t <= end]
+    fps = len(shown) / ((end - start) / 1e3)
+    gap = page.evaluate("() => window.__gap") / 1e3
+    plot_after = page.evaluate("() => document.querySelector('#plot').toDataURL()")
+    assert gap < SMOOTH_GAP_S, f"the page's main thread was held {gap:.2f} s while the needle flew"
+    assert fps >= SMOOTH_FPS, f"the page showed {fps:.1f} frames a second while the needle flew"
+    assert plot_after != plot_before  # the distance plot was redrawn as the needle flew
+    print(f"smooth: {fps:.1f} fps shown over {(end - start) / 1e3:.1f} s, longest gap {gap:.3f} s")
+
+
 def test_a_three_waypoint_vessel_flies(server: str, page: Any) -> None:
     page.check("input[value=vessel]")
     for x, y in [(260, 200), (320, 230), (380, 240)]:

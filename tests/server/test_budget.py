@@ -39,7 +39,7 @@ def test_the_budget_counts_parts_only_while_a_task_runs_and_splits_the_span() ->
     assert breakdown(b.totals(), b.totals()) == {"wall_s": 0.0}
 
 
-def test_a_view_frame_is_drawn_only_in_the_time_the_loop_is_ahead_of_its_pace(engine: Engine) -> None:
+def test_a_frame_the_simulator_thread_draws_leaves_its_loop_at_most_a_frame_behind(engine: Engine) -> None:
     """The frames a task's view is due are drawn when a frame's recent cost leaves the loop at most one
     frame period behind its real-time pace, never left for longer than an idle frame's period, always
     when not paced."""
