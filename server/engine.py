@@ -285,8 +285,9 @@ class Engine:
     def _view_frame(self, t: float, ahead: float | None) -> bool:
         """The live view's due frame (due on a 1 / ``camera_fps`` grid of simulator time). The painter draws
         it from a copy of this state, at the first step it is free and the loop keeps its real-time pace: a
-        painter slower than the grid is handed a view whenever it can be. This thread draws it where the view's last frame is an idle frame's
-        period old, or where the painter has stopped (if it fits, else it is left out). True: drawn here."""
+        painter slower than the grid is handed a view whenever it can be. This thread draws it where the
+        view's last frame is an idle frame's period old, or where the painter has stopped (if it fits, else
+        it is left out). True: drawn here."""
         painter, period = self.painter, 1.0 / self.settings.camera_fps
         if painter.fault is None and t - self.stream.last_time < 1.0 / self.settings.idle_fps - 1e-9:
             if not painter.free or (ahead is not None and ahead < 0):
