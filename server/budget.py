@@ -1,11 +1,12 @@
 """Where the simulator thread's time goes while tasks run: the live view's frame budget.
 
-One thread runs the control loop, the network, the planner and the render (MuJoCo's GL context is bound to
-it), so every frame the stream gets is time the loop spent drawing it. ``Budget`` adds up, over the spans
-tasks run, the wall time of each part of that thread's work, its own CPU time in each part, and the process's
-CPU time (every thread: Mesa's and torch's workers, the server's sockets). Totals are cumulative since the
-start: a client takes the difference of two reads (``retinav bench-stream`` does, round by round). Pure
-bookkeeping and the rule for spending the thread's time on a frame: no I/O.
+One thread runs the control loop, the network, the planner and the render of the network's frames (MuJoCo's
+GL context is bound to it); the frames between them are the painter's (``server.painter``), on a thread of
+its own. ``Budget`` adds up, over the spans tasks run, the wall time of each part of the simulator thread's
+work, its own CPU time in each part, and the process's CPU time (every thread: Mesa's and torch's workers,
+the painter, the server's sockets), and counts the frames published. Totals are cumulative since the start:
+a client takes the difference of two reads (``retinav bench-stream`` does, round by round). Bookkeeping and
+the rule for spending the simulator thread's time on a frame: no I/O.
 """
 
 from __future__ import annotations
