@@ -288,15 +288,15 @@ class Engine:
         painter slower than the grid is handed a view whenever it can be. This thread draws it where the
         view's last frame is an idle frame's period old, or where the painter has stopped (if it fits, else
         it is left out). True: drawn here."""
-        painter, period = self.painter, 1.0 / self.settings.camera_fps
+        painter, drawn = self.painter, False
         if painter.fault is None and t - self.stream.last_time < 1.0 / self.settings.idle_fps - 1e-9:
             if not painter.free or (ahead is not None and ahead < 0):
                 return False  # still due at the next step (no painting while the loop is behind its pace)
             painter.submit(self.sim.view(), self.robot.next_frame_id(), self.robot.episode)
-            self._frame_due = max(self._frame_due + period, t)
-            return False
-        self._frame_due = max(self._frame_due + period, t)
-        return self._draw_frame(t, ahead)
+        else:
+            drawn = self._draw_frame(t, ahead)
+        self._frame_due = max(self._frame_due + 1.0 / self.settings.camera_fps, t)
+        return drawn
 
     def _draw_frame(self, t: float, ahead: float | None) -> bool:
         """Draw the live view's due frame if the loop has the time for it (``budget.frame_fits``; the cost is
