@@ -10,6 +10,7 @@ from autonomy.tasks.config import (
     LandingConfig,
     LocalizeConfig,
     TaskConfig,
+    TransitConfig,
     VesselConfig,
 )
 from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused, TaskStatus, TaskStopped
@@ -29,5 +30,6 @@ __all__ = [
     "TaskRunner",
     "TaskStatus",
     "TaskStopped",
+    "TransitConfig",
     "VesselConfig",
 ]

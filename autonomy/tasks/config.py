@@ -90,6 +90,23 @@ class LandingConfig:
 
 
 @dataclass(frozen=True)
+class TransitConfig:
+    """Guarded transit (``transit.py``): a click too uncertain to fly on, reached in hops to rests above
+    retina points the network sees sharply a short way ahead of the tip."""
+
+    step_px: float = 40.0  # a hop looks this far ahead of the tip's image toward the clicked pixel
+    min_step_px: float = 10.0  # a hop refused is tried at half the step, never below this
+    hover_mm: float = 1.0  # each hop rests this far above its retina point
+    max_hops: int = 24  # hops tried before the click is refused; 0: refused before moving
+    first_stages: int = 3  # stages allowed on the first hop's descent from the start
+
+    def __post_init__(self) -> None:
+        ok = self.step_px >= self.min_step_px > 0 and self.hover_mm > 0
+        if not (ok and self.max_hops >= 0 and self.first_stages >= 0):
+            raise ValueError(f"bad transit settings: {self}")
+
+
+@dataclass(frozen=True)
 class FusionConfig:
     """How successive estimates of one goal become one (inverse variance, ``fusion.fuse``)."""
 
@@ -200,6 +217,7 @@ class TaskConfig:
 
     flight: FlightConfig = field(default_factory=FlightConfig)
     landing: LandingConfig = field(default_factory=LandingConfig)
+    transit: TransitConfig = field(default_factory=TransitConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     guards: GuardConfig = field(default_factory=GuardConfig)
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)

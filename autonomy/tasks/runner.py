@@ -21,10 +21,10 @@ from autonomy.calibration import ImageCorrection
 from autonomy.perception import Estimate, Perception
 from autonomy.pixel_tracker import PixelTracker
 from autonomy.robot import Robot
-from autonomy.tasks import localize, vessel
+from autonomy.tasks import localize, transit, vessel
 from autonomy.tasks.config import TaskConfig
 from autonomy.tasks.fusion import certain, off_sphere
-from autonomy.tasks.navigate import Navigation, RidingPixels
+from autonomy.tasks.navigate import RidingPixels
 from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused, TaskStatus, TaskStopped
 from planning import costs
 from planning.control import PoseHold, TrackingController
@@ -512,7 +512,7 @@ class TaskRunner:
     def navigate(self, u: float, v: float, record: TaskRecord | None = None) -> TaskRecord:
         """Land on the retina point at pixel (u, v)."""
         rec = record or TaskRecord("navigate", {"u": u, "v": v})
-        return self.run(rec, lambda r: Navigation(self, r, np.array([[u, v]], float)).run())
+        return self.run(rec, lambda r: transit.navigate(self, r, np.array([[u, v]], float)))
 
     def retract(self, mm: float, record: TaskRecord | None = None) -> TaskRecord:
         rec = record or TaskRecord("retract", {"mm": mm})

@@ -15,10 +15,11 @@ import numpy as np
 from autonomy.robot import EyeMotion, RobotGiven
 from autonomy.tasks import TaskConfig
 from benchmarks.table1.config import BenchConfig
-from benchmarks.table1.targets import NEAR_PX, NEAR_START_MM
+from benchmarks.table1.targets import FAR_PX, NEAR_PX, NEAR_START_MM
 from sim.config import SimConfig
 
-TASK_ORDER = ("navigate", "distractor", "near", "localized", "localize", "vessel")  # as BENCH.md lists them
+# as BENCH.md lists them
+TASK_ORDER = ("navigate", "distractor", "near", "far", "localized", "localize", "vessel")
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
     "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},
@@ -103,7 +104,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
         "| ours localize | paper vessel | ours vessel |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    nav, dis, near = b.get("navigate", {}), b.get("distractor", {}), b.get("near", {})
+    nav, dis = b.get("navigate", {}), b.get("distractor", {})
     lzd = b.get("localized", {})
     loc, ves = b.get("localize", {}), b.get("vessel", {})
     ell = loc.get("ellipsoid")
@@ -157,11 +158,17 @@ def bench_markdown(b: dict[str, Any]) -> str:
         f"{f(dis.get('err3d_mm', {}).get('mean'))} mm; max penetration "
         f"{f(dis.get('penetration_mm', {}).get('max'), 4)} mm; success rate {f(dis.get('success_rate'), 2)}"
         + paired(dis.get("vs_navigate", {})),
-        f"- near the tip ({NEAR_PX:g} px from it, the tip {NEAR_START_MM:g} mm up, as at the service): flown "
-        f"{near.get('done', '—')} of {near.get('n', '—')}; x / y / z mean "
-        + " / ".join(f(near.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")
-        + f" mm; max penetration {f(near.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
-        f"{f(near.get('success_rate'), 2)}",
+        *(
+            f"- {where} ({px:g} px from it, the tip {NEAR_START_MM:g} mm up, as at the service): flown "
+            f"{t.get('done', '—')} of {t.get('n', '—')}; x / y / z mean "
+            + " / ".join(f(t.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")
+            + f" mm; max penetration {f(t.get('penetration_mm', {}).get('max'), 4)} mm; success rate "
+            f"{f(t.get('success_rate'), 2)}"
+            for where, px, t in (
+                ("near the tip", NEAR_PX, b.get("near", {})),
+                ("across the image from the tip", FAR_PX, b.get("far", {})),
+            )
+        ),
         f"- navigation on an eye localized first (the service's flow; the grid's targets and starts): flown "
         f"{lzd.get('done', '—')} of {lzd.get('n', '—')}; x / y / z mean "
         + " / ".join(f(lzd.get(f"{ax}_error_mm", {}).get("mean")) for ax in "xyz")

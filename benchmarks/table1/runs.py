@@ -11,7 +11,8 @@ the runner's, once per eye (a survey where one frame's grid is too uncertain), f
 Vessel: waypoints along a curve on each eye, flown at ``hover_mm`` above the localized retina; hover
 error against the true retina along the flight. Near: what a surgeon at the service does, ``points``
 fresh episodes with the tip at the service's start (``NEAR_START_MM`` above the retina) and a click
-``NEAR_PX`` from it, away from the port. Localized: navigation's targets and starts on an eye localized
+``NEAR_PX`` from it, away from the port; far: the same from ``FAR_PX`` away, across the image (reached by
+guarded transit). Localized: navigation's targets and starts on an eye localized
 first, as at the service (one episode per eye, the localization's; the tool brought to each start in
 turn).
 """
@@ -40,11 +41,11 @@ from benchmarks.table1.stats import (
     timing_summary,
     vessel_summary,
 )
-from benchmarks.table1.targets import NEAR_START_MM, near_target, target_grid, vessel_pixels
+from benchmarks.table1.targets import FAR_PX, NEAR_START_MM, near_target, target_grid, vessel_pixels
 from planning.lie import Array
 from sim.config import AnatomyConfig, EyeConfig, RenderConfig, SimConfig
 
-NAVIGATIONS = ("navigate", "distractor", "near", "localized")  # the tasks that land on clicked targets
+NAVIGATIONS = ("navigate", "distractor", "near", "far", "localized")  # the tasks that land on clicked targets
 
 
 @dataclasses.dataclass
@@ -132,11 +133,12 @@ class Bench:
 
     # ---------------------------------------------------------------- navigation
     def navigate(
-        self, distractor: bool, near: bool = False, localized: bool = False
+        self, distractor: bool, near: bool = False, localized: bool = False, far: bool = False
     ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-        """The grid's targets, each from a start near it; ``near``: clicks near the tip from the service's
-        start; ``localized``: the grid's targets and starts on each eye localized first (the localize
-        task's episode), the eye's targets one after another in that episode."""
+        """The grid's targets, each from a start near it; ``near`` / ``far``: clicks near the tip / across
+        the image from it, from the service's start; ``localized``: the grid's targets and starts on each
+        eye localized first (the localize task's episode), the eye's targets one after another in that
+        episode."""
         cfg = self.bench_cfg
         w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
         rows = []
@@ -151,11 +153,11 @@ class Bench:
                 loc = self.runner.localize()
                 fitted[eye] = "" if loc.status == "done" else f"localization {loc.status}: {loc.reason}"
             elif not localized:  # the distractor's episode is navigate's, the forceps added
-                self.robot.reset(eye, 20_000 * int(near) + i, distractor)
+                self.robot.reset(eye, 20_000 * int(near) + 30_000 * int(far) + i, distractor)
             self._keep_frame(eye, distractor)
-            if near:
+            if near or far:
                 self.sim.place_tip_at_start(NEAR_START_MM)
-                uv = np.array(near_target(i, *self.sim.tip_and_port_pixels(), (w, h)))
+                uv = np.array(near_target(i, *self.sim.tip_and_port_pixels(), (w, h), *([FAR_PX] * far)))
             else:
                 uv = grid[i]
                 self._start_near(uv, np.random.default_rng([eye, i, 0]))  # this target's own start draws
@@ -338,7 +340,7 @@ def run_bench(cfg: BenchConfig) -> BenchRun:
         for task in cfg.tasks:
             if task in NAVIGATIONS:
                 out[task], rows[task] = b.navigate(
-                    task == "distractor", near=task == "near", localized=task == "localized"
+                    task == "distractor", task == "near", task == "localized", task == "far"
                 )
             elif task == "localize":
                 out[task], rows[task] = b.localize()

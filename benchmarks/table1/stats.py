@@ -68,7 +68,8 @@ def estimate_errors(
     """Each goal estimate of a navigation (its ``TaskRecord.predictions``) against the truth: rows
     [distance from the tip to the true goal, estimate − true goal (x, y, z), the estimate's largest
     spread] in mm. ``goal_at(t)`` is the true goal at time t (it moves with a moving eye); the tip is where
-    the executed ``path`` ([t, x, y, z] per control step) had it then, ``p0`` before the first step."""
+    the executed ``path`` ([t, x, y, z] per control step) had it then, ``p0`` before the first step. A
+    transit hop's looks (marked ``hop``) are of other points and left out."""
     if not predictions:
         return []
     P = np.array([[float(predictions[0]["t"]), *p0]] + list(path))  # the first estimate is made at rest
@@ -76,6 +77,8 @@ def estimate_errors(
     tips = np.stack([np.interp(T, P[:, 0], P[:, k]) for k in (1, 2, 3)], axis=1)
     out = []
     for e, t, tip in zip(predictions, T, tips, strict=True):
+        if "hop" in e:
+            continue
         g = goal_at(float(t))
         err = np.asarray(e["world"][0], float) - g
         if np.all(np.isfinite(err)):

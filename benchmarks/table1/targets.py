@@ -12,6 +12,7 @@ from sim.config import SERVICE_START_HEIGHT_MM
 
 NEAR_PX = 40.0  # a click near the tip: this far from it (1.6 mm on the retina at 0.04 mm/px)
 NEAR_START_MM = SERVICE_START_HEIGHT_MM  # … from the service's start height
+FAR_PX = 240.0  # a click across the image from there (~9.6 mm; kept inside the image)
 
 
 def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:

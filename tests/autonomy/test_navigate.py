@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
-from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, TaskConfig, TaskRunner
+from autonomy.tasks import FlightConfig, FusionConfig, LandingConfig, TaskConfig, TaskRunner, TransitConfig
 from autonomy.tasks.fusion import fuse
 from planning.lie import Array
 from planning.validation import PlanLimits
@@ -46,6 +46,9 @@ def test_navigate_lands_on_the_clicked_retina_point(sim: EyeSim, uv: tuple[float
     assert all(p["validation"]["ok"] for p in rec.plans)
 
 
+NO_TRANSIT = TransitConfig(max_hops=0)  # staging as it is, not reached by transit's hops
+
+
 def test_on_a_localized_eye_a_click_too_uncertain_to_land_on_is_flown_on_the_sphere(sim: EyeSim) -> None:
     """Estimates whose spread grows with distance (0.25 × |d|: refused from 2.5 mm up on an eye not
     localized) are left out until they are sharp; meanwhile the tool closes in on the sphere's point of
@@ -66,10 +69,12 @@ def test_on_a_localized_eye_a_click_too_uncertain_to_land_on_is_flown_on_the_sph
     first_aim = np.array(rec.plans[0]["tip"][-1])
     back = (start - goal) / np.linalg.norm(start - goal)
     assert np.linalg.norm(first_aim - (goal + run.cfg.landing.eye_standoff_mm * back)) < 0.02
-    unlocalized = make_runner(sim)
+    # without an eye and without transit's hops the same click is refused before moving
+    unlocalized = make_runner(sim, cfg=TaskConfig(transit=NO_TRANSIT))
     unlocalized.perception = run.perception
     sim.place_tip_above(np.array([370.0, 220.0]), 2.5)
-    assert unlocalized.navigate(320.0, 260.0).status == "refused"  # the issue's rule without an eye
+    p0 = sim.state.p.copy()
+    assert unlocalized.navigate(320.0, 260.0).status == "refused" and np.array_equal(sim.state.p, p0)
 
 
 def test_on_a_localized_eye_estimates_off_it_are_left_out_and_it_stops_above_the_sphere(sim: EyeSim) -> None:
@@ -210,7 +215,7 @@ def test_an_uncertain_prediction_in_flight_stops_the_tool_at_once(sim: EyeSim) -
 def test_an_uncertain_first_estimate_closes_in_then_lands(sim: EyeSim) -> None:
     """Opt-in staging: a first estimate too vague to land on (spread ∝ distance, as the network's) is
     flown towards in a stage that stops at rest short of it; the sharper estimate from there is landed on."""
-    run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(approach_stages=2)))
+    run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(approach_stages=2), transit=NO_TRANSIT))
     run.robot.reset(3000, 15, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
     goal = sim.pixel_to_retina(np.array([[320.0, 260.0]]))[0]
@@ -234,7 +239,7 @@ def test_an_uncertain_first_estimate_closes_in_then_lands(sim: EyeSim) -> None:
 def test_closing_in_on_an_estimate_too_deep_stays_off_the_retina(sim: EyeSim) -> None:
     """Estimates 1 mm too deep that never become certain: the stages keep their standoff, the tool never
     touches the retina, and the task is refused with the tool at rest."""
-    run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(approach_stages=2)))
+    run = make_runner(sim, cfg=TaskConfig(landing=LandingConfig(approach_stages=2), transit=NO_TRANSIT))
     run.robot.reset(3000, 16, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 250.0]), 2.5)
     deeper = np.array([0.0, 0.0, -1.0])  # world z is up, towards the microscope

@@ -76,8 +76,9 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     main(["--perception", "oracle", "--points", "2", "--eye-seeds", "3003", "--out", str(tmp_path)])
     b = json.loads((tmp_path / "bench.json").read_text())
     assert missing_keys(b) == []
-    # near: from the service's start, a click beside the tip; localized: the targets on an eye localized first
-    for task in ("navigate", "distractor", "near", "localized"):
+    # near / far: from the service's start, a click beside the tip / across the image; localized: the
+    # targets on an eye localized first
+    for task in ("navigate", "distractor", "near", "far", "localized"):
         assert set(b[task]["err3d_mm"]) >= {"mean", "p95", "max"}
         assert set(b[task]["xy_px"]) == {"x", "y"} and b[task]["n"] == 2
         # the honest robot: the port's registration and sensing move even exact estimates' goals a little

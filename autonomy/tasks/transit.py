@@ -1,0 +1,128 @@
+"""Navigate from anywhere: a click whose first estimate is too uncertain to fly on is reached by guarded
+transit, then landed on as navigate lands.
+
+The network is sharp near the tip (beneath it, where its shadow falls, and a short way ahead) and blunt far
+off. So the tool hops: each hop looks ``step_px`` ahead of the tip's image toward the clicked pixel, flies
+to ``hover_mm`` above the retina point it sees there (a hover navigation: its estimates fused, its plan
+validated) and rests; from each rest the clicked point is looked at again, nearer. Once its estimate is
+certain enough the landing flies from there. The hops join rests inside the eye, whose ball is convex: no
+hop passes nearer the retina than the rests at its ends. A hop whose point is too uncertain is tried at
+half the step; a way ahead hidden by the shaft is turned off it. A localized eye needs no transit (the
+sphere carries the flight).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from autonomy.tasks.navigate import Navigation, RidingPixels
+from autonomy.tasks.records import TaskRecord, TaskRefused
+from planning.lie import Array
+
+if TYPE_CHECKING:
+    from autonomy.tasks.runner import PointTracker, TaskRunner
+
+TURNS_DEG = (0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0)  # ways tried, off the straight one to the goal
+EDGE_PX = 8.0  # a hop's pixel keeps this far inside the frame
+
+
+def hop_pixel(run: TaskRunner, uv: Array, step_px: float) -> Array | None:
+    """The next hop's pixel (2,): the tip's own image for a step of 0 (a descent onto the point beneath
+    it), else ``step_px`` from it toward the goal pixel uv (2,), or the goal itself when nearer; turned off
+    the straight way, as little as will do, where the shaft hides it or the frame ends. None where no way
+    is open."""
+    h, w = run.robot.camera().image.shape[:2]
+    tip = run.project(run.robot.state()[None, 0:3])[0]
+    if step_px == 0:
+        return tip
+    d = uv - tip
+    dist = float(np.linalg.norm(d))
+    d = min(step_px, dist) * d / max(dist, 1e-9)
+    turns = np.radians(TURNS_DEG)
+    c, s = np.cos(turns)[:, None], np.sin(turns)[:, None]
+    Q = tip + np.hstack([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+    if dist <= step_px:
+        Q[0] = uv  # the goal itself, exactly
+    inside = np.all((Q >= EDGE_PX) & (Q <= np.array([w - 1, h - 1]) - EDGE_PX), axis=1)
+    open_ = inside & ~run.on_the_needle(Q)[0]
+    return Q[int(np.argmax(open_))].copy() if np.any(open_) else None
+
+
+def transit(
+    run: TaskRunner, rec: TaskRecord, uv: Array, tracker: PointTracker | None
+) -> tuple[Array, list[dict[str, Any]]]:
+    """Hop toward the goal pixel uv (1, 2) unless it is certain enough to fly on at once, the last hop to
+    rest over the goal itself, from where the landing descends onto it (beneath the tip, where the network
+    is sharpest). A refused hop is tried again at half the step, and below ``min_step_px`` as a descent
+    onto the point beneath the tip; the goal is not looked at while the shaft hides it. Returns where the
+    goal pixel is now (the tracker follows a moving eye) and the hops tried."""
+    cfg, robot = run.cfg.transit, run.robot
+    hops: list[dict[str, Any]] = []
+    step, flown, over_goal = cfg.step_px, 0, False
+    run.check_off_the_needle(uv)
+    while True:
+        run.check_stop()
+        if not run.on_the_needle(uv)[0][0]:
+            est = run.perceive(rec, uv)
+            run.check_fresh(est)
+            if isinstance(tracker, RidingPixels):
+                tracker.see(est.world)
+            if not np.all(np.isfinite(est.world)):
+                raise TaskRefused("the clicked pixel does not see the retina")
+            if run.good(est) and (not hops or over_goal):
+                return uv, hops
+            what = (
+                f"its prediction uncertainty is still {float(np.max(est.spread)):.3f} mm, above "
+                f"{run.cfg.guards.max_spread_mm} mm"
+            )
+        else:
+            what = "the shaft still hides it"
+        if len(hops) >= cfg.max_hops:
+            raise TaskRefused(
+                f"after {len(hops)} hops tried ({flown} flown) toward the clicked pixel {what}: stopped; "
+                "localize the eye or click again"
+            )
+        q = hop_pixel(run, uv[0], step)
+        if q is None:
+            raise TaskRefused(
+                "no way toward the clicked pixel is open from here (the shaft hides it and the frame "
+                "ends): stopped; click elsewhere or retract the tool"
+            )
+        hop: dict[str, Any] = {"uv": q.tolist(), "step_px": step}
+        hops.append(hop)
+        seen = len(rec.predictions)
+        try:
+            out = Navigation(run, rec, q[None], cfg.hover_mm, cfg.first_stages if flown == 0 else 0).run()
+        except TaskRefused as e:
+            robot.hold()
+            hop.update(status="refused", reason=str(e))
+            if step == 0:
+                raise TaskRefused(
+                    f"guarded transit stopped after {flown} hops (the retina ahead of the tip is not seen "
+                    f"sharply): {e}"
+                ) from e
+            step = step / 2 if step / 2 >= cfg.min_step_px else 0.0
+        else:
+            hop.update(status="done", tip=out["tip"])
+            flown, step, over_goal = flown + 1, cfg.step_px, bool(np.array_equal(q, uv[0]))
+        finally:
+            for p in rec.predictions[seen:]:  # the hop's own looks, not the goal's
+                p["hop"] = len(hops) - 1
+        if tracker is not None:  # the clicked point where the moving eye has taken it
+            uv, _ = tracker.update(robot.camera().image)
+
+
+def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
+    """Land on the retina point at pixel uv (1, 2): on an eye not yet localized after guarded transit
+    toward it (none where its first estimate is certain enough), then as navigate lands."""
+    if run.current_eye() is not None or run.cfg.transit.max_hops == 0:
+        return Navigation(run, rec, uv).run()
+    motion = run.cfg.eye_motion
+    riding = motion.navigate_port_motion and motion.tracker is not None
+    tracker = RidingPixels(run.robot, uv, run.project) if riding else run.make_tracker(uv)
+    uv, hops = transit(run, rec, uv, tracker)
+    out = Navigation(run, rec, uv).run()
+    out["transit"] = {"hops": sum(h["status"] == "done" for h in hops), "tried": hops}
+    return out

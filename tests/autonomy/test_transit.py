@@ -1,0 +1,108 @@
+"""Guarded transit: a click too far to see sharply is reached in hops over retina points seen near the tip."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from autonomy.perception import Estimate
+from autonomy.tasks import TaskConfig, TransitConfig
+from autonomy.tasks.transit import hop_pixel
+from sim.simulator import EyeSim
+from tests.autonomy.conftest import TRANSLATING, Tampered, calibrate_exactly, make_runner, vaguer_far
+
+
+def test_a_hop_steps_toward_the_goal_and_turns_off_the_shaft_as_little_as_will_do(sim: EyeSim) -> None:
+    run = make_runner(sim)
+    run.robot.reset(3000, 31, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([320.0, 240.0]), 1.5)
+    calibrate_exactly(run, sim)
+    tip = run.project(sim.state.p[None])[0]
+    assert np.array_equal(hop_pixel(run, np.array([500.0, 100.0]), 0.0), tip)  # a descent: beneath the tip
+    far = tip + np.array([150.0, 80.0])
+    q = hop_pixel(run, far, 40.0)
+    assert q is not None and np.linalg.norm(q - tip) == pytest.approx(40.0)
+    a, b = q - tip, far - tip
+    assert a[0] * b[1] - a[1] * b[0] == pytest.approx(0.0, abs=1e-6)  # straight toward it
+    near = tip + np.array([-12.0, 20.0])
+    assert np.allclose(hop_pixel(run, near, 40.0), near)  # nearer than a step: the goal itself
+    # straight back along the shaft's image the way is hidden: the hop turns the least of 30° steps
+    p, axis, _ = run.insertion()
+    behind = run.project((p - 6.0 * axis)[None])[0]
+    assert run.on_the_needle(tip[None] + 40.0 * (behind - tip)[None] / np.linalg.norm(behind - tip))[0][0]
+    q = hop_pixel(run, behind, 40.0)
+    assert q is not None and not run.on_the_needle(q[None])[0][0]
+    turn = np.degrees(np.arccos(np.dot(q - tip, behind - tip) / (40.0 * np.linalg.norm(behind - tip))))
+    assert turn == pytest.approx(30.0, abs=1e-6) and np.linalg.norm(q - tip) == pytest.approx(40.0)
+
+
+def test_a_click_too_far_to_see_sharply_is_reached_in_hops_and_landed_on(sim: EyeSim) -> None:
+    """Spread 0.15 × |d| (the network's habit, exaggerated): from 2.5 mm up a click 200 px (8 mm) away is
+    refused without transit. With it the tool hops, each hop to rest 1 mm above a point seen ahead of the
+    tip, never nearer the retina than that until the landing, and lands on the goal."""
+    goal_uv = np.array([[470.0, 320.0]])
+    for hops in (0, TransitConfig().max_hops):
+        run = make_runner(sim, cfg=TaskConfig(transit=TransitConfig(max_hops=hops)))
+        run.robot.reset(3000, 32, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
+        run.perception = Tampered(run.perception, vaguer_far)
+        p0 = sim.state.p.copy()
+        rec = run.navigate(*goal_uv[0])
+        if hops == 0:
+            assert rec.status == "refused" and "uncertainty" in rec.reason and np.array_equal(sim.state.p, p0)
+            continue
+        assert rec.status == "done", rec.reason
+        goal = sim.pixel_to_retina(goal_uv)[0]
+        assert np.linalg.norm(sim.state.p - goal) <= 0.02 and np.linalg.norm(sim.state.v) == 0.0
+        tried = rec.result["transit"]["tried"]
+        assert rec.result["transit"]["hops"] >= 3 and all(h["status"] == "done" for h in tried)
+        clearance = np.array(rec.truth)[:, 1]
+        assert clearance.min() >= 0.0
+        hop_looks = [p for p in rec.predictions if "hop" in p]
+        assert hop_looks and len(hop_looks) < len(rec.predictions)  # the hops' looks are marked
+        # until the last hop's last look the tip kept about the hover's height over the retina (the
+        # clearance is to the nearest retina point, under the sloping wall nearer than straight down)
+        T = np.array(rec.path)[:, 0]
+        hopping = T <= max(p["t"] for p in hop_looks)
+        assert clearance[hopping].min() > 0.8
+        for h in tried:  # each hop ended at rest about 1 mm above the retina beneath it
+            tip = np.array(h["tip"])
+            below = sim.pixel_to_retina(sim.project(tip[None]))[0]
+            assert tip[2] - below[2] == pytest.approx(TransitConfig().hover_mm, abs=0.05)
+
+
+def test_transit_stops_at_rest_with_its_reason_where_nothing_ahead_is_seen_sharply(sim: EyeSim) -> None:
+    """Sharp only within 1 mm of the tip: from 2.5 mm up neither the goal nor any hop's point is. The
+    descent beneath the tip closes in by stages, each ``standoff_spreads`` spreads short of its estimate,
+    and the task is refused at rest with the reason, far above the retina."""
+    run = make_runner(sim)
+    run.robot.reset(3000, 33, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
+
+    def blunt(e: Estimate) -> Estimate:
+        near = np.linalg.norm(e.d, axis=1, keepdims=True) <= 1.0
+        return dataclasses.replace(e, spread=np.where(near, 0.05, 1.0) * np.ones(3))
+
+    run.perception = Tampered(run.perception, blunt)
+    rec = run.navigate(470.0, 320.0)
+    assert rec.status == "refused", rec.reason
+    assert rec.reason.startswith("guarded transit stopped after 0 hops"), rec.reason
+    assert [h["step_px"] for h in rec.result.get("transit", {}).get("tried", [])] == []  # not a result
+    assert np.linalg.norm(sim.state.v) == 0.0
+    # 2 spreads short, straight down, of estimates 1 mm uncertain (nearest the sloping wall: 1.7)
+    assert np.array(rec.truth)[:, 1].min() >= 1.5
+
+
+def test_transit_on_a_moving_eye_follows_the_clicked_point_on_the_port(sim: EyeSim) -> None:
+    """On a translating eye the clicked point rides on the port through the hops: the landing is on the
+    point where the eye has taken it."""
+    run = make_runner(sim, TRANSLATING)
+    run.robot.reset(3000, 34, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
+    run.perception = Tampered(run.perception, vaguer_far)
+    goal_eye = sim.to_eye(sim.pixel_to_retina(np.array([[450.0, 300.0]]))[0])
+    rec = run.navigate(450.0, 300.0)
+    assert rec.status == "done", rec.reason
+    assert rec.result["transit"]["hops"] >= 2
+    assert np.linalg.norm(sim.state.p - sim.from_eye(goal_eye)) <= 0.03
+    assert np.array(rec.truth)[:, 1].min() >= -0.01
