@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from autonomy.perception import Estimate
 from autonomy.robot import Robot
 from autonomy.tasks.fusion import fuse, off_sphere, short_of, spread
-from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused, UncertainLanding
+from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused
 from planning.ddp import shift_warm_start
 from planning.fitting import SphereFit
 from planning.lie import Array, unpack_state
@@ -203,8 +203,8 @@ class Navigation:
         short = self.standoff(newest) if self.vouched else self.runner.cfg.landing.eye_standoff_mm
         return short_of(goal, self.start + self.travel(), short) + np.array([0.0, 0.0, self.hover_mm])
 
-    def too_uncertain_to_land(self, newest: Estimate, what: str) -> UncertainLanding:
-        return UncertainLanding(
+    def too_uncertain_to_land(self, newest: Estimate, what: str) -> TaskRefused:
+        return TaskRefused(
             f"the prediction's uncertainty near the goal, {spread(newest):.3f} mm, is "
             f"above {self.runner.cfg.landing.land_spread_mm} mm for a landing: {what} (a standoff of "
             f"{self.standoff(newest):.2f} mm); localize the eye (a landing on it is checked against the "

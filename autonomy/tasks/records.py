@@ -24,10 +24,6 @@ class TaskRefused(Exception):
     """A check failed before the tool moved along the offending plan or estimate."""
 
 
-class UncertainLanding(TaskRefused):
-    """A landing on the network alone stopped short of an estimate too uncertain to touch on."""
-
-
 class TaskFault(Exception):
     """A fault while the task ran; ``code`` names its kind (tracking, speed, timeout, …)."""
 
