@@ -97,7 +97,7 @@ class TransitConfig:
     step_px: float = 40.0  # a hop looks this far ahead of the tip's image toward the clicked pixel
     min_step_px: float = 10.0  # a hop refused is tried at half the step, never below this
     hover_mm: float = 1.0  # each hop rests this far above its retina point
-    max_hops: int = 24  # hops tried before the click is refused; 0: refused before moving
+    max_hops: int = 16  # hops tried before the click is refused; 0: refused before moving
     first_stages: int = 3  # stages allowed on the first hop's descent from the start
 
     def __post_init__(self) -> None:

@@ -26,13 +26,15 @@ if TYPE_CHECKING:
 
 TURNS_DEG = (0.0, 30.0, -30.0, 60.0, -60.0, 90.0, -90.0)  # ways tried, off the straight one to the goal
 EDGE_PX = 8.0  # a hop's pixel keeps this far inside the frame
+BESIDE = 2.0  # a goal the shaft hides is come to from this many ``tool_clear_px`` beside the shaft's line
 
 
 def hop_pixel(run: TaskRunner, uv: Array, step_px: float) -> Array | None:
     """The next hop's pixel (2,): the tip's own image for a step of 0 (a descent onto the point beneath
     it), else ``step_px`` from it toward the goal pixel uv (2,), or the goal itself when nearer; turned off
-    the straight way, as little as will do, where the shaft hides it or the frame ends. None where no way
-    is open."""
+    the straight way, as little as will do, where the shaft hides it or the frame ends. A goal within a
+    step that the shaft hides is come to from beside it, off the shaft's line, from where it is seen. None
+    where no way is open."""
     h, w = run.robot.camera().image.shape[:2]
     tip = run.project(run.robot.state()[None, 0:3])[0]
     if step_px == 0:
@@ -45,6 +47,11 @@ def hop_pixel(run: TaskRunner, uv: Array, step_px: float) -> Array | None:
     Q = tip + np.hstack([c * d[0] - s * d[1], s * d[0] + c * d[1]])
     if dist <= step_px:
         Q[0] = uv  # the goal itself, exactly
+        p, axis, _ = run.insertion()
+        shaft = run.project((p - axis)[None])[0] - tip  # the shaft's image, from the tip toward the port
+        side = np.array([-shaft[1], shaft[0]]) / max(float(np.linalg.norm(shaft)), 1e-9)
+        aside = uv + BESIDE * run.cfg.guards.tool_clear_px * np.array([side, -side])
+        Q = np.vstack([Q[:1], aside[np.argsort(np.linalg.norm(aside - tip, axis=1))], Q[1:]])
     inside = np.all((Q >= EDGE_PX) & (Q <= np.array([w - 1, h - 1]) - EDGE_PX), axis=1)
     open_ = inside & ~run.on_the_needle(Q)[0]
     return Q[int(np.argmax(open_))].copy() if np.any(open_) else None
@@ -52,15 +59,16 @@ def hop_pixel(run: TaskRunner, uv: Array, step_px: float) -> Array | None:
 
 def transit(
     run: TaskRunner, rec: TaskRecord, uv: Array, tracker: PointTracker | None
-) -> tuple[Array, list[dict[str, Any]]]:
+) -> tuple[Array, list[dict[str, Any]], bool]:
     """Hop toward the goal pixel uv (1, 2) unless it is certain enough to fly on at once, the last hop to
     rest over the goal itself, from where the landing descends onto it (beneath the tip, where the network
     is sharpest). A refused hop is tried again at half the step, and below ``min_step_px`` as a descent
     onto the point beneath the tip; the goal is not looked at while the shaft hides it. Returns where the
-    goal pixel is now (the tracker follows a moving eye) and the hops tried."""
+    goal pixel is now (the tracker follows a moving eye), the hops tried, and whether the tool rests over
+    the goal."""
     cfg, robot = run.cfg.transit, run.robot
     hops: list[dict[str, Any]] = []
-    step, flown, over_goal = cfg.step_px, 0, False
+    step, flown = cfg.step_px, 0
     run.check_off_the_needle(uv)
     while True:
         run.check_stop()
@@ -71,10 +79,12 @@ def transit(
                 tracker.see(est.world)
             if not np.all(np.isfinite(est.world)):
                 raise TaskRefused("the clicked pixel does not see the retina")
-            if run.good(est) and (not hops or over_goal):
-                return uv, hops
+            if run.good(est) and not hops:
+                return uv, hops, False
             what = (
-                f"its prediction uncertainty is still {float(np.max(est.spread)):.3f} mm, above "
+                "the tool is not over it yet"
+                if run.good(est)
+                else f"its prediction uncertainty is still {float(np.max(est.spread)):.3f} mm, above "
                 f"{run.cfg.guards.max_spread_mm} mm"
             )
         else:
@@ -106,12 +116,15 @@ def transit(
             step = step / 2 if step / 2 >= cfg.min_step_px else 0.0
         else:
             hop.update(status="done", tip=out["tip"])
-            flown, step, over_goal = flown + 1, cfg.step_px, bool(np.array_equal(q, uv[0]))
+            flown, step = flown + 1, cfg.step_px
         finally:
             for p in rec.predictions[seen:]:  # the hop's own looks, not the goal's
                 p["hop"] = len(hops) - 1
+        over_goal = hop["status"] == "done" and bool(np.array_equal(q, uv[0]))
         if tracker is not None:  # the clicked point where the moving eye has taken it
             uv, _ = tracker.update(robot.camera().image)
+        if over_goal:  # at rest over it: its hover saw it sharply enough to fly there
+            return uv, hops, True
 
 
 def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
@@ -122,7 +135,7 @@ def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
     motion = run.cfg.eye_motion
     riding = motion.navigate_port_motion and motion.tracker is not None
     tracker = RidingPixels(run.robot, uv, run.project) if riding else run.make_tracker(uv)
-    uv, hops = transit(run, rec, uv, tracker)
-    out = Navigation(run, rec, uv).run()
+    uv, hops, over = transit(run, rec, uv, tracker)
+    out = Navigation(run, rec, uv, under_tip=over).run()
     out["transit"] = {"hops": sum(h["status"] == "done" for h in hops), "tried": hops}
     return out
