@@ -4,11 +4,11 @@ transit, then landed on as navigate lands.
 The network is sharp near the tip (beneath it, where its shadow falls, and a short way ahead) and blunt far
 off. So the tool hops: each hop looks ``step_px`` ahead of the tip's image toward the clicked pixel, flies
 to ``hover_mm`` above the retina point it sees there (a hover navigation: its estimates fused, its plan
-validated) and rests; from each rest the clicked point is looked at again, nearer. Once its estimate is
-certain enough the landing flies from there. The hops join rests inside the eye, whose ball is convex: no
-hop passes nearer the retina than the rests at its ends. A hop whose point is too uncertain is tried at
-half the step; a way ahead hidden by the shaft is turned off it. A localized eye needs no transit (the
-sphere carries the flight).
+validated) and rests. The last hop rests over the clicked point itself, and the landing descends from
+there, beneath the tip. The hops join rests inside the eye, whose ball is convex: no hop passes nearer the
+retina than the rests at its ends. A hop whose point is too uncertain is tried at half the step, and at
+the last as a descent onto the point beneath the tip; a way the shaft hides is turned off it. A localized
+eye needs no transit (the sphere carries the flight).
 """
 
 from __future__ import annotations

@@ -34,6 +34,15 @@ def test_a_hop_steps_toward_the_goal_and_turns_off_the_shaft_as_little_as_will_d
     assert q is not None and not run.on_the_needle(q[None])[0][0]
     turn = np.degrees(np.arccos(np.dot(q - tip, behind - tip) / (40.0 * np.linalg.norm(behind - tip))))
     assert turn == pytest.approx(30.0, abs=1e-6) and np.linalg.norm(q - tip) == pytest.approx(40.0)
+    # a goal within a step that the shaft hides is come to from beside the shaft's line, where it is seen
+    back = (behind - tip) / np.linalg.norm(behind - tip)
+    hidden = tip + 30.0 * back
+    assert run.on_the_needle(hidden[None])[0][0]
+    q = hop_pixel(run, hidden, 40.0)
+    assert q is not None and not run.on_the_needle(q[None])[0][0]
+    off = q - hidden
+    assert np.dot(off, back) == pytest.approx(0.0, abs=0.5)  # square to the shaft's image (nearly straight)
+    assert np.linalg.norm(off) == pytest.approx(2 * run.cfg.guards.tool_clear_px)
 
 
 def test_a_click_too_far_to_see_sharply_is_reached_in_hops_and_landed_on(sim: EyeSim) -> None:
