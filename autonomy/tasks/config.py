@@ -98,11 +98,10 @@ class TransitConfig:
     min_step_px: float = 10.0  # a hop refused is tried at half the step, never below this
     hover_mm: float = 1.0  # each hop rests this far above its retina point
     max_hops: int = 16  # hops tried before the click is refused; 0: refused before moving
-    first_stages: int = 3  # stages allowed on the first hop's descent from the start
 
     def __post_init__(self) -> None:
         ok = self.step_px >= self.min_step_px > 0 and self.hover_mm > 0
-        if not (ok and self.max_hops >= 0 and self.first_stages >= 0):
+        if not (ok and self.max_hops >= 0):
             raise ValueError(f"bad transit settings: {self}")
 
 

@@ -7,7 +7,9 @@ to ``hover_mm`` above the retina point it sees there (a hover navigation: its es
 validated) and rests. The last hop rests over the clicked point itself, and the landing descends from
 there, beneath the tip. The hops join rests inside the eye, whose ball is convex: no hop passes nearer the
 retina than the rests at its ends. A hop whose point is too uncertain is tried at half the step, and at
-the last as a descent onto the point beneath the tip; a way the shaft hides is turned off it. A localized
+the last as a descent onto the point beneath the tip; no hop closes in on an uncertain estimate (an
+estimate confidently too deep, the forceps in view, staged the tool 0.49 mm into the retina); a way the
+shaft hides is turned off it. A localized
 eye needs no transit (the sphere carries the flight).
 """
 
@@ -104,7 +106,7 @@ def transit(
         hops.append(hop)
         seen = len(rec.predictions)
         try:
-            out = Navigation(run, rec, q[None], cfg.hover_mm, cfg.first_stages if flown == 0 else 0).run()
+            out = Navigation(run, rec, q[None], cfg.hover_mm, 0).run()  # never staged: sharp looks only
         except TaskRefused as e:
             robot.hold()
             hop.update(status="refused", reason=str(e))

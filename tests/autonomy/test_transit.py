@@ -81,9 +81,9 @@ def test_a_click_too_far_to_see_sharply_is_reached_in_hops_and_landed_on(sim: Ey
 
 
 def test_transit_stops_at_rest_with_its_reason_where_nothing_ahead_is_seen_sharply(sim: EyeSim) -> None:
-    """Sharp only within 1 mm of the tip: from 2.5 mm up neither the goal nor any hop's point is. The
-    descent beneath the tip closes in by stages, each ``standoff_spreads`` spreads short of its estimate,
-    and the task is refused at rest with the reason, far above the retina."""
+    """Sharp only within 1 mm of the tip: from 2.5 mm up neither the goal nor any hop's point is, nor the
+    point beneath the tip. No hop closes in on an uncertain estimate: the task is refused with the reason
+    and the tool never moved."""
     run = make_runner(sim)
     run.robot.reset(3000, 33, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
@@ -93,13 +93,12 @@ def test_transit_stops_at_rest_with_its_reason_where_nothing_ahead_is_seen_sharp
         return dataclasses.replace(e, spread=np.where(near, 0.05, 1.0) * np.ones(3))
 
     run.perception = Tampered(run.perception, blunt)
+    p0 = sim.state.p.copy()
     rec = run.navigate(470.0, 320.0)
     assert rec.status == "refused", rec.reason
     assert rec.reason.startswith("guarded transit stopped after 0 hops"), rec.reason
-    assert [h["step_px"] for h in rec.result.get("transit", {}).get("tried", [])] == []  # not a result
-    assert np.linalg.norm(sim.state.v) == 0.0
-    # 2 spreads short, straight down, of estimates 1 mm uncertain (nearest the sloping wall: 1.7)
-    assert np.array(rec.truth)[:, 1].min() >= 1.5
+    assert "after 0 hops" in rec.reason and not rec.path  # 40, 20, 10 px ahead and beneath: none sharp
+    assert np.array_equal(sim.state.p, p0) and np.linalg.norm(sim.state.v) == 0.0
 
 
 def test_transit_on_a_moving_eye_follows_the_clicked_point_on_the_port(sim: EyeSim) -> None:
