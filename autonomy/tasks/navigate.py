@@ -114,14 +114,15 @@ def first_estimate(
     tracker: PointTracker | None,
     max_stages: int,
     under_tip: bool = False,
+    looked: Estimate | None = None,
 ) -> tuple[Estimate, Array, int]:
     """The first estimate of the clicked point certain enough to fly on, closing in on it in up to
     ``max_stages`` stages while it is not; with the pixel where it was seen and the stages flown.
     ``under_tip``: the tool rests over the point, so the shaft's mask (off there by the calibration's
-    error) is not asked whether it hides it."""
+    error) is not asked whether it hides it; ``looked``: its estimate from this frame, already made."""
     if not under_tip:
         run.check_off_the_needle(uv)
-    est = run.perceive(rec, uv)
+    est = run.perceive(rec, uv) if looked is None else looked
     if isinstance(tracker, RidingPixels):
         tracker.see(est.world)
     stages = 0
@@ -142,9 +143,10 @@ def first_estimate(
 class Navigation:
     """One flight to the retina point at pixel uv (1, 2): a landing, or with ``hover_mm`` > 0 a rest that
     far above it (world z is up, towards the microscope: the survey's stations). ``max_stages`` overrides
-    ``approach_stages``; ``under_tip``: the tool rests over uv (transit's last hop). Its state is what every
-    replan reads: the estimates fused so far, the localized
-    eye's prior, whether a network estimate has vouched for the goal, and the goal flown to."""
+    ``approach_stages``; ``under_tip``: the tool rests over uv (transit's last hop); ``looked``: uv's
+    estimate from this frame, already made (transit's first look). Its state is what every replan reads:
+    the estimates fused so far, the localized eye's prior, whether a network estimate has vouched for the
+    goal, and the goal flown to."""
 
     def __init__(
         self,
@@ -154,9 +156,10 @@ class Navigation:
         hover_mm: float = 0.0,
         max_stages: int | None = None,
         under_tip: bool = False,
+        looked: Estimate | None = None,
     ) -> None:
         self.runner, self.rec, self.uv, self.hover_mm, self.max_stages = run, rec, uv, hover_mm, max_stages
-        self.under_tip = under_tip
+        self.under_tip, self.looked = under_tip, looked
         motion = run.cfg.eye_motion
         # the clicked point rides on the port as the eye moves (None: image-tracked or not followed)
         self.riding = (
@@ -266,7 +269,7 @@ class Navigation:
                 run.check_on_retina(est.world)
         else:
             stages_max = cfg.landing.approach_stages if self.max_stages is None else self.max_stages
-            est, uv, stages = first_estimate(run, rec, uv, tracker, stages_max, self.under_tip)
+            est, uv, stages = first_estimate(run, rec, uv, tracker, stages_max, self.under_tip, self.looked)
             run.check_fresh(est)
             run.check_on_retina(est.world)
         self.prior = self.eye_prior(eye, uv[0], est.world[0]) if on_eye and eye is not None else None

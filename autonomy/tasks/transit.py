@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from autonomy.perception import Estimate
 from autonomy.tasks.navigate import Navigation, RidingPixels
 from autonomy.tasks.records import TaskRecord, TaskRefused
 from planning.lie import Array
@@ -61,13 +62,13 @@ def hop_pixel(run: TaskRunner, uv: Array, step_px: float) -> Array | None:
 
 def transit(
     run: TaskRunner, rec: TaskRecord, uv: Array, tracker: PointTracker | None
-) -> tuple[Array, list[dict[str, Any]], bool]:
+) -> tuple[Array, list[dict[str, Any]], Estimate | None]:
     """Hop toward the goal pixel uv (1, 2) unless it is certain enough to fly on at once, the last hop to
     rest over the goal itself, from where the landing descends onto it (beneath the tip, where the network
     is sharpest). A refused hop is tried again at half the step, and below ``min_step_px`` as a descent
     onto the point beneath the tip; the goal is not looked at while the shaft hides it. Returns where the
-    goal pixel is now (the tracker follows a moving eye), the hops tried, and whether the tool rests over
-    the goal."""
+    goal pixel is now (the tracker follows a moving eye), the hops tried, and the first look where it is
+    certain enough at once (else None: the tool rests over the goal)."""
     cfg, robot = run.cfg.transit, run.robot
     hops: list[dict[str, Any]] = []
     step, flown = cfg.step_px, 0
@@ -82,7 +83,7 @@ def transit(
             if not np.all(np.isfinite(est.world)):
                 raise TaskRefused("the clicked pixel does not see the retina")
             if run.good(est) and not hops:
-                return uv, hops, False
+                return uv, hops, est
             what = (
                 "the tool is not over it yet"
                 if run.good(est)
@@ -126,7 +127,7 @@ def transit(
         if tracker is not None:  # the clicked point where the moving eye has taken it
             uv, _ = tracker.update(robot.camera().image)
         if over_goal:  # at rest over it: its hover saw it sharply enough to fly there
-            return uv, hops, True
+            return uv, hops, None
 
 
 def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
@@ -137,7 +138,7 @@ def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
     motion = run.cfg.eye_motion
     riding = motion.navigate_port_motion and motion.tracker is not None
     tracker = RidingPixels(run.robot, uv, run.project) if riding else run.make_tracker(uv)
-    uv, hops, over = transit(run, rec, uv, tracker)
-    out = Navigation(run, rec, uv, under_tip=over).run()
+    uv, hops, looked = transit(run, rec, uv, tracker)
+    out = Navigation(run, rec, uv, under_tip=looked is None, looked=looked).run()
     out["transit"] = {"hops": sum(h["status"] == "done" for h in hops), "tried": hops}
     return out
