@@ -510,7 +510,8 @@ class TaskRunner:
 
     # ------------------------------------------------------------------ the tasks
     def navigate(self, u: float, v: float, record: TaskRecord | None = None) -> TaskRecord:
-        """Land on the retina point at pixel (u, v)."""
+        """Land on the retina point at pixel (u, v); on an eye not yet localized a click too uncertain to fly
+        on is reached by guarded transit first (``transit.py``)."""
         rec = record or TaskRecord("navigate", {"u": u, "v": v})
         return self.run(rec, lambda r: transit.navigate(self, r, np.array([[u, v]], float)))
 
