@@ -37,10 +37,14 @@ class PlanLimits:
     max_speed_mm_s: float = 40.0
     max_angular_speed: float = 2.0  # rad/s
     max_accel_mm_s2: float = 400.0
+    max_insertion_mm: float = (
+        27.0  # the tip never deeper past the port along its axis than an adult eye is long
+    )
     require_converged: bool = True
 
     def __post_init__(self) -> None:
-        pos = (self.max_sclera_mm, self.max_speed_mm_s, self.max_angular_speed, self.max_accel_mm_s2)
+        pos = [self.max_sclera_mm, self.max_speed_mm_s, self.max_angular_speed, self.max_accel_mm_s2]
+        pos.append(self.max_insertion_mm)
         if (
             min(pos) <= 0
             or min(self.landing_radius_mm, self.start_radius_mm, self.sclera_recovery_nodes) < 0
@@ -103,6 +107,12 @@ def validate_plan(
     metrics["min_insertion_mm"] = float(depth.min())
     if depth.min() <= 0:
         reasons.append("the tip leaves the eye: it is behind the sclera port along the tool axis")
+    metrics["max_insertion_mm"] = float(depth.max())
+    if depth.max() > limits.max_insertion_mm:
+        reasons.append(
+            f"the tip {depth.max():.2f} mm past the sclera port along the tool axis is deeper than any eye "
+            f"({limits.max_insertion_mm} mm)"
+        )
 
     if retina is not None:
         clear = signed_clearance(X[:, 0:3], retina)

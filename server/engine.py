@@ -21,7 +21,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -36,10 +36,8 @@ from server.live import Published, Stream
 from server.painter import Painter
 from server.settings import Settings
 from server.store import StoreError, TaskStore
+from server.view3d import View3D
 from sim.config import RenderConfig, SimConfig, ToolConfig
-
-if TYPE_CHECKING:
-    from server.scene3d import Scene3D
 
 _log = logging.getLogger(__name__)
 SNAPSHOT_EVERY = 5  # control steps between state snapshots in a task (and at each published frame)
@@ -68,7 +66,6 @@ class Engine:
         self.budget = Budget()  # where the simulator thread's time goes while tasks run (/metrics)
         self._steps = 0  # control steps of tasks, for the snapshot's cadence
         self._last_persist = 0
-        self._last_scene = 0.0
         self._step_wall: collections.deque[float] = collections.deque(maxlen=2000)  # control-loop periods [s]
         self._prev_step: float | None = None
         self._closing = threading.Event()
@@ -82,13 +79,7 @@ class Engine:
             lambda: self.settings.control_lease_s, lambda: self._owner if self.active is not None else None
         )
         self._startup_error: BaseException | None = None
-        self.scene: Scene3D | None = None
-        self._scene_fault: str | None = None  # why the 3-D view is off, where it failed
-        self._fit_drawn: object | None = None  # the localization the view shows
-        if settings.viser_port:
-            from server.scene3d import Scene3D
-
-            self.scene = Scene3D(settings.viser_port, settings.host)
+        self.view = View3D(settings.viser_port, settings.host)
         # One thread owns the simulator: its GL context is bound to the thread that created it.
         self._thread = threading.Thread(
             target=self._sim_thread, args=(perception,), name="retinav-sim", daemon=True
@@ -131,7 +122,7 @@ class Engine:
             on_step=self._on_step,
             truth=lambda: (self.sim.tip_clearance(), self.sim.sclera_error()),
         )
-        self._new_episode_scene()
+        self.view.new_episode(self.sim)
         self.robot.camera()
         self._update_snapshot()
 
@@ -209,7 +200,7 @@ class Engine:
             self._control_tick = time.monotonic()
             self.robot.camera()
             self._update_snapshot()
-            self._draw(self._scene_pose)  # at the idle rate: a moving eye carries the eye and the tool
+            self.view.pose(self.sim)  # at the idle rate: a moving eye carries the eye and the tool
         except Exception as e:  # noqa: BLE001 — a simulator fault while idle
             self._fault("idle", e)
 
@@ -271,10 +262,9 @@ class Engine:
             if n - self._last_persist >= 25:  # the record so far survives a crash
                 self._last_persist = n
                 self.store.update(task_id, "running", rec.to_dict())
-            if self.scene is not None and time.time() - self._last_scene > 0.1:
-                self._last_scene = time.time()
+            if self.view.task_due():
                 with self.budget.part("view3d"):
-                    self._draw(lambda scene: self._scene_task(scene, rec))
+                    self.view.task(self.sim, self.runner, rec)
 
     def _ahead(self) -> float:
         """How far [s] the simulator is ahead of its real-time pace (negative: behind)."""
@@ -380,7 +370,7 @@ class Engine:
             self._task_fault(rec, "record", e)
             keep = ("kind", "request", "status", "reason", "fault")
             self.store.update(task_id, rec.status, {k: rec.to_dict()[k] for k in keep}, final=True)
-        self._draw(lambda scene: self._scene_task(scene, rec, ended=True))
+        self.view.task(self.sim, self.runner, rec, ended=True)
         if self._owner is not None:
             self.control.touch(self._owner)  # its claim's lapse counts from the task's end
         self.active = None
@@ -437,7 +427,7 @@ class Engine:
             def do() -> None:
                 with self.painter.lock:  # the model is not changed while the painter draws from it
                     self.robot.reset(eye_seed, episode_seed, distractor)
-                self._new_episode_scene()
+                self.view.new_episode(self.sim)
                 with self._stop_lock:
                     self._cleared = max(self._cleared, seen)
                     if not self.stopped:  # a fault latched since stays, and says why
@@ -483,13 +473,14 @@ class Engine:
             "sclera_port": self.sim.port.tolist(),
             "active_task": None if active is None else _task_view(*active, progress),
             "eye_estimate": None if eye is None else {"centre": eye.centre.tolist(), "radius": eye.radius},
+            "known_retina": _known_view(self.runner),
             "frame_id": None if latest is None else latest.frame_id,
             "stopped": self.stopped,
             "perception": self.perception.name,
-            "viser_port": None if self.scene is None else self.scene.port,
+            "viser_port": self.view.port,
             "uncertainty_mm": _last_spread(active[1]) if active else None,
             **({"fault": self._snapshot["fault"]} if "fault" in self._snapshot else {}),
-            **({"scene_fault": self._scene_fault} if self._scene_fault else {}),
+            **({"scene_fault": self.view.fault} if self.view.fault else {}),
         }
 
     def state(self) -> dict[str, Any]:
@@ -537,58 +528,13 @@ class Engine:
             "render_p50_ms": float(np.median(r)) if r.size else None,
         }
 
-    # ------------------------------------------------------------------ 3-D view
-    def _draw(self, fn: Callable[[Scene3D], None]) -> None:
-        """Update the 3-D view with ``fn`` (simulator thread). The view only shows: a fault in it turns it
-        off and says so (``scene_fault`` in the state), and never stops a task or brakes the tool, which
-        on a moving eye would move the needle against the eye."""
-        scene = self.scene
-        if scene is None:
-            return
-        try:
-            fn(scene)
-        except Exception as e:  # noqa: BLE001 — any fault of the view's
-            _log.exception("the 3-D view failed; it is off")
-            self._scene_fault = f"{type(e).__name__}: {e}"
-            self.scene = None
-            with contextlib.suppress(Exception):
-                scene.close()
-
-    def _new_episode_scene(self) -> None:
-        def draw(scene: Scene3D) -> None:
-            scene.eye(self.sim.eye_center, self.sim.radius, self.sim.port, self.sim.forceps)
-            scene.tool(self.sim.state.p, self.sim.state.axis)
-
-        self._draw(draw)
-
-    def _scene_pose(self, scene: Scene3D) -> None:
-        """The eye, and all that rides on it, and the tool where the simulator has them now."""
-        scene.eye_at(self.sim.eye_center, self.sim.port)
-        scene.tool(self.sim.state.p, self.sim.state.axis)
-
-    def _scene_task(self, scene: Scene3D, rec: TaskRecord, ended: bool = False) -> None:
-        """The task so far: its goal, last plan and path; at its end a localization it made (Localize's,
-        with its points, or a vessel task's own)."""
-        goal = rec.result.get("goal") if rec.result else None
-        if goal is None and rec.predictions and rec.kind == "navigate":
-            goal = rec.predictions[-1]["world"][0]
-        scene.task(rec.to_dict(), None if goal is None else np.array(goal), self.sim.port)
-        fit = self.runner.eye if self.runner.current_eye() is not None else None  # this episode's
-        if ended and fit is not None and fit is not self._fit_drawn:
-            self._fit_drawn = fit
-            r = rec.result if rec.kind == "localize" and rec.status == "done" else {}
-            points, inliers = np.array(r.get("points", [])), np.array(r.get("inlier_mask", []))
-            scene.fit(fit.centre, fit.radius, points, inliers, self.runner.eye_port)  # as it was fitted
-        self._scene_pose(scene)
-
     def close(self) -> None:
         self._latch()
         self.wait_idle(10.0)
         self._closing.set()
         self._thread.join(10.0)
         self.painter.close()
-        if self.scene is not None:
-            self.scene.close()
+        self.view.close()
         self.store.close()
 
 
@@ -606,3 +552,12 @@ def _last_spread(rec: TaskRecord) -> float | None:
     if not rec.predictions:
         return None
     return float(np.max(rec.predictions[-1]["spread"]))
+
+
+def _known_view(run: TaskRunner) -> dict[str, Any]:
+    """The retina points the tasks have seen sharply, by source, and the running sphere fitted to them
+    where the eye has it now (None: too few points yet, or too little spread)."""
+    known = run.known_retina()
+    fit = known.sphere(run.robot.sclera_point())
+    running = None if fit is None else {"centre": fit.centre.tolist(), "radius": fit.radius}
+    return {"points": len(known), "sources": known.counts(), "running": running}

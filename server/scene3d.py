@@ -1,5 +1,6 @@
 """The viser 3-D view: the eye (true sphere translucent, the fitted one as a wireframe), the retina points
-localization predicted, the needle and its axis, the sclera port, the goal, the plan and the executed path.
+localization predicted, the points the tasks have seen sharply with the running sphere fitted to them, the
+needle and its axis, the sclera port, the goal, the plan and the executed path.
 Scene units are mm, as everywhere."""
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ class Scene3D:
         """A new eye: the true sphere, translucent, and its sclera port; the last eye's fit and tasks go.
         ``forceps`` (its tip and axis), when in view: drawn as the simulator has it (jaws and shaft as one
         line), riding on the eye as it does there."""
-        for name in ("/eye/fit", "/eye/points", "/eye/forceps", "/task/goal", "/task/plan", "/task/path"):
+        gone = ("/eye/fit", "/eye/points", "/eye/known", "/eye/running", "/eye/forceps")
+        for name in (*gone, "/task/goal", "/task/plan", "/task/path"):
             self.scene.remove_by_name(name)
         self._riders.clear()
         if forceps is not None:
@@ -111,6 +113,31 @@ class Scene3D:
         else:
             self.scene.remove_by_name("/eye/points")
         self._ride("fit", [sphere] if cloud is None else [sphere, cloud], port)
+
+    def known(self, points: Array, running: tuple[Array, float] | None, port: Array) -> None:
+        """The retina points the tasks have seen sharply (orange) and the running sphere fitted to them (a
+        grey wireframe; None: too few yet, or the eye localized), as they are with the port at ``port``."""
+        nodes: list[Any] = []
+        P = np.asarray(points, np.float32).reshape(-1, 3)
+        if len(P):
+            colors = np.tile(np.array([[255, 150, 30]], np.uint8), (len(P), 1))
+            nodes.append(self.scene.add_point_cloud("/eye/known", P, colors, point_size=0.35))
+        else:
+            self.scene.remove_by_name("/eye/known")
+        if running is not None:
+            nodes.append(
+                self.scene.add_icosphere(
+                    "/eye/running",
+                    radius=float(running[1]),
+                    color=(150, 150, 150),
+                    subdivisions=2,
+                    wireframe=True,
+                    position=tuple(running[0]),
+                )
+            )
+        else:
+            self.scene.remove_by_name("/eye/running")
+        self._ride("known", nodes, port)
 
     def tool(self, tip: Array, axis: Array, shaft_mm: float = 14.0) -> None:
         pose = np.concatenate([tip, axis]).astype(float)

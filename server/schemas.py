@@ -133,6 +133,12 @@ class EyeEstimateOut(BaseModel):
     radius: float
 
 
+class KnownRetinaOut(BaseModel):
+    points: int  # retina points the tasks have seen sharply this episode (landings, hops, survey looks)
+    sources: dict[str, int]  # … by source
+    running: EyeEstimateOut | None  # the sphere fitted to them; None while too few or too little spread
+
+
 class StateOut(BaseModel):
     """The engine's snapshot. ``fault`` and ``scene_fault`` are present only while there is one: routes that
     return it exclude unset fields, so the JSON has exactly the snapshot's keys."""
@@ -149,6 +155,7 @@ class StateOut(BaseModel):
     sclera_port: list[float]  # (3,) world [mm]
     active_task: ActiveTaskOut | None
     eye_estimate: EyeEstimateOut | None
+    known_retina: KnownRetinaOut  # what the tasks have seen of the retina; Localize reuses it
     frame_id: int | None  # the latest published frame
     stopped: bool  # STOP latched (until reset)
     perception: str

@@ -89,7 +89,12 @@ async function showState() {
   $("sclera").textContent = fmt(s.sclera_error_mm, 4) + " mm";
   $("perception").textContent = s.perception;
   $("uncertainty").textContent = s.uncertainty_mm == null ? "—" : fmt(s.uncertainty_mm) + " mm";
-  $("eye").textContent = s.eye_estimate ? `r = ${fmt(s.eye_estimate.radius)} mm` : "not localized";
+  // localized, or what the tasks have seen of the retina so far: its points and the sphere they fit
+  const known = s.known_retina;
+  const n = known ? known.points : 0;
+  const seen = n ? `${n} retina point${n === 1 ? "" : "s"} known` : "no retina point known";
+  const running = known && known.running ? `, running fit r = ${fmt(known.running.radius)} mm` : "";
+  $("eye").textContent = s.eye_estimate ? `r = ${fmt(s.eye_estimate.radius)} mm` : `not localized · ${seen}${running}`;
   $("stop").classList.toggle("latched", s.stopped);
   $("role").textContent = token ? "controller" : "viewer (read-only)";
   // the box shows the state (whoever set it, API clients too), but what was asked until a newer episode

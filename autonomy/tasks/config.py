@@ -134,13 +134,17 @@ class GuardConfig:
     tip_free_mm: float = 0.6  # … counted from this far behind the tip (the tip may cover its goal)
     max_retract_mm: float = 5.0  # the longest back-out along the shaft in one retract
     min_insertion_mm: float = 3.0  # a retract leaves the tip at least this far past the port
+    lift_mm: float = (
+        1.0  # a navigate or localize begun with the tip at its landing backs it out this far first
+    )
 
     def __post_init__(self) -> None:
         if not (self.max_spread_mm > 0 and self.max_estimate_age_s > 0 and self.max_compute_s > 0):
             raise ValueError(f"bad guard settings: {self}")
         if not (self.track_tolerance_mm > 0 and self.track_fault_s >= 0 and self.max_goal_off_retina_mm > 0):
             raise ValueError(f"bad guard settings: {self}")
-        if not (self.min_insertion_mm > 0 and self.max_retract_mm > 0 and self.tool_clear_px >= 0):
+        retracts = self.min_insertion_mm > 0 and self.max_retract_mm > 0 and self.lift_mm >= 0
+        if not (retracts and self.tool_clear_px >= 0):
             raise ValueError(f"bad retract settings: {self}")
 
 
@@ -177,6 +181,18 @@ class LocalizeConfig:
             raise ValueError(f"bad survey settings: {self}")
         if not (self.port_spread_mm >= 0 and self.port_bend_mm >= 0 and math.isfinite(self.port_wall_mm)):
             raise ValueError(f"bad port-anchor settings: {self}")
+
+
+@dataclass(frozen=True)
+class KnownConfig:
+    """The running eye estimate: a sphere fitted to the retina points the tasks have seen sharply."""
+
+    min_span_mm: float = 2.0  # the points must spread this far across the retina, both ways, to be fitted
+    max_off_mm: float = 0.5  # on an eye not localized, a goal estimate this far off that sphere is refused
+
+    def __post_init__(self) -> None:
+        if not (self.min_span_mm >= 0 and self.max_off_mm > 0):
+            raise ValueError(f"bad known-retina settings: {self}")
 
 
 @dataclass(frozen=True)
@@ -220,6 +236,7 @@ class TaskConfig:
     fusion: FusionConfig = field(default_factory=FusionConfig)
     guards: GuardConfig = field(default_factory=GuardConfig)
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
+    known: KnownConfig = field(default_factory=KnownConfig)
     vessel: VesselConfig = field(default_factory=VesselConfig)
     eye_motion: EyeMotionConfig = field(default_factory=EyeMotionConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)

@@ -18,9 +18,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autonomy.calibration import fit_correction
+from autonomy.tasks.known import KnownRetina
 from autonomy.tasks.navigate import Navigation
 from autonomy.tasks.records import TaskRecord, TaskRefused
-from planning.fitting import SurfaceAnchor, fit_ellipsoid, fit_sphere_ransac
+from planning.fitting import fit_ellipsoid, fit_sphere_ransac
 from planning.lie import Array
 
 if TYPE_CHECKING:
@@ -41,7 +42,8 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     rests inside the eye, whose ball is convex: none passes nearer the retina than the rests at its
     ends. A station refused (its estimate too uncertain even close in, the goal drifting, a plan over a
     limit) is skipped with the tool at rest, and retried once from another rest; a fault ends the task.
-    Returns the certain points and pixels, and each station's retina estimate (None where refused)."""
+    Its certain points are kept with the known retina (``run.known_retina``), each with its pixel as it was
+    seen. Returns each station's retina estimate (None where refused) and the visits."""
     cfg, robot = run.cfg, run.robot
     start = robot.state()[0:3].copy()
     port0 = robot.sclera_point().copy()
@@ -54,8 +56,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     ring = cfg.localize.survey_patch_px * np.stack([np.cos(turns), np.sin(turns)], 1)
     patch = np.vstack([np.zeros((1, 2)), np.round(ring, 9)])  # (1 + dirs, 2): the station first
     retina: list[list[float] | None] = [None] * len(stations)
-    pts, pix, visits = [np.zeros((0, 3))], [np.zeros((0, 2))], []
-    seen_at: list[Array] = [np.zeros((0, 5))]  # (pixel, point) as seen, both at the frame's time
+    visits: list[dict[str, Any]] = []
     todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
     been: list[tuple[Array, Array]] = []  # (pixel, tip in the eye's frame at the start) of each rest
     at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
@@ -83,7 +84,9 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         visit: dict[str, Any] = {"station": i, "uv": stations[i].tolist(), "retry": retry}
         visits.append(visit)
         try:
-            stages = 0 if been else cfg.localize.survey_first_stages  # from the start: a descent
+            # from the start: a descent, to the first station only (staged on one station after another
+            # while none was flown, the tool walked 20 mm through the retina)
+            stages = cfg.localize.survey_first_stages if len(visits) == 1 else 0
             out = Navigation(run, rec, stations[i][None], cfg.localize.survey_hover_mm, stages).run()
         except TaskRefused as e:
             robot.hold()
@@ -113,9 +116,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         beside = np.any(uv != np.asarray(out["goal_uv"]), axis=1)
         world = est.world - np.outer(np.asarray(run.perception.look_bias_mm)[beside.astype(int)], [0, 0, 1])
         ok, back = run.certain(est), moved()  # on a moving eye: all in the eye's frame at the start
-        pts.append(world[ok] - back)
-        pix.append(uv[ok])
-        seen_at.append(np.hstack([uv[ok], world[ok]]))
+        run.known_retina().add(world[ok], uv[ok], robot.sclera_point().copy(), "survey")
         seen = (world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
         retina[i] = seen.tolist()
         if look[2] < rest[2]:
@@ -127,13 +128,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     run.fly_to(rec, start + moved())
     now = moved()  # … and back to where the eye is now
     retina = [None if q is None else (np.asarray(q) + now).tolist() for q in retina]
-    return {
-        "points": np.vstack(pts) + now,
-        "pixels": np.vstack(pix),
-        "seen": np.vstack(seen_at),
-        "retina": retina,
-        "visits": visits,
-    }
+    return {"retina": retina, "visits": visits}
 
 
 def calibrate(run: TaskRunner, seen: Array) -> dict[str, Any]:
@@ -158,36 +153,56 @@ def calibrate(run: TaskRunner, seen: Array) -> dict[str, Any]:
     }
 
 
+def unknown(run: TaskRunner, stations: Array, known: KnownRetina) -> Array:
+    """Which station pixels (K, 2) have no known retina point, where the eye has them now, nearer than half
+    the stations' spacing in the image: the survey flies only to these."""
+    if not len(known):
+        return np.ones(len(stations), bool)
+    h, w = run.robot.camera().image.shape[:2]
+    counts, margin = np.asarray(run.cfg.localize.survey_grid, float), run.cfg.localize.survey_margin
+    spacing = float(np.min((1 - 2 * margin) * np.array([w, h]) / np.maximum(counts - 1, 1)))
+    seen = run.project(known.now(run.robot.sclera_point()))
+    near = np.linalg.norm(stations[:, None, :] - seen[None, :, :], axis=2).min(1)
+    return np.asarray(near > spacing / 2)
+
+
 def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> dict[str, Any]:
-    """Fit the retina's sphere to the grid's predictions from this frame, or, too few of them certain,
-    survey the ``survey_grid`` stations and fit to the survey's points. ``extra`` pixels (a vessel's
-    waypoints) are surveyed too, after the grid's: their retina estimates come last in the result's
-    ``survey.retina``."""
+    """Fit the retina's sphere to the grid's predictions from this frame with the retina points already
+    known (``known.py``), or, too few of the frame's certain, to the known points after surveying the
+    ``survey_grid`` stations where none is known yet. ``extra`` pixels (a vessel's waypoints) are surveyed
+    too, after the grid's: their retina estimates come last in the result's ``survey.retina``."""
     cfg = run.cfg
+    run.lift_off(rec)
+    known = run.known_retina()
+    reused = known.counts()
     uv = run.grid_pixels()
     est = run.perceive(rec, uv)
     run.check_fresh(est)
     # points the network is unsure of are left out of the fit (the oracle's spread is 0)
     ok = run.certain(est)
-    pts, pix = est.world[ok], uv[ok]
-    seen = np.hstack([pix, pts])
+    here = run.robot.sclera_point()
+    pts, pix = np.vstack([est.world[ok], known.now(here)]), np.vstack([uv[ok], known.pixels])
+    seen = np.vstack([np.hstack([uv[ok], est.world[ok]]), known.seen()])
     surveyed: dict[str, Any] | None = None
+    grid: Array | None = None  # the survey's stations, where one frame is not enough
+    todo = 0  # the survey's stations where no point was known
     what = f"{int(ok.sum())} of {len(uv)} grid pixels predicted within a spread of "
-    what += f"{cfg.guards.max_spread_mm} mm"
+    what += f"{cfg.guards.max_spread_mm} mm, {len(known)} retina points known"
     if ok.sum() < cfg.localize.survey_min_points and min(cfg.localize.survey_grid) > 0:
-        stations = image_grid(run, cfg.localize.survey_grid, cfg.localize.survey_margin)
+        grid = image_grid(run, cfg.localize.survey_grid, cfg.localize.survey_margin)
+        open_ = unknown(run, grid, known)
+        stations, todo = grid[open_], int(open_.sum())
         if extra is not None:
             stations = np.vstack([stations, extra])
-        surveyed = survey(run, rec, stations)
-        pts, pix, seen = surveyed["points"], surveyed["pixels"], surveyed["seen"]
-        flown = sum(v["status"] == "done" for v in surveyed["visits"])
-        what = f"surveyed {flown} of {len(stations)} stations: {len(pts)} points certain"
+        if len(stations):
+            surveyed = survey(run, rec, stations)
+        flown = 0 if surveyed is None else sum(v["status"] == "done" for v in surveyed["visits"])
+        pts, pix, seen = known.now(run.robot.sclera_point()), known.pixels, known.seen()
+        what = f"surveyed {flown} of {len(stations)} stations ({len(grid) - todo} of {len(grid)} already "
+        what += f"known): {len(pts)} points certain"
     t0 = time.perf_counter()
     port = run.robot.sclera_point().copy()  # where the port is now, as are the points
-    anchor = None
-    if cfg.localize.port_spread_mm > 0:
-        loc = cfg.localize
-        anchor = SurfaceAnchor(port[None], loc.port_wall_mm, loc.port_spread_mm, loc.port_bend_mm)
+    anchor = run.port_anchor(port)
     try:
         sphere = fit_sphere_ransac(pts, cfg.localize.ransac, anchor)
     except ValueError as e:
@@ -230,5 +245,9 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
         }
     if surveyed is not None:
         out["survey"] = {"retina": surveyed["retina"], "visits": surveyed["visits"]}
+    # what was known before it, by source, and how many survey stations it left unflown for that
+    out["known"] = {"reused": reused, "stations_known": len(grid) - todo if grid is not None else 0}
     out["ellipsoid"] = ell
+    loc = cfg.localize
+    known.refit(port, loc.ransac, anchor, loc.radius_range_mm, cfg.known)  # the running sphere, as Localize
     return out

@@ -272,6 +272,8 @@ class Navigation:
             est, uv, stages = first_estimate(run, rec, uv, tracker, stages_max, self.under_tip, self.looked)
             run.check_fresh(est)
             run.check_on_retina(est.world)
+            if eye is None:
+                run.check_on_known(est.world)
         self.prior = self.eye_prior(eye, uv[0], est.world[0]) if on_eye and eye is not None else None
         if riding is not None:  # the depth its pixel follows by: the first estimate, else the sphere's point
             riding.see(est.world[0:1])
@@ -329,6 +331,8 @@ class Navigation:
                     f"{cfg.guards.max_spread_mm} mm in flight: stopped, confirm the goal"
                 )
             run.check_fresh(est)
+            if eye is None:
+                run.check_on_known(est.world, brake=True)
             # fusing assumes one target: estimates from before the image-tracked eye moved it are of a
             # stale position (riding ones are held as of the click)
             if riding is None:

@@ -24,13 +24,14 @@ from autonomy.robot import Robot
 from autonomy.tasks import localize, transit, vessel
 from autonomy.tasks.config import TaskConfig
 from autonomy.tasks.fusion import certain, off_sphere
+from autonomy.tasks.known import KnownRetina
 from autonomy.tasks.navigate import RidingPixels
 from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused, TaskStatus, TaskStopped
 from planning import costs
 from planning.control import PoseHold, TrackingController
 from planning.ddp import DDPConfig, DDPResult, WarmStart, shift_warm_start, solve
 from planning.dynamics import RigidBodyDynamics
-from planning.fitting import SphereFit
+from planning.fitting import SphereFit, SurfaceAnchor
 from planning.lie import Array, unpack_state
 from planning.problems import reach_problem, vessel_problem
 from planning.validation import PlanLimits, validate_plan
@@ -69,6 +70,7 @@ class TaskRunner:
         # the nominal calibration's correction fitted at this episode's latest localization (None: nominal)
         self.correction: tuple[int, ImageCorrection] | None = None
         self.eye_port = np.zeros(3)
+        self._known = KnownRetina()  # the retina points the tasks have seen sharply (``known_retina``)
         self._hold = PoseHold(rc.mass, rc.inertia)
         # what ``ride`` keeps: (episode, the state its last step left, where the tip rests and its rotation,
         # the port then)
@@ -167,6 +169,28 @@ class TaskRunner:
         shift = self.robot.sclera_point() - self.eye_port
         return dataclasses.replace(self.eye, centre=self.eye.centre + shift) if np.any(shift) else self.eye
 
+    def known_retina(self) -> KnownRetina:
+        """This episode's known retina points and the running sphere fitted to them (``known.py``)."""
+        if self._known.episode != self.robot.episode:
+            self._known = KnownRetina(self.robot.episode)
+        return self._known
+
+    def learn(self, points: Array, pixels: Array, source: str) -> None:
+        """Keep retina points (K, 3) seen sharply at pixels (K, 2) now, and refit the running sphere."""
+        known, port = self.known_retina(), self.robot.sclera_point().copy()
+        known.add(points, pixels, port, source)
+        loc = self.cfg.localize
+        known.refit(port, loc.ransac, self.port_anchor(port), loc.radius_range_mm, self.cfg.known)
+
+    def port_anchor(self, port: Array) -> SurfaceAnchor | None:
+        """The sclera port as a sphere fit's anchor: on the wall's outer surface, a wall's thickness (the
+        adult mean, with its spread) outside the retina; None where the fit is not anchored."""
+        loc = self.cfg.localize
+        if loc.port_spread_mm <= 0:
+            return None
+        P = np.asarray(port, float)[None]
+        return SurfaceAnchor(P, loc.port_wall_mm, loc.port_spread_mm, loc.port_bend_mm)
+
     def project(self, points: Array) -> Array:
         """World points (K, 3) → pixels (K, 2): the robot's nominal calibration, corrected as this episode's
         localization measured it (``autonomy.calibration``)."""
@@ -257,6 +281,24 @@ class TaskRunner:
             raise TaskRefused(
                 f"predicted goal {off.max():.3f} mm off the localized retina (limit "
                 f"{self.cfg.guards.max_goal_off_retina_mm} mm): paused, confirm the goal or localize again"
+            )
+
+    def check_on_known(self, points: Array, brake: bool = False) -> None:
+        """Property: on an eye not localized, a goal estimate far off the running sphere of the retina points
+        known (``known.max_off_mm``) is not acted on, however certain the network says it is: its depth is
+        confidently wrong there (a hover over one such went 0.6 mm into the retina). ``brake``: in flight."""
+        known = self.known_retina()
+        sphere = known.sphere(self.robot.sclera_point())
+        if sphere is None:
+            return
+        off = float(off_sphere(np.atleast_2d(points), sphere).max())
+        if off > self.cfg.known.max_off_mm:
+            if brake:
+                self.robot.hold()
+            raise TaskRefused(
+                f"predicted goal {off:.2f} mm off the sphere of the {len(known)} retina points known (limit "
+                f"{self.cfg.known.max_off_mm} mm): its depth is not trusted; stopped, localize the eye or "
+                "click elsewhere"
             )
 
     def insertion(self) -> tuple[Array, Array, float]:
@@ -518,6 +560,22 @@ class TaskRunner:
     def retract(self, mm: float, record: TaskRecord | None = None) -> TaskRecord:
         rec = record or TaskRecord("retract", {"mm": mm})
         return self.run(rec, lambda r: self._retract(r, mm))
+
+    def lift_off(self, rec: TaskRecord) -> bool:
+        """Back the tip out ``guards.lift_mm`` along the shaft where it rests at the landing it made (the
+        known retina's last point): from contact the network's look beneath and beside the tip is least
+        sure of its depth, and a hover over a point seen from there went 0.8 mm into the retina. Backing
+        out along the shaft moves the tip toward the port, inside the eye's ball and away from the wall.
+        True where it lifted."""
+        known, lift = self.known_retina(), self.cfg.guards.lift_mm
+        if lift == 0 or not len(known) or known.sources[-1] != "landing":
+            return False
+        p, axis, inside = self.insertion()
+        if np.linalg.norm(known.now(self.robot.sclera_point())[-1] - p) > 0.02:
+            return False  # moved since it landed
+        self.fly_to(rec, p - min(lift, inside - self.cfg.guards.min_insertion_mm) * axis)
+        self.check_stop()
+        return True
 
     def _retract(self, rec: TaskRecord, mm: float) -> dict[str, Any]:
         """Back the tip out ``mm`` along the shaft, toward the port, to rest: no perception is needed (the

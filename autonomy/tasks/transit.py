@@ -118,7 +118,8 @@ def transit(
                 ) from e
             step = step / 2 if step / 2 >= cfg.min_step_px else 0.0
         else:
-            hop.update(status="done", tip=out["tip"])
+            hop.update(status="done", tip=out["tip"], goal=out["goal"])
+            run.learn(np.array(out["goal"]), np.array(out["goal_uv"]), "hop")  # seen sharply from over it
             flown, step = flown + 1, cfg.step_px
         finally:
             for p in rec.predictions[seen:]:  # the hop's own looks, not the goal's
@@ -132,13 +133,18 @@ def transit(
 
 def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
     """Land on the retina point at pixel uv (1, 2): on an eye not yet localized after guarded transit
-    toward it (none where its first estimate is certain enough), then as navigate lands."""
+    toward it (none where its first estimate is certain enough), then as navigate lands. The tip at rest on
+    the retina is a known retina point (``run.learn``); from there the next begins by backing it out
+    (``run.lift_off``)."""
+    run.lift_off(rec)
     if run.current_eye() is not None or run.cfg.transit.max_hops == 0:
-        return Navigation(run, rec, uv).run()
-    motion = run.cfg.eye_motion
-    riding = motion.navigate_port_motion and motion.tracker is not None
-    tracker = RidingPixels(run.robot, uv, run.project) if riding else run.make_tracker(uv)
-    uv, hops, looked = transit(run, rec, uv, tracker)
-    out = Navigation(run, rec, uv, under_tip=looked is None, looked=looked).run()
-    out["transit"] = {"hops": sum(h["status"] == "done" for h in hops), "tried": hops}
+        out = Navigation(run, rec, uv).run()
+    else:
+        motion = run.cfg.eye_motion
+        riding = motion.navigate_port_motion and motion.tracker is not None
+        tracker = RidingPixels(run.robot, uv, run.project) if riding else run.make_tracker(uv)
+        uv, hops, looked = transit(run, rec, uv, tracker)
+        out = Navigation(run, rec, uv, under_tip=looked is None, looked=looked).run()
+        out["transit"] = {"hops": sum(h["status"] == "done" for h in hops), "tried": hops}
+    run.learn(np.array(out["tip"]), np.array(out["goal_uv"]), "landing")
     return out

@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 
 from autonomy.tasks import TaskConfig
 
-TASKS = ("navigate", "distractor", "localize", "vessel", "near", "far", "localized")
+TASKS = ("navigate", "distractor", "localize", "vessel", "near", "far", "localized", "worked")
 DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)  # held-out eyes: the network never trained on them
 PERCEPTIONS = ("net", "oracle")
 

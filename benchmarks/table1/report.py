@@ -19,7 +19,7 @@ from benchmarks.table1.targets import FAR_PX, NEAR_PX, NEAR_START_MM
 from sim.config import SimConfig
 
 # as BENCH.md lists them
-TASK_ORDER = ("navigate", "distractor", "near", "far", "localized", "localize", "vessel")
+TASK_ORDER = ("navigate", "distractor", "near", "far", "localized", "localize", "worked", "vessel")
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
     "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},
@@ -214,6 +214,20 @@ def bench_markdown(b: dict[str, Any]) -> str:
             f"{f(ell['radii_error_mm']['max'], 3)} max (unused: the tasks fly on the sphere)"
             if ell
             else ""
+        ),
+        *(
+            [
+                f"- localize after ten clicks across the image in a row (the clicks: landed "
+                f"{wk['clicks']['landed']} of {wk['clicks']['n']}, x / y / z mean "
+                + " / ".join(f(wk["clicks"]["err_mm"][ax], 3) for ax in "xyz")
+                + f" mm, deepest {f(wk['clicks']['deepest_mm'], 3)} mm in): {wk['done']} of {wk['n']} done, "
+                f"{f(wk['stations_known'], 0)} of the survey's stations already known (median); centre "
+                + " / ".join(f(wk["center_error_mm"][ax], 3) for ax in "xyz")
+                + f" mm, radius {f(wk['radius_error_mm'], 3)} mm; time {f(wk['time_s']['median'], 1)} / "
+                f"{f(wk['time_s']['p95'], 1)} s median / p95"
+            ]
+            if (wk := b.get("worked"))
+            else []
         ),
         "- vessel: the table's tracking error is the tip's at each waypoint against the true hover point "
         "there; against the plan's waypoint (the paper's trajectory tracking) it is x / y / z "

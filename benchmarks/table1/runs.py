@@ -14,7 +14,7 @@ fresh episodes with the tip at the service's start (``NEAR_START_MM`` above the 
 ``NEAR_PX`` from it, away from the port; far: the same from ``FAR_PX`` away, across the image (reached by
 guarded transit). Localized: navigation's targets and starts on an eye localized
 first, as at the service (one episode per eye, the localization's; the tool brought to each start in
-turn).
+turn). Worked: Localize on each eye after ten clicks across it in a row, reusing what they saw.
 """
 
 from __future__ import annotations
@@ -40,8 +40,16 @@ from benchmarks.table1.stats import (
     paired_errors,
     timing_summary,
     vessel_summary,
+    worked_summary,
 )
-from benchmarks.table1.targets import FAR_PX, NEAR_START_MM, near_target, target_grid, vessel_pixels
+from benchmarks.table1.targets import (
+    FAR_PX,
+    NEAR_START_MM,
+    near_target,
+    target_grid,
+    vessel_pixels,
+    work_clicks,
+)
 from planning.lie import Array
 from sim.config import AnatomyConfig, EyeConfig, RenderConfig, SimConfig
 
@@ -216,39 +224,71 @@ class Bench:
         for j, eye in enumerate(self.bench_cfg.eye_seeds):
             self.robot.reset(eye, 20_000 + j, False)
             t_click = self.robot.time
-            rec = self.runner.localize()
-            self.records.append(rec)
-            row: dict[str, Any] = {
-                "eye_seed": eye,
-                "status": rec.status,
-                "reason": rec.reason,
-                **_times(rec, self.robot.time - t_click),
-            }
-            if rec.truth:  # a survey flew (none: closest_mm None): how near the retina it came
-                clear = float(np.array(rec.truth)[:, 1].min())
-                row.update(closest_mm=clear, penetration=max(0.0, -clear))
-            if rec.status == "done":
-                c = np.array(rec.result["centre"])
-                row.update(
-                    centre_err=(c - self.sim.eye_center).tolist(),
-                    radius_err=rec.result["radius"] - self.sim.radius,
-                    true_centre=self.sim.eye_center.tolist(),
-                    true_radius=self.sim.radius,
-                    surface_err=self._surface_errors(c, rec.result["radius"]),
-                    result=rec.result,
-                )
-                if "survey" in rec.result:
-                    row["look_bias_mm"] = self._look_bias(rec.result)
-                ell = rec.result["ellipsoid"]
-                if "centre" in ell:
-                    row.update(
-                        ellipsoid_centre_err=(np.array(ell["centre"]) - self.sim.eye_center).tolist(),
-                        ellipsoid_radii_err=ellipsoid_axis_errors(
-                            ell["radii"], ell["axes"], self.sim.semi_axes
-                        ).tolist(),
-                    )
-            rows.append(row)
+            rows.append(self._localized(self.runner.localize(), eye, t_click))
         return localize_summary(rows, self.perception.look_bias_mm), rows
+
+    def _localized(self, rec: TaskRecord, eye: int, t_click: float) -> dict[str, Any]:
+        """A localization's row: its fit against the eye's true centre, radius and semi-axes, and a survey's
+        points against the ray casts of their pixels."""
+        self.records.append(rec)
+        row: dict[str, Any] = {
+            "eye_seed": eye,
+            "status": rec.status,
+            "reason": rec.reason,
+            **_times(rec, self.robot.time - t_click),
+        }
+        if rec.truth:  # a survey flew (none: closest_mm None): how near the retina it came
+            clear = float(np.array(rec.truth)[:, 1].min())
+            row.update(closest_mm=clear, penetration=max(0.0, -clear))
+        if rec.status == "done":
+            c = np.array(rec.result["centre"])
+            row.update(
+                centre_err=(c - self.sim.eye_center).tolist(),
+                radius_err=rec.result["radius"] - self.sim.radius,
+                true_centre=self.sim.eye_center.tolist(),
+                true_radius=self.sim.radius,
+                surface_err=self._surface_errors(c, rec.result["radius"]),
+                result=rec.result,
+            )
+            if "survey" in rec.result:
+                row["look_bias_mm"] = self._look_bias(rec.result)
+            ell = rec.result["ellipsoid"]
+            if "centre" in ell:
+                row.update(
+                    ellipsoid_centre_err=(np.array(ell["centre"]) - self.sim.eye_center).tolist(),
+                    ellipsoid_radii_err=ellipsoid_axis_errors(
+                        ell["radii"], ell["axes"], self.sim.semi_axes
+                    ).tolist(),
+                )
+        return row
+
+    def worked(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """Localize after work: on each eye from the service's start, ``work_clicks`` navigated in a row
+        (each from where the last left the tool, by guarded transit where need be; the next in turn that
+        the needle does not cover, as a surgeon would click), then Localize, which
+        reuses the retina points they left known; its row as the localize task's, with the clicks'."""
+        w, h = self.sim_cfg.camera.width, self.sim_cfg.camera.height
+        rows = []
+        for j, eye in enumerate(self.bench_cfg.eye_seeds):
+            self.robot.reset(eye, 40_000 + j, False)
+            self._keep_frame(eye, False)
+            self.sim.place_tip_at_start(NEAR_START_MM)
+            clicks, todo = [], list(work_clicks(w, h))
+            while todo:  # as a surgeon works: the next target in turn that the needle does not cover
+                hidden = self.runner.on_the_needle(np.array(todo))[0]
+                uv = todo.pop(int(np.argmin(hidden)))
+                g_eye = self.sim.to_eye(self.sim.pixel_to_retina(uv[None])[0])
+                rec = self.runner.navigate(float(uv[0]), float(uv[1]))
+                self.records.append(rec)
+                err = self.sim.state.p - self.sim.from_eye(g_eye)
+                clear = [t[1] for t in rec.truth]
+                row = {"status": rec.status, "reason": rec.reason, "err": err.tolist()}
+                clicks.append({**row, "closest_mm": min(clear, default=None)})
+            t_click = self.robot.time
+            row = self._localized(self.runner.localize(), eye, t_click)
+            row["clicks"] = clicks
+            rows.append(row)
+        return worked_summary(rows, self.perception.look_bias_mm), rows
 
     def _surface_errors(self, centre: Array, radius: float) -> list[float]:
         """The fitted sphere's distance [mm] from the true retina at the localization grid's pixels: the
@@ -344,6 +384,8 @@ def run_bench(cfg: BenchConfig) -> BenchRun:
                 )
             elif task == "localize":
                 out[task], rows[task] = b.localize()
+            elif task == "worked":
+                out[task], rows[task] = b.worked()
             elif task == "vessel":
                 out[task], rows[task] = b.vessel()
         if "navigate" in rows and "distractor" in rows:

@@ -232,6 +232,26 @@ def localize_summary(rows: list[dict[str, Any]], look_bias_applied: Sequence[flo
     }
 
 
+def worked_summary(rows: list[dict[str, Any]], look_bias_applied: Sequence[float]) -> dict[str, Any]:
+    """Localize after work (one row per eye): the localization's figures as the localize task's, how many
+    survey stations the clicks before it left known, and the clicks themselves: landed, their error, the
+    nearest any came to the retina, and their refusals."""
+    out = localize_summary(rows, look_bias_applied)
+    known = [r["result"]["known"]["stations_known"] for r in rows if r["status"] == "done"]
+    out["stations_known"] = summary(known, ("median",))["median"]
+    clicks = [c for r in rows for c in r["clicks"]]
+    landed = [c for c in clicks if c["status"] == "done"]
+    closest = [c["closest_mm"] for c in clicks if c["closest_mm"] is not None]
+    out["clicks"] = {
+        "n": len(clicks),
+        "landed": len(landed),
+        "err_mm": axis_means(np.abs([c["err"] for c in landed])),
+        "deepest_mm": max(0.0, -min(closest, default=0.0)),
+        "refusals": refusal_counts(clicks),
+    }
+    return out
+
+
 def vessel_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The vessel task's figures from its rows (one per eye), over every waypoint and step of the flights
     that finished."""

@@ -15,6 +15,14 @@ NEAR_START_MM = SERVICE_START_HEIGHT_MM  # … from the service's start height
 FAR_PX = 240.0  # a click across the image from there (~9.6 mm; kept inside the image)
 
 
+def work_clicks(width: int, height: int) -> Array:
+    """Ten clicks (10, 2) across the image in a row, as a surgeon works round the fundus: two rows of five
+    over the middle 50 % of its width, the second row back the other way."""
+    us = np.linspace(0.25 * width, 0.75 * width, 5)
+    top, bottom = [(u, 0.35 * height) for u in us], [(u, 0.65 * height) for u in us[::-1]]
+    return np.array(top + bottom)
+
+
 def target_grid(n: int, width: int, height: int, margin: float = 0.15) -> Array:
     """n pixels (n, 2) on a near-square grid over the image inside ``margin`` (row-major, truncated)."""
     cols = int(np.ceil(np.sqrt(n * width / height)))

@@ -208,3 +208,23 @@ def test_a_localized_eye_moves_with_the_port(sim: EyeSim) -> None:
     assert np.linalg.norm(now - c0) > 0.05
     eye = run.current_eye()
     assert eye is not None and np.linalg.norm(eye.centre - now) < 0.02
+
+
+def test_a_survey_stages_only_toward_its_first_station(sim: EyeSim) -> None:
+    """Nothing seen certainly from anywhere: the first station is closed in on in at most
+    ``survey_first_stages`` stages and refused; no other station is, so the tool does not walk from one
+    uncertain estimate to the next (staged on each station in turn while none was flown, it went 20 mm
+    through the retina). The localization is refused with the tool at rest."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3001, 9, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([320.0, 240.0]), 2.5)
+
+    def unsure(e: Estimate) -> Estimate:
+        return dataclasses.replace(e, spread=np.full_like(e.spread, 0.8))
+
+    run.perception = Tampered(run.perception, unsure)
+    rec = run.localize()
+    assert rec.status == "refused", rec.reason
+    stages = [p for p in rec.plans if p["label"] == "stage"]
+    assert 1 <= len(stages) <= SURVEY.localize.survey_first_stages
+    assert np.array(rec.truth)[:, 1].min() > 0.5 and np.linalg.norm(sim.state.v) == 0.0

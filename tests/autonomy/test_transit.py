@@ -114,3 +114,28 @@ def test_transit_on_a_moving_eye_follows_the_clicked_point_on_the_port(sim: EyeS
     assert rec.result["transit"]["hops"] >= 2
     assert np.linalg.norm(sim.state.p - sim.from_eye(goal_eye)) <= 0.03
     assert np.array(rec.truth)[:, 1].min() >= -0.01
+
+
+def test_a_navigation_begun_at_its_landing_first_backs_out_along_the_shaft(sim: EyeSim) -> None:
+    """From contact the network's look beneath and beside the tip is least sure of its depth (a hover over
+    a point seen from there went 0.8 mm into the retina): the next click first backs the tip out 1 mm
+    along the shaft, toward the port, inside the eye and away from the wall, and then flies. A tip that has
+    moved since its landing is not lifted."""
+    run = make_runner(sim)
+    run.robot.reset(3000, 36, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([320.0, 240.0]), 1.5)
+    assert run.navigate(330.0, 250.0).status == "done"
+    p, axis, _ = run.insertion()
+    rec = run.navigate(370.0, 230.0)
+    assert rec.status == "done", rec.reason
+    path = np.array(rec.path)[:, 1:4]
+    lifted = p - run.cfg.guards.lift_mm * axis
+    k = int(np.argmin(np.linalg.norm(path - lifted, axis=1)))
+    assert np.linalg.norm(path[k] - lifted) < 0.01  # it came to the lifted point …
+    off = path[: k + 1] - p
+    along = off @ axis
+    assert np.all(np.linalg.norm(off - np.outer(along, axis), axis=1) < 0.01)  # … back along the shaft
+    assert np.all(along <= 1e-6) and np.array(rec.truth)[: k + 1, 1].min() >= -0.01
+    assert np.linalg.norm(sim.state.p - sim.pixel_to_retina(np.array([[370.0, 230.0]]))[0]) <= 0.02
+    assert run.retract(1.0).status == "done"
+    assert not run.lift_off(rec)  # no longer at its landing

@@ -39,6 +39,8 @@ KEYS: dict[str, dict[str, set[str] | None]] = {
     "localize": {"center_error_mm": XYZ, "radius_error_mm": None, "time_s": {"median", "p95"}},
     "vessel": {"tracking_error_mm": XYZ, "plan_tracking_error_mm": XYZ, "hover_error_mm": {"mean", "max"},
                "sclera_error_mm": {"mean", "max"}, "penetration_mm": {"max"}, "time_s": {"median", "p95"}},
+    "worked": {"center_error_mm": XYZ, "radius_error_mm": None, "time_s": {"median", "p95"},
+               "stations_known": None},
     "timing": {"predict_ms": None, "plan_ms": None, "loop_hz": None},
 }  # fmt: skip
 
@@ -114,6 +116,14 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     for name in ("BENCH.md", *figures):
         assert (tmp_path / name).stat().st_size > 0
     assert b["localize"]["ellipsoid"]["fitted"] == 1
+    # localize after ten clicks in a row: each landed (exact estimates), each landing a known retina point
+    wk = b["worked"]
+    assert wk["done"] == 1 and wk["clicks"]["landed"] == wk["clicks"]["n"] == 10
+    assert wk["clicks"]["deepest_mm"] <= 0.05 and wk["surface_error_mm"]["max"] <= 0.02
+    # the same sphere as the localize task's through this eye (not a sphere itself): the landings are exact
+    assert all(abs(wk["center_error_mm"][ax] - b["localize"]["center_error_mm"][ax]) < 0.01 for ax in "xyz")
+    (row,) = rows["worked"]
+    assert row["result"]["known"]["reused"] == {"landing": 10}
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:

@@ -68,6 +68,12 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
         "() => document.querySelector('#task-status').textContent.includes('done')", timeout=10000
     )
     assert page.text_content("#message") == f"navigate {task['id']}: done"  # not still "started"
+    # the landed tip is known: the eye's line counts it (the eye is not localized)
+    page.wait_for_function(
+        "() => /not localized · [1-9][0-9]* retina points? known/"
+        ".test(document.querySelector('#eye').textContent)",
+        timeout=10000,
+    )
     page.screenshot(path=str(SHOTS / "2-navigated.png"))
     page.click("#retract")  # back off the retina along the shaft
     task = wait_task(server, "retract", page=page)

@@ -38,6 +38,7 @@ def test_the_reference_plan_is_accepted(ref100) -> None:  # type: ignore[no-unty
         (dict(max_accel_mm_s2=10.0), "tip acceleration"),
         (dict(max_sclera_mm=0.001), "sclera error"),
         (dict(min_clearance_mm=5.5, landing_clearance_mm=-0.02), "retina clearance"),
+        (dict(max_insertion_mm=1.0), "deeper than any eye"),  # the tip past the port: a runaway
     ],
 )
 def test_each_broken_limit_is_refused_with_its_reason(ref100, change: dict, reason: str) -> None:  # type: ignore[no-untyped-def]

@@ -84,8 +84,11 @@ def test_navigate_task_lifecycle(client: TestClient, engine: Engine) -> None:
     # so the same click lands 0.004-0.024 mm from the goal from run to run
     assert np.linalg.norm(np.array(t["result"]["tip"]) - goal) < 0.03
     # the state shows the landed tip on the clicked pixel (within the 0.02 mm landing, < 1 px)
-    tip_uv = client.get("/api/v1/state").json()["tool"]["tip_uv"]
-    assert np.linalg.norm(np.array(tip_uv) - [350.0, 260.0]) < 1.0
+    state = client.get("/api/v1/state").json()
+    assert np.linalg.norm(np.array(state["tool"]["tip_uv"]) - [350.0, 260.0]) < 1.0
+    # the landed tip is a known retina point
+    known = state["known_retina"]
+    assert known["sources"].get("landing", 0) >= 1 and known["points"] == sum(known["sources"].values())
     assert any(x["id"] == body["id"] for x in client.get("/api/v1/tasks").json())
     assert client.get("/api/v1/tasks/nope").status_code == 404
     # from the landing, back out along the shaft: the tip leaves the retina, the port stays put

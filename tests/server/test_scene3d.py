@@ -77,6 +77,27 @@ def test_the_fit_and_its_points_move_as_the_localization_rides_on_the_port() -> 
         s.close()
 
 
+def test_the_known_points_and_the_running_sphere_ride_on_the_port_until_the_next_eye() -> None:
+    s = Scene3D(free_port())
+    try:
+        port = np.array([0.0, -5.0, 10.0])
+        s.eye(np.zeros(3), 12.0, port)
+        s.known(np.ones((5, 3)), (np.array([0.1, 0.0, 0.0]), 12.1), port)
+        nodes = s.scene._handle_from_node_name
+        assert {"/eye/known", "/eye/running"} <= _nodes(s)
+        assert nodes["/eye/running"].radius == pytest.approx(12.1)
+        shift = np.array([0.2, -0.1, 0.05])
+        s.eye_at(shift, port + shift)
+        assert np.allclose(nodes["/eye/known"].position, shift)
+        assert np.allclose(nodes["/eye/running"].position, np.array([0.1, 0.0, 0.0]) + shift)
+        s.known(np.ones((6, 3)), None, port + shift)  # localized since: the running sphere goes
+        assert "/eye/known" in _nodes(s) and "/eye/running" not in _nodes(s)
+        s.eye(np.zeros(3), 12.0, port)  # the next eye knows nothing yet
+        assert not {"/eye/known", "/eye/running"} & _nodes(s)
+    finally:
+        s.close()
+
+
 def test_on_a_moving_eye_the_last_tasks_goal_plan_and_path_move_with_the_port() -> None:
     """They are drawn in the world where the eye was; between tasks a moving eye takes the retina on, and
     they move with it (a landing's goal left behind would be up to 0.6 mm off the retina it was on)."""
@@ -124,7 +145,7 @@ def test_on_a_moving_eye_the_view_moves_the_eye_and_the_tool_between_tasks(tmp_p
     e = _engine(tmp_path)
     try:
         e.reset(3003, 11, False)
-        scene = e.scene
+        scene = e.view.scene
         assert scene is not None
         c0 = e.call(lambda: scene.shown()["eye"])
         _idle(e, 1.5)
@@ -145,7 +166,7 @@ def test_a_fault_in_the_view_turns_it_off_and_neither_stops_nor_brakes_the_tool(
     e = _engine(tmp_path)
     try:
         e.reset(3003, 11, False)
-        scene = e.scene
+        scene = e.view.scene
         assert scene is not None
 
         def broken(*_: Any) -> None:
@@ -172,14 +193,14 @@ def test_a_vessel_tasks_own_localization_is_drawn(tmp_path: Path) -> None:
     e = _engine(tmp_path)
     try:
         e.reset(3003, 11, False)
-        scene = e.scene
+        scene = e.view.scene
         assert scene is not None
 
         def vessel_localized() -> None:  # what a vessel task's survey leaves behind, then its end drawn
             r = e.runner
             r.eye = SphereFit(e.sim.eye_center + 0.01, e.sim.radius, np.ones(60, bool), 0.01, 3)
             r.eye_episode, r.eye_port = e.robot.episode, e.robot.sclera_point().copy()
-            e._scene_task(scene, TaskRecord("vessel", {}, status="done"), ended=True)
+            e.view.task(e.sim, e.runner, TaskRecord("vessel", {}, status="done"), ended=True)
 
         e.call(vessel_localized)
         assert "/eye/fit" in _nodes(scene) and "/eye/points" not in _nodes(scene)
@@ -201,7 +222,7 @@ def test_the_forceps_in_view_is_drawn_and_rides_on_the_eye(tmp_path: Path) -> No
     e = _engine(tmp_path)
     try:
         e.reset(3003, 11, True)
-        scene = e.scene
+        scene = e.view.scene
         assert scene is not None and "/eye/forceps" in e.call(lambda: _nodes(scene))
         _idle(e, 1.5)
 
