@@ -167,9 +167,9 @@ def unknown(run: TaskRunner, stations: Array, known: KnownRetina) -> Array:
 
 
 def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> dict[str, Any]:
-    """Fit the retina's sphere to the grid's predictions from this frame with the retina points already
-    known (``known.py``), or, too few of the frame's certain, to the known points after surveying the
-    ``survey_grid`` stations where none is known yet. ``extra`` pixels (a vessel's waypoints) are surveyed
+    """Fit the retina's sphere to the grid's predictions from this frame, or, too few of them certain or
+    retina points already known (``known.py``), to the known points after surveying the ``survey_grid``
+    stations where none is known yet. ``extra`` pixels (a vessel's waypoints) are surveyed
     too, after the grid's: their retina estimates come last in the result's ``survey.retina``."""
     cfg = run.cfg
     run.lift_off(rec)
@@ -188,7 +188,11 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
     todo = 0  # the survey's stations where no point was known
     what = f"{int(ok.sum())} of {len(uv)} grid pixels predicted within a spread of "
     what += f"{cfg.guards.max_spread_mm} mm, {len(known)} retina points known"
-    if ok.sum() < cfg.localize.survey_min_points and min(cfg.localize.survey_grid) > 0:
+    # with retina points known, the frame's blunter ones are not mixed in: the survey fills in sharply
+    # where none is known (near the retina after a landing most of a frame's grid is certain, and depth
+    # errors of up to a millimetre there spoiled the fit)
+    few = ok.sum() < cfg.localize.survey_min_points or len(known) > 0
+    if few and min(cfg.localize.survey_grid) > 0:
         grid = image_grid(run, cfg.localize.survey_grid, cfg.localize.survey_margin)
         open_ = unknown(run, grid, known)
         stations, todo = grid[open_], int(open_.sum())

@@ -567,13 +567,21 @@ class TaskRunner:
         sure of its depth, and a hover over a point seen from there went 0.8 mm into the retina. Backing
         out along the shaft moves the tip toward the port, inside the eye's ball and away from the wall.
         True where it lifted."""
-        known, lift = self.known_retina(), self.cfg.guards.lift_mm
-        if lift == 0 or not len(known) or known.sources[-1] != "landing":
+        known = self.known_retina()
+        if not len(known) or known.sources[-1] != "landing":
             return False
-        p, axis, inside = self.insertion()
-        if np.linalg.norm(known.now(self.robot.sclera_point())[-1] - p) > 0.02:
+        if np.linalg.norm(known.now(self.robot.sclera_point())[-1] - self.robot.state()[0:3]) > 0.02:
             return False  # moved since it landed
-        self.fly_to(rec, p - min(lift, inside - self.cfg.guards.min_insertion_mm) * axis)
+        return self.back_out(rec, self.cfg.guards.lift_mm)
+
+    def back_out(self, rec: TaskRecord, mm: float) -> bool:
+        """Back the tip out up to ``mm`` along the shaft, toward the port (never nearer it than a retract
+        leaves it), validated; False where it did not move."""
+        p, axis, inside = self.insertion()
+        back = min(mm, inside - self.cfg.guards.min_insertion_mm)
+        if back <= 0:
+            return False
+        self.fly_to(rec, p - back * axis)
         self.check_stop()
         return True
 
