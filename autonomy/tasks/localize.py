@@ -47,6 +47,9 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     cfg, robot = run.cfg, run.robot
     start = robot.state()[0:3].copy()
     port0 = robot.sclera_point().copy()
+    # a survey begun on a fresh eye may close in on its first station from where the tool was brought;
+    # one begun after work starts near the retina, where a stage toward a vague estimate went 2.9 mm in
+    first_stages = 0 if len(run.known_retina()) else cfg.localize.survey_first_stages
 
     def moved() -> Array:  # how far the eye has moved since the survey began: the port rides on it
         return robot.sclera_point() - port0
@@ -86,7 +89,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         try:
             # from the start: a descent, to the first station only (staged on one station after another
             # while none was flown, the tool walked 20 mm through the retina)
-            stages = cfg.localize.survey_first_stages if len(visits) == 1 else 0
+            stages = first_stages if len(visits) == 1 else 0
             out = Navigation(run, rec, stations[i][None], cfg.localize.survey_hover_mm, stages).run()
         except TaskRefused as e:
             robot.hold()
@@ -204,6 +207,13 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
         pts, pix, seen = known.now(run.robot.sclera_point()), known.pixels, known.seen()
         what = f"surveyed {flown} of {len(stations)} stations ({len(grid) - todo} of {len(grid)} already "
         what += f"known): {len(pts)} points certain"
+        done = {v["station"] for v in (surveyed or {}).get("visits", []) if v["status"] == "done"}
+        covered = len(grid) - todo + sum(i < todo for i in done)  # the grid's stations come first
+        if 2 * covered < len(grid):  # the known points alone, bunched where the work went, fix no eye
+            raise TaskRefused(
+                f"the survey covered {covered} of {len(grid)} stations ({what}): too little of the retina to "
+                "fit; not localized (retract the tool and localize again)"
+            )
     t0 = time.perf_counter()
     port = run.robot.sclera_point().copy()  # where the port is now, as are the points
     anchor = run.port_anchor(port)

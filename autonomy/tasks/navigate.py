@@ -128,6 +128,8 @@ def first_estimate(
     stages = 0
     while stages < max_stages and np.all(np.isfinite(est.world)) and not run.good(est):
         run.check_fresh(est)
+        if run.current_eye() is None:
+            run.check_on_known(est.world)  # never closed in on a depth the known retina says is wrong
         point = stage_point(run, est, run.robot.state()[0:3])
         if point is None:
             break

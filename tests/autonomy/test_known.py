@@ -132,3 +132,23 @@ def test_an_estimate_far_off_the_running_sphere_is_not_acted_on(sim: EyeSim) -> 
     run.perception = inner
     rec = run.navigate(340.0, 250.0)
     assert rec.status == "done", rec.reason
+
+
+def test_localize_with_too_little_surveyed_beside_the_known_points_is_refused(sim: EyeSim) -> None:
+    """Points known in one patch, and no station of the survey seen certainly: the known points alone fix
+    no eye (bunched where the work went), so Localize is refused, not fitted to them; after work the survey
+    closes in on no station (from near the retina a stage toward a vague estimate went 2.9 mm in)."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3001, 10, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array([320.0, 240.0]), 2.5)
+    uv = np.stack(np.meshgrid(np.linspace(300, 340, 4), np.linspace(220, 260, 3)), -1).reshape(-1, 2)
+    run.learn(sim.pixel_to_retina(uv), uv, "hop")
+
+    def unsure(e: Estimate) -> Estimate:
+        return dataclasses.replace(e, spread=np.full_like(e.spread, 0.8))
+
+    run.perception = Tampered(run.perception, unsure)
+    rec = run.localize()
+    assert rec.status == "refused" and "the survey covered" in rec.reason, rec.reason
+    assert run.current_eye() is None
+    assert not rec.truth or np.array(rec.truth)[:, 1].min() > 2.4  # no station closed in on
