@@ -48,7 +48,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     start = robot.state()[0:3].copy()
     port0 = robot.sclera_point().copy()
     # a survey begun on a fresh eye may close in on its first station from where the tool was brought;
-    # one begun after work starts near the retina, where a stage toward a vague estimate went 2.9 mm in
+    # one begun after work starts near the retina, where stages toward vague estimates went 0.14–2.9 mm in
     first_stages = 0 if len(run.known_retina()) else cfg.localize.survey_first_stages
 
     def moved() -> Array:  # how far the eye has moved since the survey began: the port rides on it

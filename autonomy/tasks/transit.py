@@ -66,14 +66,12 @@ def transit(
     """Hop toward the goal pixel uv (1, 2) unless it is certain enough to fly on at once, the last hop to
     rest over the goal itself, from where the landing descends onto it (beneath the tip, where the network
     is sharpest). A refused hop is tried again at half the step, and below ``min_step_px`` as a descent
-    onto the point beneath the tip, and where that too is refused, once more after backing the tip out
-    ``guards.lift_mm`` along the shaft (from near the retina the network sees least far); the goal is
-    not looked at while the shaft hides it. Returns where the
+    onto the point beneath the tip; the goal is not looked at while the shaft hides it. Returns where the
     goal pixel is now (the tracker follows a moving eye), the hops tried, and the first look where it is
     certain enough at once (else None: the tool rests over the goal)."""
     cfg, robot = run.cfg.transit, run.robot
     hops: list[dict[str, Any]] = []
-    step, flown, lifted = cfg.step_px, 0, False
+    step, flown = cfg.step_px, 0
     run.check_off_the_needle(uv)
     while True:
         run.check_stop()
@@ -113,9 +111,6 @@ def transit(
         except TaskRefused as e:
             robot.hold()
             hop.update(status="refused", reason=str(e))
-            if step == 0 and not lifted and run.back_out(rec, run.cfg.guards.lift_mm):
-                lifted, step = True, cfg.step_px  # nothing sharp from here: from higher up, once more
-                continue
             if step == 0:
                 raise TaskRefused(
                     f"guarded transit stopped after {flown} hops (the retina ahead of the tip is not seen "

@@ -137,7 +137,7 @@ def test_an_estimate_far_off_the_running_sphere_is_not_acted_on(sim: EyeSim) -> 
 def test_localize_with_too_little_surveyed_beside_the_known_points_is_refused(sim: EyeSim) -> None:
     """Points known in one patch, and no station of the survey seen certainly: the known points alone fix
     no eye (bunched where the work went), so Localize is refused, not fitted to them; after work the survey
-    closes in on no station (from near the retina a stage toward a vague estimate went 2.9 mm in)."""
+    closes in on no station (from near the retina stages toward vague estimates went 0.14–2.9 mm in)."""
     run = make_runner(sim, cfg=SURVEY)
     run.robot.reset(3001, 10, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([320.0, 240.0]), 2.5)

@@ -82,8 +82,8 @@ def test_a_click_too_far_to_see_sharply_is_reached_in_hops_and_landed_on(sim: Ey
 
 def test_transit_stops_at_rest_with_its_reason_where_nothing_ahead_is_seen_sharply(sim: EyeSim) -> None:
     """Sharp only within 1 mm of the tip: from 2.5 mm up neither the goal nor any hop's point is, nor the
-    point beneath the tip, nor again once backed out 1 mm along the shaft. No hop closes in on an uncertain
-    estimate: the task is refused with the reason, the tool moved only back along its shaft."""
+    point beneath the tip. No hop closes in on an uncertain estimate: the task is refused with the reason
+    and the tool never moved."""
     run = make_runner(sim)
     run.robot.reset(3000, 33, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
@@ -93,16 +93,12 @@ def test_transit_stops_at_rest_with_its_reason_where_nothing_ahead_is_seen_sharp
         return dataclasses.replace(e, spread=np.where(near, 0.05, 1.0) * np.ones(3))
 
     run.perception = Tampered(run.perception, blunt)
-    p0, axis = sim.state.p.copy(), run.insertion()[1]
+    p0 = sim.state.p.copy()
     rec = run.navigate(470.0, 320.0)
     assert rec.status == "refused", rec.reason
     assert rec.reason.startswith("guarded transit stopped after 0 hops"), rec.reason
-    # 40, 20, 10 px ahead and beneath: none sharp; then the same from 1 mm back along the shaft
-    off = np.array(rec.path)[:, 1:4] - p0
-    along = off @ axis
-    assert np.all(np.linalg.norm(off - np.outer(along, axis), axis=1) < 0.01)  # only back along the shaft
-    assert along.min() == pytest.approx(-run.cfg.guards.lift_mm, abs=0.01) and along.max() <= 1e-6
-    assert np.linalg.norm(sim.state.v) == 0.0
+    assert "after 0 hops" in rec.reason and not rec.path  # 40, 20, 10 px ahead and beneath: none sharp
+    assert np.array_equal(sim.state.p, p0) and np.linalg.norm(sim.state.v) == 0.0
 
 
 def test_transit_on_a_moving_eye_follows_the_clicked_point_on_the_port(sim: EyeSim) -> None:
