@@ -191,10 +191,11 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
     todo = 0  # the survey's stations where no point was known
     what = f"{int(ok.sum())} of {len(uv)} grid pixels predicted within a spread of "
     what += f"{cfg.guards.max_spread_mm} mm, {len(known)} retina points known"
-    # with retina points known, the frame's blunter ones are not mixed in: the survey fills in sharply
+    # with retina points known, a frame's blunter points are not mixed in: the survey fills in sharply
     # where none is known (near the retina after a landing most of a frame's grid is certain, and depth
-    # errors of up to a millimetre there spoiled the fit)
-    few = ok.sum() < cfg.localize.survey_min_points or len(known) > 0
+    # errors of up to a millimetre there spoiled the fit); a frame as sharp as a landing's look still is
+    sharp = bool(ok.any()) and float(np.max(est.spread[ok])) <= cfg.landing.land_spread_mm
+    few = ok.sum() < cfg.localize.survey_min_points or (len(known) > 0 and not sharp)
     if few and min(cfg.localize.survey_grid) > 0:
         grid = image_grid(run, cfg.localize.survey_grid, cfg.localize.survey_margin)
         open_ = unknown(run, grid, known)

@@ -120,12 +120,12 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     wk = b["worked"]
     assert wk["done"] == 1 and wk["clicks"]["landed"] == wk["clicks"]["n"] == 10
     assert wk["clicks"]["deepest_mm"] <= 0.05 and wk["surface_error_mm"]["max"] <= 0.05
-    # about the localize task's sphere through this eye (not a sphere itself), from the landings and a
-    # survey of the stations they leave unknown instead of one frame's grid
-    assert all(abs(wk["center_error_mm"][ax] - b["localize"]["center_error_mm"][ax]) < 0.05 for ax in "xyz")
+    # the localize task's sphere through this eye (not a sphere itself): the exact frame, as sharp as a
+    # landing's look, is fitted with the ten landings, and no survey flies
+    assert all(abs(wk["center_error_mm"][ax] - b["localize"]["center_error_mm"][ax]) < 0.02 for ax in "xyz")
     (row,) = rows["worked"]
-    assert row["result"]["known"] == {"reused": {"landing": 10}, "stations_known": wk["stations_known"]}
-    assert wk["stations_known"] >= 1 and len(row["result"]["survey"]["visits"]) >= 63 - wk["stations_known"]
+    assert row["result"]["known"] == {"reused": {"landing": 10}, "stations_known": 0}
+    assert "survey" not in row["result"]
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
