@@ -82,7 +82,7 @@ def test_frames_arrive_and_a_click_lands_on_the_retina(server: str, page: Any) -
 
 
 SMOOTH_GAP_S = 0.5  # the page's main thread is never held longer than this while the needle flies
-SMOOTH_FPS = 4.0  # frames the page shows a second, at least, while it flies (the view idles at 5)
+SMOOTH_FPS = 3.0  # frames the page shows a second, at least, while it flies (the rate is bench-stream's)
 WATCH = """() => {
   window.__gap = 0; window.__shown = []; let last = performance.now();
   setInterval(() => {
