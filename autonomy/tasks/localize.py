@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autonomy.calibration import fit_correction
+from autonomy.tasks import working
 from autonomy.tasks.known import KnownRetina
 from autonomy.tasks.navigate import Navigation
 from autonomy.tasks.records import TaskRecord, TaskRefused
@@ -175,7 +176,7 @@ def localize(run: TaskRunner, rec: TaskRecord, extra: Array | None = None) -> di
     stations where none is known yet. ``extra`` pixels (a vessel's waypoints) are surveyed
     too, after the grid's: their retina estimates come last in the result's ``survey.retina``."""
     cfg = run.cfg
-    run.lift_off(rec)
+    working.lift_off(run, rec)
     known = run.known_retina()
     reused = known.counts()
     uv = run.grid_pixels()

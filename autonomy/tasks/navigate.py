@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from autonomy.perception import Estimate
 from autonomy.robot import Robot
+from autonomy.tasks import working
 from autonomy.tasks.fusion import fuse, off_sphere, short_of, spread
 from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused
 from planning.ddp import shift_warm_start
@@ -129,7 +130,9 @@ def first_estimate(
     while stages < max_stages and np.all(np.isfinite(est.world)) and not run.good(est):
         run.check_fresh(est)
         if run.current_eye() is None:
-            run.check_on_known(est.world)  # never closed in on a depth the known retina says is wrong
+            working.check_on_known(
+                run, est.world
+            )  # never closed in on a depth the known retina says is wrong
         point = stage_point(run, est, run.robot.state()[0:3])
         if point is None:
             break
@@ -275,7 +278,7 @@ class Navigation:
             run.check_fresh(est)
             run.check_on_retina(est.world)
             if eye is None:
-                run.check_on_known(est.world)
+                working.check_on_known(run, est.world)
         self.prior = self.eye_prior(eye, uv[0], est.world[0]) if on_eye and eye is not None else None
         if riding is not None:  # the depth its pixel follows by: the first estimate, else the sphere's point
             riding.see(est.world[0:1])
@@ -334,7 +337,7 @@ class Navigation:
                 )
             run.check_fresh(est)
             if eye is None:
-                run.check_on_known(est.world, brake=True)
+                working.check_on_known(run, est.world, brake=True)
             # fusing assumes one target: estimates from before the image-tracked eye moved it are of a
             # stale position (riding ones are held as of the click)
             if riding is None:

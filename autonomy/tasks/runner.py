@@ -175,13 +175,6 @@ class TaskRunner:
             self._known = KnownRetina(self.robot.episode)
         return self._known
 
-    def learn(self, points: Array, pixels: Array, source: str) -> None:
-        """Keep retina points (K, 3) seen sharply at pixels (K, 2) now, and refit the running sphere."""
-        known, port = self.known_retina(), self.robot.sclera_point().copy()
-        known.add(points, pixels, port, source)
-        loc = self.cfg.localize
-        known.refit(port, loc.ransac, self.port_anchor(port), loc.radius_range_mm, self.cfg.known)
-
     def port_anchor(self, port: Array) -> SurfaceAnchor | None:
         """The sclera port as a sphere fit's anchor: on the wall's outer surface, a wall's thickness (the
         adult mean, with its spread) outside the retina; None where the fit is not anchored."""
@@ -281,24 +274,6 @@ class TaskRunner:
             raise TaskRefused(
                 f"predicted goal {off.max():.3f} mm off the localized retina (limit "
                 f"{self.cfg.guards.max_goal_off_retina_mm} mm): paused, confirm the goal or localize again"
-            )
-
-    def check_on_known(self, points: Array, brake: bool = False) -> None:
-        """Property: on an eye not localized, a goal estimate far off the running sphere of the retina points
-        known (``known.max_off_mm``) is not acted on, however certain the network says it is: its depth is
-        confidently wrong there (a hover over one such went 0.6 mm into the retina). ``brake``: in flight."""
-        known = self.known_retina()
-        sphere = known.sphere(self.robot.sclera_point())
-        if sphere is None:
-            return
-        off = float(off_sphere(np.atleast_2d(points), sphere).max())
-        if off > self.cfg.known.max_off_mm:
-            if brake:
-                self.robot.hold()
-            raise TaskRefused(
-                f"predicted goal {off:.2f} mm off the sphere of the {len(known)} retina points known (limit "
-                f"{self.cfg.known.max_off_mm} mm): its depth is not trusted; stopped, localize the eye or "
-                "click elsewhere"
             )
 
     def insertion(self) -> tuple[Array, Array, float]:
@@ -560,30 +535,6 @@ class TaskRunner:
     def retract(self, mm: float, record: TaskRecord | None = None) -> TaskRecord:
         rec = record or TaskRecord("retract", {"mm": mm})
         return self.run(rec, lambda r: self._retract(r, mm))
-
-    def lift_off(self, rec: TaskRecord) -> bool:
-        """Back the tip out ``guards.lift_mm`` along the shaft where it rests at the landing it made (the
-        known retina's last point): from contact the network's look beneath and beside the tip is least
-        sure of its depth, and a hover over a point seen from there went 0.8 mm into the retina. Backing
-        out along the shaft moves the tip toward the port, inside the eye's ball and away from the wall.
-        True where it lifted."""
-        known = self.known_retina()
-        if not len(known) or known.sources[-1] != "landing":
-            return False
-        if np.linalg.norm(known.now(self.robot.sclera_point())[-1] - self.robot.state()[0:3]) > 0.02:
-            return False  # moved since it landed
-        return self.back_out(rec, self.cfg.guards.lift_mm)
-
-    def back_out(self, rec: TaskRecord, mm: float) -> bool:
-        """Back the tip out up to ``mm`` along the shaft, toward the port (never nearer it than a retract
-        leaves it), validated; False where it did not move."""
-        p, axis, inside = self.insertion()
-        back = min(mm, inside - self.cfg.guards.min_insertion_mm)
-        if back <= 0:
-            return False
-        self.fly_to(rec, p - back * axis)
-        self.check_stop()
-        return True
 
     def _retract(self, rec: TaskRecord, mm: float) -> dict[str, Any]:
         """Back the tip out ``mm`` along the shaft, toward the port, to rest: no perception is needed (the

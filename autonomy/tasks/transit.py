@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from autonomy.perception import Estimate
+from autonomy.tasks import working
 from autonomy.tasks.navigate import Navigation, RidingPixels
 from autonomy.tasks.records import TaskRecord, TaskRefused
 from planning.lie import Array
@@ -119,7 +120,9 @@ def transit(
             step = step / 2 if step / 2 >= cfg.min_step_px else 0.0
         else:
             hop.update(status="done", tip=out["tip"], goal=out["goal"])
-            run.learn(np.array(out["goal"]), np.array(out["goal_uv"]), "hop")  # seen sharply from over it
+            working.learn(
+                run, np.array(out["goal"]), np.array(out["goal_uv"]), "hop"
+            )  # seen sharply from over it
             flown, step = flown + 1, cfg.step_px
         finally:
             for p in rec.predictions[seen:]:  # the hop's own looks, not the goal's
@@ -134,9 +137,9 @@ def transit(
 def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
     """Land on the retina point at pixel uv (1, 2): on an eye not yet localized after guarded transit
     toward it (none where its first estimate is certain enough), then as navigate lands. The tip at rest on
-    the retina is a known retina point (``run.learn``); from there the next begins by backing it out
-    (``run.lift_off``)."""
-    run.lift_off(rec)
+    the retina is a known retina point (``working.learn``); from there the next begins by backing it out
+    (``working.lift_off``)."""
+    working.lift_off(run, rec)
     if run.current_eye() is not None or run.cfg.transit.max_hops == 0:
         out = Navigation(run, rec, uv).run()
     else:
@@ -146,5 +149,5 @@ def navigate(run: TaskRunner, rec: TaskRecord, uv: Array) -> dict[str, Any]:
         uv, hops, looked = transit(run, rec, uv, tracker)
         out = Navigation(run, rec, uv, under_tip=looked is None, looked=looked).run()
         out["transit"] = {"hops": sum(h["status"] == "done" for h in hops), "tried": hops}
-    run.learn(np.array(out["tip"]), np.array(out["goal_uv"]), "landing")
+    working.learn(run, np.array(out["tip"]), np.array(out["goal_uv"]), "landing")
     return out

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
+from autonomy.tasks import working
 from autonomy.tasks.config import KnownConfig
 from autonomy.tasks.known import KnownRetina
 from planning.fitting import RansacConfig, SurfaceAnchor
@@ -116,7 +117,7 @@ def test_an_estimate_far_off_the_running_sphere_is_not_acted_on(sim: EyeSim) -> 
     run.robot.reset(3000, 37, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([320.0, 240.0]), 1.5)
     uv = np.stack(np.meshgrid(np.linspace(200, 440, 5), np.linspace(150, 330, 4)), -1).reshape(-1, 2)
-    run.learn(sim.pixel_to_retina(uv), uv, "landing")
+    working.learn(run, sim.pixel_to_retina(uv), uv, "landing")
     sphere = run.known_retina().sphere(run.robot.sclera_point())
     assert sphere is not None and abs(sphere.radius - sim.radius) < 0.05 and run.current_eye() is None
     inner = run.perception
@@ -142,7 +143,7 @@ def test_localize_with_too_little_surveyed_beside_the_known_points_is_refused(si
     run.robot.reset(3001, 10, False)  # type: ignore[attr-defined]
     sim.place_tip_above(np.array([320.0, 240.0]), 2.5)
     uv = np.stack(np.meshgrid(np.linspace(300, 340, 4), np.linspace(220, 260, 3)), -1).reshape(-1, 2)
-    run.learn(sim.pixel_to_retina(uv), uv, "hop")
+    working.learn(run, sim.pixel_to_retina(uv), uv, "hop")
 
     def unsure(e: Estimate) -> Estimate:
         return dataclasses.replace(e, spread=np.full_like(e.spread, 0.8))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from autonomy.perception import Estimate
-from autonomy.tasks import TaskConfig, TransitConfig
+from autonomy.tasks import TaskConfig, TransitConfig, working
 from autonomy.tasks.transit import hop_pixel
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import TRANSLATING, Tampered, calibrate_exactly, make_runner, vaguer_far
@@ -138,4 +138,4 @@ def test_a_navigation_begun_at_its_landing_first_backs_out_along_the_shaft(sim: 
     assert np.all(along <= 1e-6) and np.array(rec.truth)[: k + 1, 1].min() >= -0.01
     assert np.linalg.norm(sim.state.p - sim.pixel_to_retina(np.array([[370.0, 230.0]]))[0]) <= 0.02
     assert run.retract(1.0).status == "done"
-    assert not run.lift_off(rec)  # no longer at its landing
+    assert not working.lift_off(run, rec)  # no longer at its landing
