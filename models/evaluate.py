@@ -19,6 +19,7 @@ from models.goalnet import GoalNet
 from models.labels import spread_to_tool, to_tool
 
 DIST_BINS_MM = (0.0, 0.5, 1.0, 2.0, 4.0, float("inf"))
+COVER_SIGMAS = 2.0  # a spread tells the truth where |error| ≤ this many spreads (the bar: 90 % of frames)
 PAST_CONTACT_MM = 0.01  # deeper than this inside the retina is past contact (contact frames read ±1e-13)
 
 
@@ -66,14 +67,24 @@ def _axis_stats(err: NDArray[np.float64]) -> dict[str, dict[str, float]]:
     return out
 
 
+def _covered(err: NDArray[np.float64], spread: NDArray[np.float64]) -> dict[str, float]:
+    """The share of frames whose error lies within ``COVER_SIGMAS`` spreads, per axis and on all three."""
+    ok = err <= COVER_SIGMAS * spread
+    return {**{ax: float(ok[:, i].mean()) for i, ax in enumerate("xyz")}, "all": float(ok.all(1).mean())}
+
+
 def summarize(
-    pred: NDArray[np.float64], true: NDArray[np.float64], clearance: NDArray[np.float64] | None = None
+    pred: NDArray[np.float64],
+    true: NDArray[np.float64],
+    clearance: NDArray[np.float64] | None = None,
+    spread: NDArray[np.float64] | None = None,
 ) -> dict[str, Any]:
     """Absolute error per axis [mm] overall and binned by ‖d‖ (the tip's distance to the goal). With the
     tip's ``clearance`` [mm] per frame, frames with the tip more than ``PAST_CONTACT_MM`` inside the
     retina (a past-contact collection) get their own block: the closed loop needs the network to point
     back there, so ``points_back`` is the fraction whose prediction points the label's way (pred · true
-    > 0) rather than on into the retina."""
+    > 0) rather than on into the retina. With the ``spread`` per frame and axis, each block says how
+    often the error lay within ``COVER_SIGMAS`` spreads (``covered``)."""
     err = np.abs(pred - true)
     dist = np.linalg.norm(true, axis=1)
     bins = []
@@ -86,6 +97,7 @@ def summarize(
                     "to_mm": hi if np.isfinite(hi) else None,
                     "n": int(m.sum()),
                     **_axis_stats(err[m]),
+                    **({"covered": _covered(err[m], spread[m])} if spread is not None else {}),
                 }
             )
     near = dist < 1.0
@@ -99,6 +111,8 @@ def summarize(
         },
         "by_distance": bins,
     }
+    if spread is not None:
+        out["covered"] = _covered(err, spread)
     inside = np.asarray(clearance) < -PAST_CONTACT_MM if clearance is not None else None
     if inside is not None and inside.any():
         out["past_contact"] = {
@@ -156,14 +170,16 @@ def main(argv: list[str]) -> int:
 
     ap = argparse.ArgumentParser(prog="retinav eval", description=__doc__)
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped checkpoint")
-    ap.add_argument("--split", default="test")
-    ap.add_argument("--data", type=Path, default=None, help="split directory (default data/SPLIT)")
+    ap.add_argument("--split", default=None, help="the split's data (default: test)")
+    ap.add_argument("--data", type=Path, default=None, help="a collection's directory (default data/SPLIT)")
     ap.add_argument("--out", type=Path, default=Path("out/eval"))
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--frames", action="store_true", help="also write frames.csv: every frame's error")
     a = ap.parse_args(argv)
     net, meta = load_goalnet(a.checkpoint)
-    data = a.data or Path("data") / a.split
+    data = a.data or Path("data") / (a.split or "test")
+    card = data / "card.json"  # names the collection's split, or None for eyes given outside every split
+    split = a.split or (json.loads(card.read_text()).get("split") if card.exists() else None)
     # Frames rendered unlike the checkpoint's record measure it off its distribution: allowed (that is
     # how such a change is measured), recorded and said.
     shown = asdict(checkpoint_render(meta))
@@ -173,19 +189,19 @@ def main(argv: list[str]) -> int:
     ds = ShardDataset(data, net.inputs, train=False, label_frame=net.label_frame)
     res = predict_dataset(net, ds, a.batch_size)
     summary = {
-        "split": a.split,
+        "split": split,
         "checkpoint": str(a.checkpoint or "shipped"),
         "label_frame": net.label_frame,
         "render": render,
-        **summarize(res["pred"], res["true"], ds.clearance),  # the paper's tool-frame d, any label frame
+        **summarize(res["pred"], res["true"], ds.clearance, res["spread"]),  # the paper's tool-frame d
     }
     if net.label_frame != "tool":
         summary["in_label_frame"] = summarize(res["pred_label"], res["true_label"])
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "eval.json").write_text(json.dumps(summary, indent=1))
-    plot_summary(summary, a.out / "eval.png", f"GoalNet on {a.split} eyes ({summary['n']} frames)")
+    plot_summary(summary, a.out / "eval.png", f"GoalNet on {split or data.name} eyes ({summary['n']} frames)")
     if a.frames:
         write_frames(a.out / "frames.csv", ds, res)
-    keys = ("n", "overall", "within_1mm", "err3d_mm", "past_contact")
+    keys = ("n", "overall", "within_1mm", "err3d_mm", "covered", "past_contact")
     print(json.dumps({k: summary[k] for k in keys if k in summary}))
     return 0

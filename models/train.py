@@ -27,6 +27,7 @@ from models.evaluate import predict_dataset, summarize
 from models.goalnet import GoalNet
 from models.inputs import InputConfig
 from models.labels import LABEL_FRAMES
+from sim.config import split_of
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,10 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         label_frame=label_frame,
         cache=cfg.cache_inputs,
     )
+    eyes = {int(e) for e in np.unique(train_ds.seeds[:, 0])}
+    held_out = sorted(e for e in eyes if split_of(e) in ("val", "test"))
+    if held_out:  # accuracy is measured on eyes never trained on
+        raise ValueError(f"the training data hold validation or test eyes ({held_out[:5]}): train on others")
     val_ds = ShardDataset(
         cfg.val_dir,
         cfg.inputs,

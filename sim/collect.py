@@ -1,9 +1,9 @@
 """Expert demonstrations (the paper's Algorithm 1) and the sharded dataset they are written to.
 
-Per episode: an eye drawn from the split's seed set, a randomization seed, a sclera port (part of
-the randomization), a goal pixel on the visible retina and a start pose of the tip above it; the tip
-then moves in a straight line to the goal until gentle contact (zero clearance), the shaft pivoting
-through the port, and each frame is recorded with its kinematics.
+Per episode: an eye drawn from the split's seed set (or from the eye seeds given), a randomization
+seed, a sclera port (part of the randomization), a goal pixel on the visible retina and a start pose of
+the tip above it; the tip then moves in a straight line to the goal until gentle contact (zero
+clearance), the shaft pivoting through the port, and each frame is recorded with its kinematics.
 
 Frames are spaced more densely near the goal (the robot slows as it nears the retina), so that
 about half of them have the tip within 1 mm of the goal, where the depth cue matters most.
@@ -46,9 +46,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.config import EYE_SPLITS, RenderConfig, SimConfig
+from sim.config import EYE_SPLITS, EyeConfig, RenderConfig, SimConfig, split_of
 
 SPLIT_IDS = {"train": 1, "val": 2, "test": 3}
+GIVEN_EYES_ID = 0  # the episode-seed stream of a collection over eye seeds given, not a split's
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,8 @@ class CollectConfig:
     # overshoot (d points back out). 0: the paper's episodes.
     past_contact_frames: int = 0
     past_contact_mm: float = 0.5
+    eye_seeds: tuple[int, ...] = ()  # the eyes episodes are drawn from; empty: the split's seed set
+    eye_diameter_mm: float | None = None  # every eye a sphere of this diameter; None: each eye's own anatomy
 
     def __post_init__(self) -> None:
         if self.frames_per_episode < 2 or not (0 <= self.goal_margin < 0.5) or self.spacing_power <= 0:
@@ -79,6 +82,8 @@ class CollectConfig:
             raise ValueError("start heights must be positive and ordered")
         if self.past_contact_frames < 0 or not (0 < self.past_contact_mm <= 2.0):
             raise ValueError(f"bad past-contact settings: {self}")
+        if self.eye_diameter_mm is not None and not 10.0 < self.eye_diameter_mm < 40.0:
+            raise ValueError(f"bad eye diameter: {self.eye_diameter_mm} mm")
 
     def frame_making(self) -> dict[str, Any]:
         """What shapes the frames but is recorded only in the card: one directory holds one of each."""
@@ -86,34 +91,43 @@ class CollectConfig:
             "render": asdict(self.render),
             "past_contact_frames": self.past_contact_frames,
             "past_contact_mm": self.past_contact_mm,
+            "eye_diameter_mm": self.eye_diameter_mm,
         }
 
+    def sim_config(self) -> SimConfig:
+        """The simulator the episodes run in: each eye its own anatomy, or every eye the sphere given."""
+        d = self.eye_diameter_mm
+        if d is None:
+            return SimConfig(render=self.render)
+        return SimConfig(render=self.render, eye=EyeConfig.sphere(d), anatomy=None)
 
-def episode_seeds(split: str, index: int) -> tuple[int, int]:
-    """(eye_seed, episode_seed) of episode ``index`` of ``split``: deterministic, independent of workers."""
-    rng = np.random.default_rng([SPLIT_IDS[split], index, 0xC011])
-    seeds = EYE_SPLITS[split]
+
+def episode_seeds(split: str | None, index: int, eye_seeds: tuple[int, ...] = ()) -> tuple[int, int]:
+    """(eye_seed, episode_seed) of episode ``index`` of ``split``, its eye drawn from the split's seed set or
+    from ``eye_seeds`` where given (then the split is not read): deterministic, independent of workers."""
+    rng = np.random.default_rng([GIVEN_EYES_ID if eye_seeds else SPLIT_IDS[str(split)], index, 0xC011])
+    seeds = eye_seeds or EYE_SPLITS[str(split)]
     return int(seeds[int(rng.integers(len(seeds)))]), int(rng.integers(2**31 - 1))
 
 
 _SIM: Any = None  # one simulator (and GL context) per worker process
 
 
-def _worker_sim(render: RenderConfig) -> Any:
+def _worker_sim(sim_cfg: SimConfig) -> Any:
     global _SIM
-    if _SIM is None or _SIM.cfg.render != render:
+    if _SIM is None or _SIM.cfg != sim_cfg:
         os.environ.setdefault("MUJOCO_GL", "egl")
         from sim.simulator import EyeSim
 
         if _SIM is not None:
             _SIM.close()
-        _SIM = EyeSim(SimConfig(render=render))
+        _SIM = EyeSim(sim_cfg)
     return _SIM
 
 
-def record_episode(sim: Any, split: str, index: int, cfg: CollectConfig) -> dict[str, NDArray[Any]]:
-    """Run one demonstration on ``sim`` and return its shard arrays."""
-    eye_seed, episode_seed = episode_seeds(split, index)
+def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) -> dict[str, NDArray[Any]]:
+    """Run one demonstration on ``sim`` (made with ``cfg.sim_config()``) and return its shard arrays."""
+    eye_seed, episode_seed = episode_seeds(split, index, cfg.eye_seeds)
     distractor = bool(np.random.default_rng([episode_seed, 0xD1]).random() < cfg.distractor_prob)
     sim.reset(eye_seed, episode_seed, distractor=distractor)
     rng = np.random.default_rng([episode_seed, 0xA1])
@@ -183,9 +197,9 @@ def shard_path(out: Path, index: int) -> Path:
     return out / f"ep-{index:06d}.npz"
 
 
-def _write_episode(job: tuple[str, int, str, CollectConfig]) -> int:
+def _write_episode(job: tuple[str | None, int, str, CollectConfig]) -> int:
     split, index, out, cfg = job
-    arrays = record_episode(_worker_sim(cfg.render), split, index, cfg)
+    arrays = record_episode(_worker_sim(cfg.sim_config()), split, index, cfg)
     path = shard_path(Path(out), index)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **arrays)  # type: ignore[arg-type]
@@ -193,7 +207,9 @@ def _write_episode(job: tuple[str, int, str, CollectConfig]) -> int:
     return index
 
 
-def write_card(out: Path, split: str, cfg: CollectConfig, seconds: float | None = None) -> dict[str, Any]:
+def write_card(
+    out: Path, split: str | None, cfg: CollectConfig, seconds: float | None = None
+) -> dict[str, Any]:
     """Summarize the shards in ``out`` into ``card.json`` and return it."""
     shards = sorted(out.glob("ep-*.npz"))
     frames, eyes, size, near = 0, set(), 0, 0
@@ -211,7 +227,8 @@ def write_card(out: Path, split: str, cfg: CollectConfig, seconds: float | None 
         "frames_tip_within_1mm": near,
         "eyes": len(eyes),
         "eye_seeds": sorted(eyes),
-        "eye_seed_set": [EYE_SPLITS[split].start, EYE_SPLITS[split].stop],
+        # the split's seed range, or the eye seeds given
+        "eye_seed_set": list(cfg.eye_seeds) or [EYE_SPLITS[str(split)].start, EYE_SPLITS[str(split)].stop],
         "bytes": size,
         "config": asdict(cfg),
         "format": "see sim/collect.py",
@@ -223,7 +240,7 @@ def write_card(out: Path, split: str, cfg: CollectConfig, seconds: float | None 
 
 
 def collect(
-    split: str,
+    split: str | None,
     episodes: int,
     out: Path,
     workers: int = 1,
@@ -233,12 +250,16 @@ def collect(
 ) -> dict[str, Any]:
     """Write episodes first..episodes−1 of ``split`` into ``out`` (skipping shards already there). A
     directory of other episodes (e.g. past contact) starts where the main one ends, so that no episode
-    of the split is in both."""
-    if split not in EYE_SPLITS:
+    of the split is in both. With ``cfg.eye_seeds`` the eyes are those, and the split (None: the one
+    they all belong to, if any) only names the collection."""
+    cfg = cfg or CollectConfig()
+    if cfg.eye_seeds and split is None:
+        splits = {split_of(s) for s in cfg.eye_seeds}
+        split = splits.pop() if len(splits) == 1 else None
+    elif split not in EYE_SPLITS:
         raise ValueError(f"unknown split {split!r}")
     if not 0 <= first < episodes:
         raise ValueError(f"no episodes from {first} to {episodes}")
-    cfg = cfg or CollectConfig()
     out.mkdir(parents=True, exist_ok=True)
     card = out / "card.json"
     if card.exists() and any(out.glob("ep-*.npz")):  # shards do not record how frames were made: keep one
@@ -277,7 +298,15 @@ def collect(
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="retinav collect", description="collect expert demonstrations")
-    ap.add_argument("--split", choices=sorted(EYE_SPLITS), required=True)
+    ap.add_argument("--split", choices=sorted(EYE_SPLITS), help="the split's eyes (or --eye-seeds)")
+    ap.add_argument("--eye-seeds", default=None, help="comma-separated eye seeds to draw the eyes from")
+    ap.add_argument(
+        "--eye-diameter-mm",
+        type=float,
+        default=None,
+        help="every eye a sphere of this diameter (default: "
+        "each eye's own size and shape, drawn from its seed)",
+    )
     ap.add_argument("--episodes", type=int, required=True, help="up to this episode index (exclusive)")
     ap.add_argument("--first-episode", type=int, default=0, help="from this episode index")
     ap.add_argument("--out", type=Path, required=True)
@@ -304,13 +333,18 @@ def main(argv: list[str]) -> int:
         help="fraction of episodes with the forceps in view (%(default)s)",
     )
     a = ap.parse_args(argv)
+    if (a.split is None) == (a.eye_seeds is None):
+        ap.error("give one of --split and --eye-seeds")
     try:
+        eyes = tuple(int(s) for s in a.eye_seeds.split(",")) if a.eye_seeds else ()
         cfg = CollectConfig(
             frames_per_episode=a.frames_per_episode,
             render=RenderConfig(shadow_size=a.shadow_size, samples=a.msaa, shell_shadows=a.shell_shadows),
             past_contact_frames=a.past_contact_frames,
             past_contact_mm=a.past_contact_mm,
             distractor_prob=a.distractor_prob,
+            eye_seeds=eyes,
+            eye_diameter_mm=a.eye_diameter_mm,
         )
     except ValueError as e:  # a setting out of range: say so as the other bad arguments are said
         ap.error(str(e))

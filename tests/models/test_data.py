@@ -180,3 +180,30 @@ def test_the_share_of_episodes_with_the_forceps_is_set_on_the_command_line(
             ["--split", "train", "--episodes", "1", "--out", str(tmp_path / "bad"), "--distractor-prob", "2"]
         )
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_collection_over_eye_seeds_given_draws_those_eyes_at_the_size_given(tmp_path: Path) -> None:
+    """`--eye-seeds S,… --eye-diameter-mm D`: every episode on one of those eyes, each a sphere of D (the
+    split the seeds belong to names it); a resume at another size is refused; without a size each eye
+    has its own anatomy."""
+    out = tmp_path / "given"
+    args = ["--eye-seeds", "2001,2003", "--eye-diameter-mm", "22", "--episodes", "3", "--out", str(out)]
+    assert collect_main([*args, "--frames-per-episode", "4"]) == 0
+    eyes, axes = set(), []
+    for p in sorted(out.glob("ep-*.npz")):
+        with np.load(p) as z:
+            eyes.add(int(z["seeds"][0]))
+            axes.append(z["semi_axes"])
+            assert np.allclose(np.linalg.norm(z["goal_p"] - z["eye_center"]), 11.0, atol=1e-6)
+    assert eyes <= {2001, 2003} and np.allclose(axes, 11.0)
+    card = json.loads((out / "card.json").read_text())
+    assert card["split"] == "val" and card["eye_seed_set"] == [2001, 2003] and card["episodes"] == 3
+    with pytest.raises(ValueError, match="another DIR"):
+        cfg = CollectConfig(frames_per_episode=4, eye_seeds=(2001, 2003), eye_diameter_mm=24.0)
+        collect(None, 4, out, cfg=cfg, progress=False)
+    own = collect(None, 1, tmp_path / "own", cfg=CollectConfig(frames_per_episode=4, eye_seeds=(2001,)),
+                  progress=False)  # fmt: skip
+    with np.load(tmp_path / "own" / "ep-000000.npz") as z:
+        assert own["split"] == "val" and not np.allclose(z["semi_axes"], z["semi_axes"][0])  # an ellipsoid
+    with pytest.raises(SystemExit):  # neither the split nor eye seeds given
+        collect_main(["--episodes", "1", "--out", str(tmp_path / "none")])

@@ -30,3 +30,15 @@ def test_past_contact_frames_count_whether_the_prediction_points_back() -> None:
     assert np.isclose(pc["points_back"], 2 / 3)  # the second goes on into the retina
     assert np.isclose(pc["z"]["mean"], (0.1 + 0.7 + 0.1) / 3)
     assert np.isclose(pc["y"]["mean"], 0.05 / 3)
+
+
+def test_the_summary_says_how_often_the_error_lay_within_two_spreads() -> None:
+    true = np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.4], [0.0, 0.0, 3.0], [0.0, 0.0, 3.5]])
+    pred = true + np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.3], [0.0, 0.0, -0.4], [0.0, 0.0, 0.1]])
+    spread = np.full((4, 3), 0.1)
+    s = summarize(pred, true, spread=spread)
+    near, far = s["by_distance"]
+    assert near["covered"] == {"x": 1.0, "y": 1.0, "z": 0.5, "all": 0.5}  # 0.1 ≤ 0.2; 0.3 > 0.2
+    assert far["covered"]["z"] == 0.5 and far["covered"]["x"] == 1.0  # 0.4 > 0.2; 0.1 ≤ 0.2
+    assert s["covered"]["all"] == 0.5
+    assert "covered" not in summarize(pred, true)
