@@ -11,7 +11,17 @@ from typing import Any, TypeVar
 
 from autonomy.tasks import TaskConfig
 
-TASKS = ("navigate", "distractor", "localize", "vessel", "near", "far", "localized", "worked")
+TASKS = (
+    "navigate",
+    "distractor",
+    "localize",
+    "vessel",
+    "near",
+    "far",
+    "localized",
+    "worked",
+    "frame-localize",
+)
 DEFAULT_EYES = (3000, 3001, 3002, 3003, 3004)  # held-out eyes: the network never trained on them
 PERCEPTIONS = ("net", "oracle")
 

@@ -19,7 +19,17 @@ from benchmarks.table1.targets import FAR_PX, NEAR_PX, NEAR_START_MM
 from sim.config import SimConfig
 
 # as BENCH.md lists them
-TASK_ORDER = ("navigate", "distractor", "near", "far", "localized", "localize", "worked", "vessel")
+TASK_ORDER = (
+    "navigate",
+    "distractor",
+    "near",
+    "far",
+    "localized",
+    "localize",
+    "worked",
+    "frame_localize",
+    "vessel",
+)
 PAPER: dict[str, dict[str, Any]] = {  # Table 1 of the paper (phantom experiments), mm and pixels
     "navigate": {"x": (0.072, 1.8), "y": (0.130, 3.26), "sclera": 0.704},
     "distractor": {"x": (0.089, 2.24), "y": (0.118, 2.94), "sclera": 0.613},
@@ -227,6 +237,17 @@ def bench_markdown(b: dict[str, Any]) -> str:
                 f"{f(wk['time_s']['p95'], 1)} s median / p95"
             ]
             if (wk := b.get("worked"))
+            else []
+        ),
+        *(
+            [
+                f"- the paper's one-frame localization (every pixel of one frame's grid, however uncertain, "
+                f"no survey): {fl['done']} of {fl['n']} done; centre "
+                + " / ".join(f(fl["center_error_mm"][ax], 3) for ax in "xyz")
+                + f" mm, radius {f(fl['radius_error_mm'], 3)} mm; compute "
+                f"{f(fl['compute_s']['median'], 2)} s median"
+            ]
+            if (fl := b.get("frame_localize"))
             else []
         ),
         "- vessel: the table's tracking error is the tip's at each waypoint against the true hover point "

@@ -15,6 +15,8 @@ fresh episodes with the tip at the service's start (``NEAR_START_MM`` above the 
 guarded transit). Localized: navigation's targets and starts on an eye localized
 first, as at the service (one episode per eye, the localization's; the tool brought to each start in
 turn). Worked: Localize on each eye after ten clicks across it in a row, reusing what they saw.
+Frame-localize: the paper's localization, each eye's sphere fitted to one frame's grid of predictions
+however uncertain, no survey flown.
 """
 
 from __future__ import annotations
@@ -227,6 +229,26 @@ class Bench:
             rows.append(self._localized(self.runner.localize(), eye, t_click))
         return localize_summary(rows, self.perception.look_bias_mm), rows
 
+    def frame_localize(self) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """The paper's localization on each eye, from the localize task's start: every pixel of one frame's
+        grid as the network predicts it, however uncertain (RANSAC leaves the outliers out), fitted by the
+        sphere anchored at the port; no survey is flown. Reported with the localize task's keys."""
+        one = dataclasses.replace(
+            self.cfg,
+            localize=dataclasses.replace(self.cfg.localize, survey_grid=(0, 0)),
+            guards=dataclasses.replace(self.cfg.guards, max_spread_mm=float("inf")),
+        )
+        rows, tasks = [], self.runner.cfg
+        try:
+            self.runner.cfg = one
+            for j, eye in enumerate(self.bench_cfg.eye_seeds):
+                self.robot.reset(eye, 20_000 + j, False)
+                t_click = self.robot.time
+                rows.append(self._localized(self.runner.localize(), eye, t_click))
+        finally:
+            self.runner.cfg = tasks
+        return localize_summary(rows, self.perception.look_bias_mm), rows
+
     def _localized(self, rec: TaskRecord, eye: int, t_click: float) -> dict[str, Any]:
         """A localization's row: its fit against the eye's true centre, radius and semi-axes, and a survey's
         points against the ray casts of their pixels."""
@@ -386,6 +408,8 @@ def run_bench(cfg: BenchConfig) -> BenchRun:
                 out[task], rows[task] = b.localize()
             elif task == "worked":
                 out[task], rows[task] = b.worked()
+            elif task == "frame-localize":
+                out["frame_localize"], rows["frame_localize"] = b.frame_localize()
             elif task == "vessel":
                 out[task], rows[task] = b.vessel()
         if "navigate" in rows and "distractor" in rows:

@@ -41,6 +41,8 @@ KEYS: dict[str, dict[str, set[str] | None]] = {
                "sclera_error_mm": {"mean", "max"}, "penetration_mm": {"max"}, "time_s": {"median", "p95"}},
     "worked": {"center_error_mm": XYZ, "radius_error_mm": None, "time_s": {"median", "p95"},
                "stations_known": None},
+    "frame_localize": {"center_error_mm": XYZ, "radius_error_mm": None, "time_s": {"median", "p95"},
+                       "compute_s": {"median", "p95"}},
     "timing": {"predict_ms": None, "plan_ms": None, "loop_hz": None},
 }  # fmt: skip
 
@@ -126,6 +128,11 @@ def test_short_bench_writes_every_key(tmp_path: Path) -> None:
     (row,) = rows["worked"]
     assert row["result"]["known"] == {"reused": {"landing": 10}, "stations_known": 0}
     assert "survey" not in row["result"]
+    # the paper's one-frame localization: exact estimates from one frame are the localize task's fit
+    fl = b["frame_localize"]
+    assert fl["done"] == 1 and fl["closest_mm"] is None and fl["time_s"]["median"] == 0.0
+    assert fl["center_error_mm"] == b["localize"]["center_error_mm"]
+    assert "one-frame localization" in (tmp_path / "BENCH.md").read_text()
 
 
 def test_bench_runs_on_other_eyes_and_diameters(tmp_path: Path) -> None:
