@@ -49,8 +49,10 @@ class ShardDataset(Dataset[dict[str, Any]]):
     """All frames of the shards in ``root`` — one directory or several, in order (labels in memory; JPEG
     bytes decoded per sample).
 
-    ``d`` is the label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the
-    paper's tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
+    A sample is a frame and one goal pixel: the demonstration's, and, where a shard holds them
+    (``collect --dense-goals``), each of the frame's dense goals (``dense`` marks those). ``d`` is the
+    label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the paper's
+    tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
     only the network's small uint8 views (~92 kB a frame in the shipped layout), so training does not
     decode a 640×480 JPEG per sample (a fifth of a training step on a CPU). It reads one shard's JPEG
     bytes at a time, so memory holds the views and never every shard's bytes beside them (7,200 episodes:
@@ -80,20 +82,26 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.inputs, self.train, self.seed = inputs, train, seed
         self.blobs: list[NDArray[np.uint8]] = []
         self.offsets: list[NDArray[np.int64]] = []
-        index, d, goal, seeds, clear, rot = [], [], [], [], [], []
+        index, d, goal, seeds, clear, rot, dense = [], [], [], [], [], [], []
         for si, p in enumerate(shards):
             with np.load(p) as z:  # an npz reads each array on access: the labels only, when caching
                 if not cache:
                     self.blobs.append(z["jpeg"])
                     self.offsets.append(z["offsets"])
-                n = len(z["offsets"]) - 1
-                index += [(si, i) for i in range(n)]
-                d.append(z["d"])
-                rot.append(z["tip_R"])
-                goal.append(z["goal_uv"])
-                clear.append(z["clearance"])
-                seeds.append(np.repeat(z["seeds"][None], n, 0))
-        self.index = index
+                uv, dd = z["goal_uv"][:, None], z["d"][:, None]  # (F, 1, ·): the demonstration's goal
+                if "dense_uv" in z.files:
+                    uv, dd = np.concatenate([uv, z["dense_uv"]], 1), np.concatenate([dd, z["dense_d"]], 1)
+                ok = np.all(np.isfinite(dd), axis=2)
+                fi, k = np.nonzero(ok)  # frame by frame, the demonstration's goal first
+                index += [(si, int(f)) for f in fi]
+                d.append(dd[ok])
+                rot.append(z["tip_R"][fi])
+                goal.append(uv[ok])
+                clear.append(z["clearance"][fi])
+                seeds.append(np.repeat(z["seeds"][None], len(fi), 0))
+                dense.append(k > 0)
+        self.index = index  # (shard, frame) of each sample
+        self.dense = np.concatenate(dense)  # (N,): the sample's goal is a dense one, not the demonstration's
         self.label_frame = label_frame
         self.d_tool = np.concatenate(d).astype(np.float64)  # (N, 3)
         self.tip_R = np.concatenate(rot).astype(np.float64)  # (N, 3, 3)
@@ -115,28 +123,34 @@ class ShardDataset(Dataset[dict[str, Any]]):
 
         out: dict[str, NDArray[np.uint8]] = {}
         size = (0, 0)
-        i0 = 0
+        of_shard = np.array([si for si, _ in self.index])
+        frames = np.array([fi for _, fi in self.index])
         with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as ex:  # cv2 frees the GIL
-            for p in shards:
+            for si, p in enumerate(shards):
                 with np.load(p) as z:
                     blob, offsets = z["jpeg"], z["offsets"]
-                n = len(offsets) - 1
-                if i0 == 0:
+                if si == 0:
                     h, w = decode_frame(blob, offsets, 0).shape[:2]
                     size = (w, h)
-                one = functools.partial(self._views, blob, offsets, i0)
-                for fi, v in enumerate(ex.map(one, range(n))):
-                    if not out:
-                        out = {k: np.empty((len(self), *a.shape), np.uint8) for k, a in v.items()}
-                    for k, a in v.items():
-                        out[k][i0 + fi] = a
-                i0 += n
+                mine = np.flatnonzero(of_shard == si)
+                by_frame = [mine[frames[mine] == fi] for fi in range(len(offsets) - 1)]
+                one = functools.partial(self._views, blob, offsets)
+                for samples, views in zip(by_frame, ex.map(one, range(len(by_frame)), by_frame), strict=True):
+                    for i, v in zip(samples, views, strict=True):
+                        if not out:
+                            out = {k: np.empty((len(self), *a.shape), np.uint8) for k, a in v.items()}
+                        for k, a in v.items():
+                            out[k][i] = a
         return out, size
 
     def _views(
-        self, blob: NDArray[np.uint8], offsets: NDArray[np.int64], i0: int, fi: int
-    ) -> dict[str, NDArray[np.uint8]]:
-        return crop_views(decode_frame(blob, offsets, fi), self.goal_uv[i0 + fi], self.inputs)
+        self, blob: NDArray[np.uint8], offsets: NDArray[np.int64], fi: int, samples: NDArray[np.int64]
+    ) -> list[dict[str, NDArray[np.uint8]]]:
+        """The views of frame fi of a shard for each of its samples (one per goal pixel)."""
+        if not len(samples):
+            return []
+        frame = decode_frame(blob, offsets, fi)
+        return [crop_views(frame, self.goal_uv[i], self.inputs) for i in samples]
 
     def __len__(self) -> int:
         return len(self.index)

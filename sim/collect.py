@@ -25,6 +25,9 @@ Dataset format (one directory per split, one shard per episode, written atomical
         tip_uv   float32 (F, 2)  ground-truth tip pixel
         seeds    int64 (3,)      (eye_seed, episode_seed, episode index)
         distractor bool ()       forceps in view (False where a shard lacks it)
+        dense_uv float32 (F, K, 2)  with ``dense_goals`` K: more goal pixels of each frame, drawn over the
+        dense_d  float32 (F, K, 3)  visible retina off the tools' images, and their labels as ``d``
+                                 (NaN where fewer were found)
     DIR/card.json                the dataset card (counts, seeds, sizes, config)
 
 The tool's roll about its shaft is the canonical one of ``geometry.look_rotation`` (a function of
@@ -70,6 +73,10 @@ class CollectConfig:
     # overshoot (d points back out). 0: the paper's episodes.
     past_contact_frames: int = 0
     past_contact_mm: float = 0.5
+    # per frame, this many more goal pixels over the visible retina, each labelled exactly from the eye's
+    # geometry: a frame then teaches goals far from the tip too (0: the demonstration's goal only)
+    dense_goals: int = 0
+    dense_margin: float = 0.04  # dense goals stay this fraction of the frame away from its borders
     eye_seeds: tuple[int, ...] = ()  # the eyes episodes are drawn from; empty: the split's seed set
     eye_diameter_mm: float | None = None  # every eye a sphere of this diameter; None: each eye's own anatomy
 
@@ -82,6 +89,8 @@ class CollectConfig:
             raise ValueError("start heights must be positive and ordered")
         if self.past_contact_frames < 0 or not (0 < self.past_contact_mm <= 2.0):
             raise ValueError(f"bad past-contact settings: {self}")
+        if self.dense_goals < 0 or not 0 <= self.dense_margin < 0.5:
+            raise ValueError(f"bad dense-goal settings: {self}")
         if self.eye_diameter_mm is not None and not 10.0 < self.eye_diameter_mm < 40.0:
             raise ValueError(f"bad eye diameter: {self.eye_diameter_mm} mm")
 
@@ -125,6 +134,46 @@ def _worker_sim(sim_cfg: SimConfig) -> Any:
     return _SIM
 
 
+TOOL_CLEAR_PX = 12.0  # a dense goal keeps this far from the needle's shaft and the forceps' image
+TIP_FREE_MM = 0.5  # … the needle's counted from this far behind its tip (the tip may cover its goal)
+FORCEPS_MM = 15.0  # the length of the forceps' shaft kept clear, from its jaws
+
+
+def on_the_tools(sim: Any, uv: NDArray[np.float64], clear_px: float = TOOL_CLEAR_PX) -> NDArray[np.bool_]:
+    """Which pixels uv (K, 2) lie on the image of the needle's shaft or of the forceps in view, where the
+    retina is hidden (the simulator's pose and projection)."""
+    st = sim.state
+    s = np.arange(TIP_FREE_MM, max(float(np.linalg.norm(st.p - sim.port)), TIP_FREE_MM) + 0.05, 0.05)
+    lines = [st.p - s[:, None] * st.axis]
+    if sim.forceps is not None:
+        jaw, axis = sim.forceps
+        lines.append(jaw - np.arange(-0.5, FORCEPS_MM, 0.05)[:, None] * axis)
+    img = sim.project(np.vstack(lines))
+    d = np.min(np.linalg.norm(uv[:, None, :] - img[None, :, :], axis=2), axis=1)
+    return np.asarray(d < clear_px)
+
+
+def dense_goals(
+    sim: Any, rng: np.random.Generator, k: int, margin: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """k goal pixels (k, 2) drawn uniformly over the frame inside ``margin`` where the retina is seen and
+    no tool hides it, and their retina points (k, 3) in world; NaN rows where fewer were found."""
+    w, h = sim.cfg.camera.width, sim.cfg.camera.height
+    uv, g = np.full((k, 2), np.nan), np.full((k, 3), np.nan)
+    n = 0
+    for _ in range(5):
+        c = rng.uniform([margin * w, margin * h], [(1 - margin) * w, (1 - margin) * h], (4 * k, 2))
+        p = sim.pixel_to_retina(c)
+        ok = np.all(np.isfinite(p), axis=1)
+        ok[ok] = ~on_the_tools(sim, c[ok])
+        take = np.flatnonzero(ok)[: k - n]
+        uv[n : n + len(take)], g[n : n + len(take)] = c[take], p[take]
+        n += len(take)
+        if n == k:
+            break
+    return uv, g
+
+
 def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) -> dict[str, NDArray[Any]]:
     """Run one demonstration on ``sim`` (made with ``cfg.sim_config()``) and return its shard arrays."""
     eye_seed, episode_seed = episode_seeds(split, index, cfg.eye_seeds)
@@ -158,7 +207,8 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         past = cfg.past_contact_mm * np.arange(1, K + 1) / K / np.linalg.norm(start - g)
         frac = np.r_[frac, -past]
     blobs: list[bytes] = []
-    rec: dict[str, list[Any]] = {k: [] for k in ("d", "tip_p", "tip_R", "clearance", "tip_uv")}
+    rec: dict[str, list[Any]] = {k: [] for k in ("d", "tip_p", "tip_R", "clearance", "tip_uv", "dense")}
+    dense_rng = np.random.default_rng([episode_seed, 0xDE])  # its own stream: the episode is unchanged
     for s in frac:
         sim.insert_tool(g + s * (start - g))
         frame = sim.render()
@@ -174,8 +224,18 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         rec["tip_R"].append(st.R.copy())
         rec["clearance"].append(sim.tip_clearance())
         rec["tip_uv"].append(sim.tip_pixel())
+        if cfg.dense_goals:
+            duv, dg = dense_goals(sim, dense_rng, cfg.dense_goals, cfg.dense_margin)
+            rec["dense"].append((duv, (dg - st.p) @ st.R))  # R^T (g - p), row by row
     offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
+    dense = {}
+    if cfg.dense_goals:
+        dense = {
+            "dense_uv": np.asarray([u for u, _ in rec["dense"]], np.float32),
+            "dense_d": np.asarray([d for _, d in rec["dense"]], np.float32),
+        }
     return {
+        **dense,
         "jpeg": np.frombuffer(b"".join(blobs), np.uint8),
         "offsets": offsets,
         "d": np.asarray(rec["d"], np.float32),
@@ -332,6 +392,12 @@ def main(argv: list[str]) -> int:
         default=c.distractor_prob,
         help="fraction of episodes with the forceps in view (%(default)s)",
     )
+    ap.add_argument(
+        "--dense-goals",
+        type=int,
+        default=c.dense_goals,
+        help="more goal pixels per frame, over the visible retina, each labelled exactly (%(default)s)",
+    )
     a = ap.parse_args(argv)
     if (a.split is None) == (a.eye_seeds is None):
         ap.error("give one of --split and --eye-seeds")
@@ -345,6 +411,7 @@ def main(argv: list[str]) -> int:
             distractor_prob=a.distractor_prob,
             eye_seeds=eyes,
             eye_diameter_mm=a.eye_diameter_mm,
+            dense_goals=a.dense_goals,
         )
     except ValueError as e:  # a setting out of range: say so as the other bad arguments are said
         ap.error(str(e))

@@ -11,7 +11,7 @@ import torch
 
 from models.data import ShardDataset, data_render
 from models.inputs import InputConfig
-from sim.collect import CollectConfig, collect, episode_seeds, record_episode
+from sim.collect import CollectConfig, collect, episode_seeds, on_the_tools, record_episode
 from sim.collect import main as collect_main
 from sim.config import EYE_SPLITS, FIRST_RENDER, RenderConfig
 from sim.simulator import EyeSim
@@ -207,3 +207,36 @@ def test_a_collection_over_eye_seeds_given_draws_those_eyes_at_the_size_given(tm
         assert own["split"] == "val" and not np.allclose(z["semi_axes"], z["semi_axes"][0])  # an ellipsoid
     with pytest.raises(SystemExit):  # neither the split nor eye seeds given
         collect_main(["--episodes", "1", "--out", str(tmp_path / "none")])
+
+
+def test_dense_goals_are_labelled_from_the_eye_and_kept_off_the_tools(
+    tmp_path: Path, tiny_data: Path
+) -> None:
+    """`--dense-goals K`: the same episode (frames and labels unchanged), and per frame K more goal pixels
+    spread over the image, none on the needle's or the forceps' image, each labelled R^T (g − p) with g the
+    retina point the pixel sees; the reader makes a sample of each, cached or not."""
+    out = tmp_path / "dense"
+    collect("train", 1, out, cfg=CollectConfig(frames_per_episode=4, dense_goals=6), progress=False)
+    with np.load(out / "ep-000000.npz") as a, np.load(tiny_data / "train" / "ep-000000.npz") as b:
+        assert np.array_equal(a["d"], b["d"]) and np.array_equal(a["jpeg"], b["jpeg"])
+        uv, dd, tip_p, tip_R = a["dense_uv"].astype(float), a["dense_d"], a["tip_p"], a["tip_R"]
+        eye, ep, _ = (int(s) for s in a["seeds"])
+    assert uv.shape == (4, 6, 2) and np.all(np.isfinite(dd))
+    assert np.ptp(uv[..., 0]) > 200 and np.ptp(uv[..., 1]) > 150  # across the frame, not round the goal
+    sim = EyeSim(eye_seed=eye, episode_seed=ep)
+    try:
+        for f in range(4):
+            sim.set_tool_pose(tip_p[f], tip_R[f])
+            assert np.allclose(tip_p[f] + dd[f] @ tip_R[f].T, sim.pixel_to_retina(uv[f]), atol=1e-4)
+            assert not on_the_tools(sim, uv[f]).any()
+            shaft = sim.project(tip_p[f] - np.linspace(1.0, 5.0, 5)[:, None] * tip_R[f][:, 0])
+            assert on_the_tools(sim, shaft).all()
+    finally:
+        sim.close()
+    ds, cached = ShardDataset(out, InputConfig()), ShardDataset(out, InputConfig(), cache=True)
+    assert len(ds) == len(cached) == 4 * 7 and ds.dense.sum() == 24 and not ds.dense[::7].any()
+    i = 7 + 3  # frame 1's third dense goal
+    assert np.allclose(ds.goal_uv[i], uv[1, 2]) and np.allclose(ds.d_tool[i], dd[1, 2])
+    assert ds.index[i] == (0, 1) and ds.clearance[i] == ds.clearance[7]
+    x, y = ds[i], cached[i]
+    assert all(torch.equal(x[k], y[k]) for k in x)

@@ -158,7 +158,8 @@ def test_warm_start_onto_an_added_stream_computes_what_the_source_did() -> None:
 
 def test_training_on_validation_or_test_eyes_is_refused(tiny_data: Path, tmp_path: Path) -> None:
     """Accuracy is measured on eyes never trained on: data holding a validation eye are not trained on."""
-    args = ["train", "--train", str(tiny_data / "val"), "--val", str(tiny_data / "val"),
-            "--out", str(tmp_path / "run"), "--batch-size", "4", "--workers", "0", "--quiet", *SMALL]  # fmt: skip
+    val = str(tiny_data / "val")
+    args = ["train", "--train", val, "--val", val, "--out", str(tmp_path / "run"), "--batch-size", "4",
+            "--workers", "0", "--quiet", *SMALL]  # fmt: skip
     with pytest.raises(ValueError, match="validation or test eyes"):
         main([*args, "--epochs", "1"])
