@@ -228,14 +228,8 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
             duv, dg = dense_goals(sim, dense_rng, cfg.dense_goals, cfg.dense_margin)
             rec["dense"].append((duv, (dg - st.p) @ st.R))  # R^T (g - p), row by row
     offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
-    dense = {}
-    if cfg.dense_goals:
-        dense = {
-            "dense_uv": np.asarray([u for u, _ in rec["dense"]], np.float32),
-            "dense_d": np.asarray([d for _, d in rec["dense"]], np.float32),
-        }
     return {
-        **dense,
+        **(_dense_arrays(rec["dense"]) if cfg.dense_goals else {}),
         "jpeg": np.frombuffer(b"".join(blobs), np.uint8),
         "offsets": offsets,
         "d": np.asarray(rec["d"], np.float32),
@@ -253,16 +247,58 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
     }
 
 
+def _dense_arrays(rows: list[tuple[NDArray[np.float64], NDArray[np.float64]]]) -> dict[str, NDArray[Any]]:
+    return {
+        "dense_uv": np.asarray([u for u, _ in rows], np.float32),
+        "dense_d": np.asarray([d for _, d in rows], np.float32),
+    }
+
+
+def add_dense_goals(sim: Any, arrays: dict[str, NDArray[Any]], cfg: CollectConfig) -> dict[str, NDArray[Any]]:
+    """The dense goals of an episode recorded without them, from its seeds and the tool's pose in each
+    frame: geometry only, nothing rendered again. The same as collecting them with the episode."""
+    eye_seed, episode_seed, _ = (int(v) for v in arrays["seeds"])
+    sim.reset(eye_seed, episode_seed, distractor=bool(arrays.get("distractor", False)))
+    rng = np.random.default_rng([episode_seed, 0xDE])
+    rows = []
+    for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
+        sim.set_tool_pose(p, R)
+        uv, g = dense_goals(sim, rng, cfg.dense_goals, cfg.dense_margin)
+        rows.append((uv, (g - p) @ R))
+    return _dense_arrays(rows)
+
+
+def _todo(out: Path, index: int, cfg: CollectConfig) -> bool:
+    """Episode ``index`` is still to record, or to give its dense goals."""
+    path = shard_path(out, index)
+    if not path.exists():
+        return True
+    if not cfg.dense_goals:
+        return False
+    with np.load(path) as z:
+        if "dense_uv" not in z.files:
+            return True
+        k = int(z["dense_uv"].shape[1])
+    if k != cfg.dense_goals:
+        raise ValueError(f"{path} holds {k} dense goals a frame, not {cfg.dense_goals}: another DIR")
+    return False
+
+
 def shard_path(out: Path, index: int) -> Path:
     return out / f"ep-{index:06d}.npz"
 
 
 def _write_episode(job: tuple[str | None, int, str, CollectConfig]) -> int:
     split, index, out, cfg = job
-    arrays = record_episode(_worker_sim(cfg.sim_config()), split, index, cfg)
-    path = shard_path(Path(out), index)
+    path, sim = shard_path(Path(out), index), _worker_sim(cfg.sim_config())
+    if path.exists():  # recorded before: only its dense goals are added
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays.update(add_dense_goals(sim, arrays, cfg))
+    else:
+        arrays = record_episode(sim, split, index, cfg)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)  # type: ignore[arg-type]
+    np.savez(tmp, **arrays)
     tmp.replace(path)  # atomic: a shard is either whole or absent, so a resumed run skips it
     return index
 
@@ -308,7 +344,8 @@ def collect(
     progress: bool = True,
     first: int = 0,
 ) -> dict[str, Any]:
-    """Write episodes first..episodes−1 of ``split`` into ``out`` (skipping shards already there). A
+    """Write episodes first..episodes−1 of ``split`` into ``out`` (skipping shards already there, but for
+    the dense goals ``cfg`` asks of any that lack them: those are added). A
     directory of other episodes (e.g. past contact) starts where the main one ends, so that no episode
     of the split is in both. With ``cfg.eye_seeds`` the eyes are those, and the split (None: the one
     they all belong to, if any) only names the collection."""
@@ -333,7 +370,7 @@ def collect(
         write_card(out, split, cfg)
     for stale in out.glob("*.tmp.npz"):
         stale.unlink()
-    todo = [(split, i, str(out), cfg) for i in range(first, episodes) if not shard_path(out, i).exists()]
+    todo = [(split, i, str(out), cfg) for i in range(first, episodes) if _todo(out, i, cfg)]
     t0 = time.time()
     from tqdm import tqdm
 

@@ -240,3 +240,26 @@ def test_dense_goals_are_labelled_from_the_eye_and_kept_off_the_tools(
     assert ds.index[i] == (0, 1) and ds.clearance[i] == ds.clearance[7]
     x, y = ds[i], cached[i]
     assert all(torch.equal(x[k], y[k]) for k in x)
+
+
+def test_dense_goals_added_to_an_episode_recorded_without_them_are_the_same(
+    tmp_path: Path, tiny_data: Path
+) -> None:
+    """A collection with ``dense_goals`` over a directory recorded without them adds them from each
+    episode's seeds and poses (nothing rendered again): the same as collecting them with the episode; a
+    directory of another count is refused."""
+    out = tmp_path / "later"
+    shutil.copytree(tiny_data / "train", out)
+    jpeg = (out / "ep-000001.npz").read_bytes()
+    cfg = CollectConfig(frames_per_episode=4, dense_goals=6)
+    collect("train", 2, out, cfg=cfg, progress=False)
+    with_them = tmp_path / "with"
+    collect("train", 1, with_them, cfg=cfg, progress=False)
+    with np.load(out / "ep-000000.npz") as a, np.load(with_them / "ep-000000.npz") as b:
+        assert np.array_equal(a["dense_uv"], b["dense_uv"]) and np.array_equal(a["dense_d"], b["dense_d"])
+        assert np.array_equal(a["jpeg"], b["jpeg"])
+    with np.load(out / "ep-000001.npz") as a:
+        assert a["dense_uv"].shape == (4, 6, 2) and len(jpeg) < (out / "ep-000001.npz").stat().st_size
+    assert json.loads((out / "card.json").read_text())["config"]["dense_goals"] == 6
+    with pytest.raises(ValueError, match="dense goals"):
+        collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4, dense_goals=3), progress=False)
