@@ -5,7 +5,10 @@ robot knows its own tip exactly), a hop of guarded transit the point it hovered 
 from 1 mm up, where the network is sharp), a survey its looks from 0.5 mm up. Each point is kept in the
 eye's frame (less where the sclera port was when it was seen: the port rides on the eye), with the pixel it
 was seen at and where it was then, so that a moving eye's points move with it and the pairs still refine the
-camera's calibration. Once enough points spread across the retina, a running sphere is fitted to them,
+camera's calibration. It keeps the rests too from where a point was seen sharply (a hop's, a survey
+station's: the tip at rest 1 mm over it), in the same frame: from one of them the network has been seen
+to be sharp, so a task stuck elsewhere sets out again from there. Once enough points spread across the
+retina, a running sphere is fitted to them,
 anchored at the port as Localize's is; Localize reuses the points, and surveys only where none is known.
 Pure numerics: no I/O.
 """
@@ -31,6 +34,8 @@ class KnownRetina:
     pixels: Array = field(default_factory=lambda: np.zeros((0, 2)))  # the pixel each was seen at
     ports: Array = field(default_factory=lambda: np.zeros((0, 3)))  # where the port was then
     sources: list[str] = field(default_factory=list)  # "landing", "hop" or "survey"
+    rests: Array = field(default_factory=lambda: np.zeros((0, 3)))  # tips at rest seeing sharply, less port
+    rest_pixels: Array = field(default_factory=lambda: np.zeros((0, 2)))  # the pixel each rest looked at
     fit: SphereFit | None = None  # the running sphere, as fitted with the port at ``fit_port``
     fit_port: Array = field(default_factory=lambda: np.zeros(3))
 
@@ -48,6 +53,15 @@ class KnownRetina:
         self.pixels = np.vstack([self.pixels, uv])
         self.ports = np.vstack([self.ports, np.tile(port, (len(P), 1))])
         self.sources += [source] * len(P)
+
+    def add_rest(self, rest: Array, pixel: Array, port: Array) -> None:
+        """The tip at rest at ``rest`` (3,), from where it saw the retina at ``pixel`` (2,) sharply."""
+        self.rests = np.vstack([self.rests, np.asarray(rest, float) - port])
+        self.rest_pixels = np.vstack([self.rest_pixels, np.asarray(pixel, float)])
+
+    def rests_now(self, port: Array) -> Array:
+        """(R, 3) the rests where the eye has them with the port at ``port``."""
+        return self.rests + port
 
     def now(self, port: Array) -> Array:
         """(K, 3) the points where the eye has them with the port at ``port``."""

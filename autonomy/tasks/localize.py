@@ -43,6 +43,8 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     rests inside the eye, whose ball is convex: none passes nearer the retina than the rests at its
     ends. A station refused (its estimate too uncertain even close in, the goal drifting, a plan over a
     limit) is skipped with the tool at rest, and retried once from another rest; a fault ends the task.
+    Its rests include those the work before it left known (``KnownRetina.rests``): after work the tool
+    may be near the retina, where the network is not sharp, and it sets out from the rest nearest.
     Its certain points are kept with the known retina (``run.known_retina``), each with its pixel as it was
     seen. Returns each station's retina estimate (None where refused) and the visits."""
     cfg, robot = run.cfg, run.robot
@@ -62,7 +64,9 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     retina: list[list[float] | None] = [None] * len(stations)
     visits: list[dict[str, Any]] = []
     todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
-    been: list[tuple[Array, Array]] = []  # (pixel, tip in the eye's frame at the start) of each rest
+    # (pixel, tip in the eye's frame at the start) of each rest: those the work before left known first
+    known = run.known_retina()
+    been = [(uv, r) for uv, r in zip(known.rest_pixels, known.rests_now(port0), strict=True)]
     at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
     while todo or again:
         retry = not todo
@@ -102,6 +106,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
             continue
         at, rest = len(been), robot.state()[0:3].copy()
         been.append((stations[i], rest - moved()))
+        known.add_rest(rest, stations[i], robot.sclera_point().copy())
         # look from nearer: straight down to ``survey_look_mm`` above the estimate made from the hover
         # (near the goal the network errs ~0.1 mm, well inside the drop), and back up before the next hop
         look = np.asarray(out["goal"]) + np.array([0.0, 0.0, cfg.localize.survey_look_mm])
@@ -120,7 +125,7 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         beside = np.any(uv != np.asarray(out["goal_uv"]), axis=1)
         world = est.world - np.outer(np.asarray(run.perception.look_bias_mm)[beside.astype(int)], [0, 0, 1])
         ok, back = run.certain(est), moved()  # on a moving eye: all in the eye's frame at the start
-        run.known_retina().add(world[ok], uv[ok], robot.sclera_point().copy(), "survey")
+        known.add(world[ok], uv[ok], robot.sclera_point().copy(), "survey")
         seen = (world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
         retina[i] = seen.tolist()
         if look[2] < rest[2]:

@@ -7,10 +7,11 @@ to ``hover_mm`` above the retina point it sees there (a hover navigation: its es
 validated) and rests. The last hop rests over the clicked point itself, and the landing descends from
 there, beneath the tip. The hops join rests inside the eye, whose ball is convex: no hop passes nearer the
 retina than the rests at its ends. A hop whose point is too uncertain is tried at half the step, and at
-the last as a descent onto the point beneath the tip; no hop closes in on an uncertain estimate (an
-estimate confidently too deep, the forceps in view, staged the tool 0.49 mm into the retina); a way the
-shaft hides is turned off it. A localized
-eye needs no transit (the sphere carries the flight).
+the last as a descent onto the point beneath the tip, and where that too is refused, once more from the
+known rest (a hop's or a survey station's, ``KnownRetina.rests``) that looked nearest the click, where
+the network was sharp; no hop closes in on an uncertain estimate (an estimate confidently too deep, the
+forceps in view, staged the tool 0.49 mm into the retina); a way the shaft hides is turned off it. A
+localized eye needs no transit (the sphere carries the flight).
 """
 
 from __future__ import annotations
@@ -67,12 +68,13 @@ def transit(
     """Hop toward the goal pixel uv (1, 2) unless it is certain enough to fly on at once, the last hop to
     rest over the goal itself, from where the landing descends onto it (beneath the tip, where the network
     is sharpest). A refused hop is tried again at half the step, and below ``min_step_px`` as a descent
-    onto the point beneath the tip; the goal is not looked at while the shaft hides it. Returns where the
+    onto the point beneath the tip, and where that is refused too, once more from the known rest that
+    looked nearest the goal; the goal is not looked at while the shaft hides it. Returns where the
     goal pixel is now (the tracker follows a moving eye), the hops tried, and the first look where it is
     certain enough at once (else None: the tool rests over the goal)."""
     cfg, robot = run.cfg.transit, run.robot
     hops: list[dict[str, Any]] = []
-    step, flown = cfg.step_px, 0
+    step, flown, restarted = cfg.step_px, 0, False
     run.check_off_the_needle(uv)
     while True:
         run.check_stop()
@@ -112,6 +114,10 @@ def transit(
         except TaskRefused as e:
             robot.hold()
             hop.update(status="refused", reason=str(e))
+            if step == 0 and not restarted and working.to_known_rest(run, rec, uv[0]):
+                restarted, step = True, cfg.step_px  # nothing sharp from here: again from where it was
+                hop["then"] = "to a known rest"
+                continue
             if step == 0:
                 raise TaskRefused(
                     f"guarded transit stopped after {flown} hops (the retina ahead of the tip is not seen "
@@ -120,9 +126,8 @@ def transit(
             step = step / 2 if step / 2 >= cfg.min_step_px else 0.0
         else:
             hop.update(status="done", tip=out["tip"], goal=out["goal"])
-            working.learn(
-                run, np.array(out["goal"]), np.array(out["goal_uv"]), "hop"
-            )  # seen sharply from over it
+            # seen sharply from over it, at rest there
+            working.learn(run, np.array(out["goal"]), np.array(out["goal_uv"]), "hop", np.array(out["tip"]))
             flown, step = flown + 1, cfg.step_px
         finally:
             for p in rec.predictions[seen:]:  # the hop's own looks, not the goal's

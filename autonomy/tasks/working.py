@@ -2,7 +2,8 @@
 
 Landings and transit hops leave their retina points with the runner's ``KnownRetina`` (``learn``); on an
 eye not localized a goal estimate far off its running sphere is refused (``check_on_known``); a task begun
-with the tip still at its landing first backs it out along the shaft (``lift_off``).
+with the tip still at its landing first backs it out along the shaft (``lift_off``); a transit that sees
+nothing sharply from where the tool is sets out again from a rest where it did (``to_known_rest``).
 """
 
 from __future__ import annotations
@@ -18,11 +19,16 @@ from planning.lie import Array
 if TYPE_CHECKING:
     from autonomy.tasks.runner import TaskRunner
 
+REST_MM = 0.05  # the tip this near a rest is at it
 
-def learn(run: TaskRunner, points: Array, pixels: Array, source: str) -> None:
-    """Keep retina points (K, 3) seen sharply at pixels (K, 2) now, and refit the running sphere."""
+
+def learn(run: TaskRunner, points: Array, pixels: Array, source: str, rest: Array | None = None) -> None:
+    """Keep retina points (K, 3) seen sharply at pixels (K, 2) now (from the tip at ``rest``, where given),
+    and refit the running sphere."""
     known, port = run.known_retina(), run.robot.sclera_point().copy()
     known.add(points, pixels, port, source)
+    if rest is not None:
+        known.add_rest(rest, np.atleast_2d(pixels)[0], port)
     loc = run.cfg.localize
     known.refit(port, loc.ransac, run.port_anchor(port), loc.radius_range_mm, run.cfg.known)
 
@@ -44,6 +50,21 @@ def check_on_known(run: TaskRunner, points: Array, brake: bool = False) -> None:
             f"{run.cfg.known.max_off_mm} mm): its depth is not trusted; stopped, localize the eye or "
             "click elsewhere"
         )
+
+
+def to_known_rest(run: TaskRunner, rec: TaskRecord, uv: Array) -> bool:
+    """Fly to the known rest (``KnownRetina.rests``) that looked nearest the pixel uv (2,), from where
+    the network was sharp, where the tip is not there already: straight, inside the eye's ball, whose
+    clearance along a chord is never less than at its ends. False where there is none to go to."""
+    known, port = run.known_retina(), run.robot.sclera_point()
+    if not len(known.rests):
+        return False
+    rest = known.rests_now(port)[int(np.argmin(np.linalg.norm(known.rest_pixels - uv, axis=1)))]
+    if np.linalg.norm(rest - run.robot.state()[0:3]) < REST_MM:
+        return False
+    run.fly_to(rec, rest)
+    run.check_stop()
+    return True
 
 
 def lift_off(run: TaskRunner, rec: TaskRecord) -> bool:

@@ -153,3 +153,40 @@ def test_localize_with_too_little_surveyed_beside_the_known_points_is_refused(si
     assert rec.status == "refused" and "the survey covered" in rec.reason, rec.reason
     assert run.current_eye() is None
     assert not rec.truth or np.array(rec.truth)[:, 1].min() > 2.4  # no station closed in on
+
+
+def test_a_survey_after_work_sets_out_from_the_rests_the_work_left_known(sim: EyeSim) -> None:
+    """The network blunt from where the work left the tool: without the rests a transit's hops made known
+    the survey reaches no station from there and Localize is refused; with them it flies to the nearest
+    rest first, surveys from the rests and fits the eye."""
+    for rests in (False, True):
+        run = make_runner(sim, cfg=SURVEY)
+        run.robot.reset(3000, 32, False)  # type: ignore[attr-defined]
+        sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
+        run.perception = Tampered(run.perception, vaguer_far)
+        first = run.navigate(470.0, 320.0)
+        assert first.status == "done" and first.result["transit"]["hops"] >= 3, first.reason
+        known = run.known_retina()
+        if not rests:
+            known.rests, known.rest_pixels = known.rests[:0], known.rest_pixels[:0]
+        sim.place_tip_above(np.array([250.0, 330.0]), 0.4)
+        spot = sim.state.p.copy()
+
+        def blunt_here(e: Estimate, spot: np.ndarray = spot) -> Estimate:
+            e = vaguer_far(e)
+            if np.linalg.norm(sim.state.p - spot) < 0.3:
+                return dataclasses.replace(e, spread=np.ones_like(e.spread))
+            return e
+
+        run.perception = Tampered(run.perception.inner, blunt_here)
+        rec = run.localize()
+        if not rests:
+            assert rec.status == "refused" and "surveyed 0 of 10 stations" in rec.reason, rec.reason
+            continue
+        assert rec.status == "done", rec.reason
+        visits = rec.result["survey"]["visits"]
+        assert sum(v["status"] == "done" for v in visits) >= 6
+        P = np.array(rec.path)[:, 1:4]
+        at = known.rests_now(run.robot.sclera_point())[: first.result["transit"]["hops"]]
+        assert np.min(np.linalg.norm(P[:, None] - at[None], axis=2)) < 0.01  # it went by a known rest
+        assert np.array(rec.truth)[:, 1].min() >= 0.0

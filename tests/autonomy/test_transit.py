@@ -101,6 +101,53 @@ def test_transit_stops_at_rest_with_its_reason_where_nothing_ahead_is_seen_sharp
     assert np.array_equal(sim.state.p, p0) and np.linalg.norm(sim.state.v) == 0.0
 
 
+def test_a_transit_that_sees_nothing_sharply_from_where_the_tool_is_sets_out_from_a_known_rest(
+    sim: EyeSim,
+) -> None:
+    """The network blunt from one spot (everything's spread 1 mm there, as near the retina after work): on a
+    fresh eye a click from there is refused; after a click reached in hops, the same click from the same
+    spot flies to the hops' rest that looked nearest it, never nearer the retina on the way than at its
+    ends, hops on from there and lands."""
+    goal_uv = np.array([420.0, 290.0])
+    for worked in (False, True):
+        run = make_runner(sim)
+        run.robot.reset(3000, 32, False)  # type: ignore[attr-defined]
+        run.perception = Tampered(run.perception, vaguer_far)
+        if worked:
+            sim.place_tip_above(np.array([300.0, 220.0]), 2.5)
+            first = run.navigate(470.0, 320.0)
+            assert first.status == "done" and first.result["transit"]["hops"] >= 3, first.reason
+            assert len(run.known_retina().rests) == first.result["transit"]["hops"]
+        sim.place_tip_above(np.array([250.0, 330.0]), 0.4)
+        spot = sim.state.p.copy()
+
+        def blunt_here(e: Estimate, spot: np.ndarray = spot) -> Estimate:
+            e = vaguer_far(e)
+            if np.linalg.norm(sim.state.p - spot) < 0.3:
+                return dataclasses.replace(e, spread=np.ones_like(e.spread))
+            return e
+
+        run.perception = Tampered(run.perception.inner, blunt_here)
+        rec = run.navigate(*goal_uv)
+        if not worked:
+            assert rec.status == "refused" and "guarded transit stopped after 0 hops" in rec.reason
+            assert np.array_equal(sim.state.p, spot)
+            continue
+        assert rec.status == "done", rec.reason
+        assert np.linalg.norm(sim.state.p - sim.pixel_to_retina(goal_uv[None])[0]) <= 0.02
+        tried = rec.result["transit"]["tried"]
+        restart = [k for k, h in enumerate(tried) if h.get("then") == "to a known rest"]
+        assert len(restart) == 1 and tried[restart[0]]["step_px"] == 0.0
+        assert all(h["status"] == "done" for h in tried[restart[0] + 1 :])
+        rest = np.array([(r[1], r[2], r[3]) for r in rec.path])  # the tip along the flights
+        rests = run.known_retina().rests_now(run.robot.sclera_point())
+        assert np.min(np.linalg.norm(rest[:, None] - rests[None], axis=2)) < 0.01  # at a known rest
+        clear = np.array(rec.truth)[:, 1]
+        T = np.array(rec.path)[:, 0]
+        to_rest = T <= min(p["t"] for p in rec.predictions if p.get("hop", -1) > restart[0])
+        assert clear[to_rest].min() >= 0.4 - 0.01  # the chord to the rest: never nearer than its ends
+
+
 def test_transit_on_a_moving_eye_follows_the_clicked_point_on_the_port(sim: EyeSim) -> None:
     """On a translating eye the clicked point rides on the port through the hops: the landing is on the
     point where the eye has taken it."""
