@@ -94,6 +94,10 @@ def bench_markdown(b: dict[str, Any]) -> str:
     def f(x: Any, nd: int = 4) -> str:
         return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
 
+    def fit_cell(loc: dict[str, Any]) -> str:  # a localization's centre and radius errors
+        centre = " / ".join(f(loc["center_error_mm"][ax], 3) for ax in "xyz")
+        return f"centre {centre} mm, radius {f(loc['radius_error_mm'], 3)} mm"
+
     d, robot = b["config"]["eye_diameter_mm"], b["config"].get("robot") or {}
     eyes = "each its own size and shape" if d is None else f"spheres of {d} mm"
     lines = [
@@ -231,10 +235,9 @@ def bench_markdown(b: dict[str, Any]) -> str:
                 f"{wk['clicks']['landed']} of {wk['clicks']['n']}, x / y / z mean "
                 + " / ".join(f(wk["clicks"]["err_mm"][ax], 3) for ax in "xyz")
                 + f" mm, deepest {f(wk['clicks']['deepest_mm'], 3)} mm in): {wk['done']} of {wk['n']} done, "
-                f"{f(wk['stations_known'], 0)} of the survey's stations already known (median); centre "
-                + " / ".join(f(wk["center_error_mm"][ax], 3) for ax in "xyz")
-                + f" mm, radius {f(wk['radius_error_mm'], 3)} mm; time {f(wk['time_s']['median'], 1)} / "
-                f"{f(wk['time_s']['p95'], 1)} s median / p95"
+                f"{f(wk['stations_known'], 0)} of the survey's stations already known (median); "
+                f"{fit_cell(wk)}; time {f(wk['time_s']['median'], 1)} / {f(wk['time_s']['p95'], 1)} s "
+                "median / p95"
             ]
             if (wk := b.get("worked"))
             else []
@@ -242,9 +245,7 @@ def bench_markdown(b: dict[str, Any]) -> str:
         *(
             [
                 f"- the paper's one-frame localization (every pixel of one frame's grid, however uncertain, "
-                f"no survey): {fl['done']} of {fl['n']} done; centre "
-                + " / ".join(f(fl["center_error_mm"][ax], 3) for ax in "xyz")
-                + f" mm, radius {f(fl['radius_error_mm'], 3)} mm; compute "
+                f"no survey): {fl['done']} of {fl['n']} done; {fit_cell(fl)}; compute "
                 f"{f(fl['compute_s']['median'], 2)} s median"
             ]
             if (fl := b.get("frame_localize"))

@@ -1,5 +1,5 @@
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -73,6 +73,19 @@ def vaguer_far(e: Estimate) -> Estimate:
     """The network's habit, exaggerated: its spread grows with the tip's distance (0.15 × |d|), so from a
     tip 4 mm up no pixel of the localization grid is certain (spread ≥ 0.6 mm)."""
     return dataclasses.replace(e, spread=0.15 * np.linalg.norm(e.d, axis=1, keepdims=True) * np.ones(3))
+
+
+def blunt_at(sim: EyeSim, spot: Array) -> Callable[[Estimate], Estimate]:
+    """``vaguer_far``, and from the tip within 0.3 mm of ``spot`` every spread 1 mm: a place from where the
+    network sees nothing sharply (as near the retina after work)."""
+
+    def edit(e: Estimate) -> Estimate:
+        e = vaguer_far(e)
+        if np.linalg.norm(sim.state.p - spot) < 0.3:
+            return dataclasses.replace(e, spread=np.ones_like(e.spread))
+        return e
+
+    return edit
 
 
 SURVEY = TaskConfig(

@@ -12,7 +12,7 @@ from autonomy.tasks.config import KnownConfig
 from autonomy.tasks.known import KnownRetina
 from planning.fitting import RansacConfig, SurfaceAnchor
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import SURVEY, Tampered, make_runner, vaguer_far
+from tests.autonomy.conftest import SURVEY, Tampered, blunt_at, make_runner, vaguer_far
 
 CENTRE, RADIUS = np.array([0.5, -0.3, 12.0]), 12.2
 
@@ -170,15 +170,7 @@ def test_a_survey_after_work_sets_out_from_the_rests_the_work_left_known(sim: Ey
         if not rests:
             known.rests, known.rest_pixels = known.rests[:0], known.rest_pixels[:0]
         sim.place_tip_above(np.array([250.0, 330.0]), 0.4)
-        spot = sim.state.p.copy()
-
-        def blunt_here(e: Estimate, spot: np.ndarray = spot) -> Estimate:
-            e = vaguer_far(e)
-            if np.linalg.norm(sim.state.p - spot) < 0.3:
-                return dataclasses.replace(e, spread=np.ones_like(e.spread))
-            return e
-
-        run.perception = Tampered(run.perception.inner, blunt_here)
+        run.perception = Tampered(run.perception.inner, blunt_at(sim, sim.state.p.copy()))
         rec = run.localize()
         if not rests:
             assert rec.status == "refused" and "surveyed 0 of 10 stations" in rec.reason, rec.reason

@@ -9,7 +9,14 @@ from autonomy.perception import Estimate
 from autonomy.tasks import TaskConfig, TransitConfig, working
 from autonomy.tasks.transit import hop_pixel
 from sim.simulator import EyeSim
-from tests.autonomy.conftest import TRANSLATING, Tampered, calibrate_exactly, make_runner, vaguer_far
+from tests.autonomy.conftest import (
+    TRANSLATING,
+    Tampered,
+    blunt_at,
+    calibrate_exactly,
+    make_runner,
+    vaguer_far,
+)
 
 
 def test_a_hop_steps_toward_the_goal_and_turns_off_the_shaft_as_little_as_will_do(sim: EyeSim) -> None:
@@ -120,14 +127,7 @@ def test_a_transit_that_sees_nothing_sharply_from_where_the_tool_is_sets_out_fro
             assert len(run.known_retina().rests) == first.result["transit"]["hops"]
         sim.place_tip_above(np.array([250.0, 330.0]), 0.4)
         spot = sim.state.p.copy()
-
-        def blunt_here(e: Estimate, spot: np.ndarray = spot) -> Estimate:
-            e = vaguer_far(e)
-            if np.linalg.norm(sim.state.p - spot) < 0.3:
-                return dataclasses.replace(e, spread=np.ones_like(e.spread))
-            return e
-
-        run.perception = Tampered(run.perception.inner, blunt_here)
+        run.perception = Tampered(run.perception.inner, blunt_at(sim, spot))
         rec = run.navigate(*goal_uv)
         if not worked:
             assert rec.status == "refused" and "guarded transit stopped after 0 hops" in rec.reason
