@@ -45,25 +45,19 @@ def _estimate(d: Array, spread: Array, frame: Frame, x: Array) -> Estimate:
     return Estimate(d, spread, p + d @ R.T, frame.frame_id, frame.time, frame.episode)
 
 
-# The shipped checkpoint's look bias (station, pixels round it) [mm, too shallow]: the median depth error of
-# the survey's points on the validation eyes 2000–2004 with the survey's default patch (12 pixels 11 px round
-# the station), from `retinav bench --tasks localize --eye-seeds 2000,2001,2002,2003,2004`. Another patch
-# needs its own, measured the same way (the bench reports what is left).
-SHIPPED_LOOK_BIAS_MM = (0.015, 0.029)
-
-
 class NetPerception:
     name = "net"
 
     def __init__(self, checkpoint: Path | str | None = None, threads: int | None = None) -> None:
-        from models.checkpoint import SHIPPED
         from models.predict import GoalPredictor  # torch only where the network is used
 
         self.predictor = GoalPredictor(checkpoint, threads)
         self.render = self.predictor.render  # the simulator must render as its checkpoint records
-        # a checkpoint may record its own; another checkpoint's is unknown: none is assumed
-        shipped = checkpoint is None or Path(checkpoint).resolve() == SHIPPED.resolve()
-        bias = self.predictor.meta.get("look_bias_mm", SHIPPED_LOOK_BIAS_MM if shipped else (0.0, 0.0))
+        # the survey's look bias (station, pixels round it) [mm, too shallow], as the checkpoint records it:
+        # the median depth error of the survey's points on the validation eyes 2000–2004 with the survey's
+        # default patch (`retinav bench --tasks localize --eye-seeds 2000,…,2004` reports what is left);
+        # one that records none is unknown: none is assumed
+        bias = self.predictor.meta.get("look_bias_mm", (0.0, 0.0))
         self.look_bias_mm: tuple[float, float] = (float(bias[0]), float(bias[1]))
 
     def predict(self, frame: Frame, goals_uv: Array, x: Array) -> Estimate:

@@ -65,17 +65,19 @@ def test_the_folded_trunk_predicts_as_the_module() -> None:
     np.testing.assert_allclose(out.spread, spread_to_tool(s.double().numpy(), R, lf), atol=1e-4)
 
 
-def test_the_shipped_checkpoint_s_look_bias_is_taken_off_and_no_other_s(tmp_path: Path) -> None:
-    """The survey's look bias measured on validation eyes belongs to the shipped file only: another
-    checkpoint gets none unless it records its own."""
+def test_a_checkpoint_s_look_bias_is_its_own_record(tmp_path: Path) -> None:
+    """The survey's look bias measured on validation eyes is recorded in the shipped file; a checkpoint
+    that records none gets none."""
     import torch
 
-    from autonomy.perception import SHIPPED_LOOK_BIAS_MM, NetPerception
+    from autonomy.perception import NetPerception
     from models.bins import BinSpec
     from models.goalnet import GoalNet
     from models.inputs import InputConfig
 
-    assert NetPerception().look_bias_mm == SHIPPED_LOOK_BIAS_MM == NetPerception(SHIPPED).look_bias_mm
+    shipped = torch.load(SHIPPED, map_location="cpu", weights_only=False)["look_bias_mm"]
+    assert NetPerception().look_bias_mm == tuple(shipped) == NetPerception(SHIPPED).look_bias_mm
+    assert 0.0 < min(shipped) and max(shipped) < 0.1  # too shallow, by hundredths of a millimetre
     cfg = InputConfig("foveated", (64, 48), 32)
     bins = BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (20, 20, 20))
     meta = {"inputs": cfg.to_dict(), "bins": bins.to_dict(), "model": GoalNet(cfg, bins).state_dict()}
