@@ -225,8 +225,7 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         rec["clearance"].append(sim.tip_clearance())
         rec["tip_uv"].append(sim.tip_pixel())
         if cfg.dense_goals:
-            duv, dg = dense_goals(sim, dense_rng, cfg.dense_goals, cfg.dense_margin)
-            rec["dense"].append((duv, (dg - st.p) @ st.R))  # R^T (g - p), row by row
+            rec["dense"].append(_dense_row(sim, dense_rng, cfg, st.p, st.R))
     offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
     return {
         **(_dense_arrays(rec["dense"]) if cfg.dense_goals else {}),
@@ -247,6 +246,14 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
     }
 
 
+def _dense_row(
+    sim: Any, rng: np.random.Generator, cfg: CollectConfig, p: NDArray[np.float64], R: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One frame's dense goal pixels and their labels R^T (g − p), with the tip at p turned by R."""
+    uv, g = dense_goals(sim, rng, cfg.dense_goals, cfg.dense_margin)
+    return uv, (g - p) @ R
+
+
 def _dense_arrays(rows: list[tuple[NDArray[np.float64], NDArray[np.float64]]]) -> dict[str, NDArray[Any]]:
     return {
         "dense_uv": np.asarray([u for u, _ in rows], np.float32),
@@ -263,8 +270,7 @@ def add_dense_goals(sim: Any, arrays: dict[str, NDArray[Any]], cfg: CollectConfi
     rows = []
     for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
         sim.set_tool_pose(p, R)
-        uv, g = dense_goals(sim, rng, cfg.dense_goals, cfg.dense_margin)
-        rows.append((uv, (g - p) @ R))
+        rows.append(_dense_row(sim, rng, cfg, p, R))
     return _dense_arrays(rows)
 
 
