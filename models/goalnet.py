@@ -32,9 +32,25 @@ class GoalNet(nn.Module):
         self.heads = nn.ModuleList([nn.Linear(feat, a.n) for a in bins.axes])
 
     def forward(self, batch: dict[str, torch.Tensor]) -> list[torch.Tensor]:
-        z = torch.cat([self.trunk(batch[k]) for k in self.inputs.streams], 1).float()
+        z = self.features(batch).float()
         with torch.autocast(z.device.type, enabled=False):  # the heads in fp32 under a caller's autocast:
             return [h(z) for h in self.heads]  # bf16 logits are too coarse for sub-bin decoding
+
+    def features(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The trunk's features of the streams, concatenated in ``InputConfig.streams`` order (B, 512·S).
+        Out of training, streams of one shape (the fovea and the mid crop) pass the trunk as one batch:
+        the same features (its batch norms then use their running statistics), in fewer, larger calls."""
+        streams = self.inputs.streams
+        if self.training:
+            return torch.cat([self.trunk(batch[k]) for k in streams], 1)
+        same: dict[tuple[int, ...], list[str]] = {}
+        for k in streams:
+            same.setdefault(tuple(batch[k].shape), []).append(k)
+        out: dict[str, torch.Tensor] = {}
+        for ks in same.values():
+            f = self.trunk(torch.cat([batch[k] for k in ks]) if len(ks) > 1 else batch[ks[0]])
+            out.update(zip(ks, f.chunk(len(ks)), strict=True))
+        return torch.cat([out[k] for k in streams], 1)
 
     def loss(self, logits: list[torch.Tensor], d: torch.Tensor) -> torch.Tensor:
         """The paper's cross-entropy summed over the three axes, against the bins' targets for d (B, 3)."""

@@ -97,3 +97,24 @@ def test_folding_the_batch_norms_keeps_the_features() -> None:
             ref = net(x)
             out = fused(x.contiguous(memory_format=torch.channels_last))
             torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-4 * float(ref.abs().max()))
+
+
+def test_streams_of_one_shape_pass_the_trunk_together_with_the_same_features() -> None:
+    """Out of training the fovea and the mid crop go through the trunk as one batch: each stream's
+    features are what the trunk gives it alone (trained batch-norm statistics, so batching matters if
+    anything does)."""
+    torch.manual_seed(0)
+    cfg = InputConfig("foveated", (64, 48), 32, mid_factor=2)
+    net = GoalNet(cfg, BinSpec.from_ranges([-1.0] * 3, [1.0] * 3, (20, 20, 20)))
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+    net.eval()
+    frame = np.random.default_rng(1).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    xs = [make_inputs(frame, g, cfg) for g in [(100.0, 80.0), (250.5, 60.0), (30.0, 200.0)]]
+    batch = {k: torch.from_numpy(np.stack([x[k] for x in xs])) for k in cfg.streams}
+    assert batch["fovea"].shape == batch["mid"].shape != batch["context"].shape
+    with torch.no_grad():
+        alone = torch.cat([net.trunk(batch[k]) for k in cfg.streams], 1)
+        torch.testing.assert_close(net.features(batch), alone, rtol=1e-5, atol=1e-5)
