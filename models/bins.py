@@ -73,6 +73,18 @@ class BinSpec:
             out.append(q / q.sum(1, keepdim=True))
         return out
 
+    def covering(self, lo: list[float], hi: list[float]) -> tuple[BinSpec, list[tuple[int, int]]]:
+        """These bins grown by whole bins of their own width on either side until each axis covers
+        [lo, hi]; with the bins added to each axis (below, above). The old bins keep their centres, so a
+        network's heads for them keep their meaning (``models.train`` extends a warm start's heads so)."""
+        axes, pads = [], []
+        for a, lo_i, hi_i in zip(self.axes, lo, hi, strict=True):
+            below = max(0, math.ceil((a.lo - lo_i) / a.width - 1e-9))
+            above = max(0, math.ceil((hi_i - a.hi) / a.width - 1e-9))
+            axes.append(AxisBins(a.lo - below * a.width, a.hi + above * a.width, a.n + below + above))
+            pads.append((below, above))
+        return BinSpec((axes[0], axes[1], axes[2]), self.sigma_mm), pads
+
     def window(self, a: AxisBins) -> int:
         """Decode window half-width in bins: covers ±2σ of the target's width."""
         return max(4, math.ceil(2 * self.sigma_mm / a.width))

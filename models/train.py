@@ -160,6 +160,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         cache=cfg.cache_inputs,
     )
     src: dict[str, Any] | None = None
+    pads: list[tuple[int, int]] | None = None  # bins added to each axis of the warm start's heads
     if ck is not None:
         meta = {"inputs": ck["inputs"], "bins": ck["bins"], "label_frame": label_frame}
     else:
@@ -167,14 +168,16 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         bins = BinSpec.from_ranges(lo, hi, cfg.bins, cfg.label_sigma_mm)
         if cfg.init is not None:
             src = torch.load(cfg.init, map_location="cpu", weights_only=False)
-            if src.get("label_frame", "tool") == label_frame:  # keep its bins so its heads stay meaningful
-                bins = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
+            if src.get("label_frame", "tool") == label_frame:  # keep its bins so its heads stay meaningful,
+                # grown at their width where these labels reach beyond them (dense goals far off)
+                kept = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
+                bins, pads = kept.covering(lo, hi)
         meta = {"inputs": cfg.inputs.to_dict(), "bins": bins.to_dict(), "label_frame": label_frame}
     meta["render"] = render  # the frames it learnt from: whoever runs it must render the same way
     bf16 = _use_bf16(cfg.bf16, device)
     net: GoalNet = build(meta).to(device).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     if src is not None:
-        _warm_start(net, src["model"], heads=src.get("label_frame", "tool") == label_frame)
+        _warm_start(net, src["model"], heads=src.get("label_frame", "tool") == label_frame, pads=pads)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     start_epoch, step, history, best = 0, 0, [], math.inf
     if ck is not None:
@@ -317,18 +320,39 @@ def freeze_batchnorm_stats(net: torch.nn.Module) -> None:
             m.eval()
 
 
-def _warm_start(net: GoalNet, weights: dict[str, torch.Tensor], heads: bool) -> None:
-    """Load the trunk of ``weights`` (and the heads when ``heads``: same label frame, so same bins);
-    otherwise the heads keep their fresh initialization. Heads over more input streams than the source's
-    (a mid-scale crop added) take the source's weights for its streams and zeros for the new ones, so the
-    network starts out computing exactly what the source did."""
+FAR_LOGIT = 15.0  # an added bin's logit starts this far below the source's lowest bias
+
+
+def _warm_start(
+    net: GoalNet,
+    weights: dict[str, torch.Tensor],
+    heads: bool,
+    pads: list[tuple[int, int]] | None = None,
+) -> None:
+    """Load the trunk of ``weights`` (and the heads when ``heads``: same label frame, so the same bins,
+    perhaps grown); otherwise the heads keep their fresh initialization. The network starts out computing
+    what the source did:
+    - Heads over more input streams than the source's (a mid-scale crop added) take the source's weights
+      for its streams and zeros for the new ones.
+    - Heads over more bins (``pads``: bins added below and above on each axis, ``BinSpec.covering``) take
+      the source's rows for its bins; an added bin gets zero weights and a bias ``FAR_LOGIT`` below the
+      source's lowest, so it starts with a probability of about e^-30."""
     own = net.state_dict()
     keep = {k: v.float() for k, v in weights.items() if heads or k.startswith("trunk.")}
     for k, v in keep.items():
         w = own.get(k)
-        if heads and k.startswith("heads.") and w is not None and w.dim() == 2 and v.dim() == 2:
-            if w.shape[0] == v.shape[0] and w.shape[1] > v.shape[1]:
-                keep[k] = torch.cat([v, torch.zeros(v.shape[0], w.shape[1] - v.shape[1])], 1)
+        if not (heads and k.startswith("heads.") and w is not None):
+            continue
+        if w.dim() == 2 and v.dim() == 2 and w.shape[1] > v.shape[1]:
+            v = torch.cat([v, torch.zeros(v.shape[0], w.shape[1] - v.shape[1])], 1)
+        if pads is not None:
+            below, above = pads[int(k.split(".")[1])]
+            if below or above:
+                fill = 0.0 if v.dim() == 2 else float(v.min()) - FAR_LOGIT
+                grown = torch.full((v.shape[0] + below + above, *v.shape[1:]), fill)
+                grown[below : below + v.shape[0]] = v
+                v = grown
+        keep[k] = v
     bad = [k for k, v in keep.items() if k not in own or own[k].shape != v.shape]
     if bad:
         raise ValueError(f"the initial checkpoint does not fit this network: {bad[:3]}")

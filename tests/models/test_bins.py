@@ -47,3 +47,16 @@ def test_gaussian_targets_are_distributions_peaked_at_the_label() -> None:
     # decoding the target itself returns the label: the window is wide enough for the Gaussian
     val, _ = spec.decode([torch.log(q) for q in spec.targets(d)])
     assert torch.allclose(val, d, atol=2e-3)
+
+
+def test_covering_grows_by_whole_bins_and_keeps_the_old_centres() -> None:
+    spec = BinSpec.from_ranges([-1.0, -2.0, 0.0], [1.0, 2.0, 3.0], (20, 40, 30), sigma_mm=0.05)
+    grown, pads = spec.covering([-1.55, -2.0, -0.01], [1.0, 7.3, 3.0])
+    assert pads == [(6, 0), (0, 53), (1, 0)]
+    assert grown.sigma_mm == spec.sigma_mm
+    for a, g, (below, _) in zip(spec.axes, grown.axes, pads, strict=True):
+        assert abs(g.width - a.width) < 1e-12
+        assert torch.allclose(g.centers()[below : below + a.n], a.centers(), atol=1e-5)
+    assert grown.axes[0].lo <= -1.55 and grown.axes[1].hi >= 7.3 and grown.axes[2].lo <= -0.01
+    same, none = spec.covering([-0.5, -1.0, 1.0], [0.5, 1.0, 2.0])  # already covered: unchanged
+    assert same == spec and none == [(0, 0)] * 3

@@ -156,6 +156,26 @@ def test_warm_start_onto_an_added_stream_computes_what_the_source_did() -> None:
     assert dst.heads[0].weight[:, 2 * 512 :].abs().max() == 0  # the new stream starts with no say
 
 
+def test_warm_start_onto_grown_bins_predicts_what_the_source_did() -> None:
+    """Dense goals far off need bins beyond the source's: the grown heads keep its answers and spreads."""
+    from models.train import _warm_start
+
+    torch.manual_seed(0)
+    cfg = InputConfig("foveated", (64, 48), 32)
+    bins = BinSpec.from_ranges([-1, -1, -1], [1, 1, 1], (40, 40, 40), 0.05)
+    src = GoalNet(cfg, bins, "camera").eval()
+    for h in src.heads:  # a source with confident answers, as a trained network has
+        torch.nn.init.normal_(h.weight, std=0.2)
+    grown, pads = bins.covering([-3.0, -1.0, -1.5], [1.0, 4.0, 6.0])
+    dst = GoalNet(cfg, grown, "camera").eval()
+    _warm_start(dst, src.state_dict(), heads=True, pads=pads)
+    frame = np.random.default_rng(3).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    x = {k: torch.from_numpy(v[None]) for k, v in make_inputs(frame, (150.0, 100.0), cfg).items()}
+    (va, sa), (vb, sb) = src.predict(x), dst.predict(x)
+    assert torch.allclose(va, vb, atol=1e-5) and torch.allclose(sa, sb, atol=1e-5)
+    assert [h.out_features for h in dst.heads] == [a.n for a in grown.axes] != [40, 40, 40]
+
+
 def test_training_on_validation_or_test_eyes_is_refused(tiny_data: Path, tmp_path: Path) -> None:
     """Accuracy is measured on eyes never trained on: data holding a validation eye are not trained on."""
     val = str(tiny_data / "val")
