@@ -338,7 +338,8 @@ def _warm_start(
       the source's rows for its bins; an added bin gets zero weights and a bias ``FAR_LOGIT`` below the
       source's lowest. The answers (decoded around the likeliest bin) stay the same; the spreads, which
       weigh every bin, grow a little: with the shipped checkpoint on validation frames, by 0.002 mm
-      median and 0.25 mm at most (30 below: 1e-7 / 3e-6 mm, but then the added bins barely learn)."""
+      median and 0.25 mm at most (30 below: 1e-7 / 3e-6 mm, but an added bin then starts ~40 logits below
+      the likeliest, farther than a short fine-tune at a small rate moves it)."""
     own = net.state_dict()
     keep = {k: v.float() for k, v in weights.items() if heads or k.startswith("trunk.")}
     for k, v in keep.items():
