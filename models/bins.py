@@ -45,10 +45,12 @@ class AxisBins:
 class BinSpec:
     axes: tuple[AxisBins, AxisBins, AxisBins]
     sigma_mm: float = 0.0  # width of the Gaussian target; 0: one-hot (the paper)
+    # a Gaussian target for a goal d away is max(sigma_mm, sigma_frac · ‖d‖) wide: far goals told roughly
+    sigma_frac: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.sigma_mm < 0:
-            raise ValueError("sigma_mm must be ≥ 0")
+        if self.sigma_mm < 0 or self.sigma_frac < 0:
+            raise ValueError("sigma_mm and sigma_frac must be ≥ 0")
 
     @classmethod
     def from_ranges(
@@ -57,18 +59,21 @@ class BinSpec:
         hi: list[float],
         n: tuple[int, int, int] = (580, 1345, 320),
         sigma_mm: float = 0.0,
+        sigma_frac: float = 0.0,
     ) -> BinSpec:
         axes = (AxisBins(lo[0], hi[0], n[0]), AxisBins(lo[1], hi[1], n[1]), AxisBins(lo[2], hi[2], n[2]))
-        return cls(axes, sigma_mm)
+        return cls(axes, sigma_mm, sigma_frac)
 
     def targets(self, d: torch.Tensor) -> list[torch.Tensor]:
-        """Per-axis target distributions [(B, n_i)] for d (B, 3): one-hot, or a Gaussian of ``sigma_mm``."""
+        """Per-axis target distributions [(B, n_i)] for d (B, 3): one-hot, or a Gaussian of ``sigma_mm``
+        (wider for a far goal with ``sigma_frac``)."""
         out = []
+        sigma = torch.clamp(self.sigma_frac * torch.linalg.norm(d, dim=1, keepdim=True), min=self.sigma_mm)
         for i, a in enumerate(self.axes):
             if self.sigma_mm <= 0:
                 out.append(torch.nn.functional.one_hot(a.encode(d[:, i]), a.n).float())
                 continue
-            z = (a.centers(d.device)[None, :] - d[:, i : i + 1]) / self.sigma_mm
+            z = (a.centers(d.device)[None, :] - d[:, i : i + 1]) / sigma
             q = torch.exp(-0.5 * z * z)
             out.append(q / q.sum(1, keepdim=True))
         return out
@@ -83,7 +88,7 @@ class BinSpec:
             above = max(0, math.ceil((hi_i - a.hi) / a.width - 1e-9))
             axes.append(AxisBins(a.lo - below * a.width, a.hi + above * a.width, a.n + below + above))
             pads.append((below, above))
-        return BinSpec((axes[0], axes[1], axes[2]), self.sigma_mm), pads
+        return BinSpec((axes[0], axes[1], axes[2]), self.sigma_mm, self.sigma_frac), pads
 
     def window(self, a: AxisBins) -> int:
         """Decode window half-width in bins: covers ±2σ of the target's width."""
@@ -113,11 +118,11 @@ class BinSpec:
             "hi": [a.hi for a in self.axes],
             "n": [a.n for a in self.axes],
             "sigma_mm": self.sigma_mm,
+            "sigma_frac": self.sigma_frac,
         }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> BinSpec:
         n = [int(x) for x in d["n"]]
-        return cls.from_ranges(
-            list(d["lo"]), list(d["hi"]), (n[0], n[1], n[2]), float(d.get("sigma_mm", 0.0))
-        )
+        sigma = (float(d.get("sigma_mm", 0.0)), float(d.get("sigma_frac", 0.0)))
+        return cls.from_ranges(list(d["lo"]), list(d["hi"]), (n[0], n[1], n[2]), *sigma)

@@ -44,6 +44,10 @@ class TrainConfig:
     lr_final_frac: float = 0.05  # cosine decay to this fraction of lr over the planned steps
     bins: tuple[int, int, int] = (580, 1345, 320)
     label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
+    label_sigma_frac: float = 0.05  # ...widened to this fraction of the goal's distance where wider
+    head_lr_factor: float = (
+        1.0  # the heads' rate as a multiple of lr (bins grown for far goals learn only faster)
+    )
     init: str | None = None  # start from these weights (same layout or one more stream), fresh optimizer
     label_frame: str = "camera"  # what the heads predict (models/labels.py); "tool" is the paper's label
     inputs: InputConfig = field(default_factory=lambda: InputConfig(mid_factor=2))  # the shipped layout
@@ -165,12 +169,14 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         meta = {"inputs": ck["inputs"], "bins": ck["bins"], "label_frame": label_frame}
     else:
         lo, hi = train_ds.label_ranges()
-        bins = BinSpec.from_ranges(lo, hi, cfg.bins, cfg.label_sigma_mm)
+        bins = BinSpec.from_ranges(lo, hi, cfg.bins, cfg.label_sigma_mm, cfg.label_sigma_frac)
         if cfg.init is not None:
             src = torch.load(cfg.init, map_location="cpu", weights_only=False)
             if src.get("label_frame", "tool") == label_frame:  # keep its bins so its heads stay meaningful,
                 # grown at their width where these labels reach beyond them (dense goals far off)
-                kept = BinSpec.from_dict({**src["bins"], "sigma_mm": cfg.label_sigma_mm})
+                kept = BinSpec.from_dict(
+                    {**src["bins"], "sigma_mm": cfg.label_sigma_mm, "sigma_frac": cfg.label_sigma_frac}
+                )
                 bins, pads = kept.covering(lo, hi)
         meta = {"inputs": cfg.inputs.to_dict(), "bins": bins.to_dict(), "label_frame": label_frame}
     meta["render"] = render  # the frames it learnt from: whoever runs it must render the same way
@@ -178,7 +184,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
     net: GoalNet = build(meta).to(device).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     if src is not None:
         _warm_start(net, src["model"], heads=src.get("label_frame", "tool") == label_frame, pads=pads)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    head = [p for n, p in net.named_parameters() if n.startswith("heads.")]
+    rest = [p for n, p in net.named_parameters() if not n.startswith("heads.")]
+    opt = torch.optim.Adam(
+        [{"params": rest, "scale": 1.0}, {"params": head, "scale": cfg.head_lr_factor}], lr=cfg.lr
+    )
     start_epoch, step, history, best = 0, 0, [], math.inf
     if ck is not None:
         net.load_state_dict(ck["model"])
@@ -235,7 +245,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
         t_ep = time.time()
         for b in bar:
             for g in opt.param_groups:
-                g["lr"] = lr_at(step)
+                g["lr"] = lr_at(step) * g["scale"]
             x = {
                 k: v.to(device, non_blocking=True, memory_format=torch.channels_last)
                 for k, v in b.items()
@@ -320,9 +330,6 @@ def freeze_batchnorm_stats(net: torch.nn.Module) -> None:
             m.eval()
 
 
-FAR_LOGIT = 15.0  # an added bin's logit starts this far below the source's lowest bias
-
-
 def _warm_start(
     net: GoalNet,
     weights: dict[str, torch.Tensor],
@@ -335,11 +342,12 @@ def _warm_start(
     - Heads over more input streams than the source's (a mid-scale crop added) take the source's weights
       for its streams and zeros for the new ones.
     - Heads over more bins (``pads``: bins added below and above on each axis, ``BinSpec.covering``) take
-      the source's rows for its bins; an added bin gets zero weights and a bias ``FAR_LOGIT`` below the
-      source's lowest. The answers (decoded around the likeliest bin) stay the same; the spreads, which
-      weigh every bin, grow a little: with the shipped checkpoint on validation frames, by 0.002 mm
-      median and 0.25 mm at most (30 below: 1e-7 / 3e-6 mm, but an added bin then starts ~40 logits below
-      the likeliest, farther than a short fine-tune at a small rate moves it)."""
+      the source's rows for its bins; an added bin starts as a copy of the edge bin it lies beyond (which
+      the source trained on every label past it), the n copies on a side sharing that edge's probability
+      (its bias less log n). The source's bins keep their odds and the answers (decoded around the
+      likeliest bin) stay the same; the spreads, which weigh every bin, widen by the edge's mass moved
+      out. Added bins that start far below every logit (zero weights, a low bias) stay there: a fine-tune
+      at a small rate moves a logit by too little to reach them, and far goals stay clamped at the edge."""
     own = net.state_dict()
     keep = {k: v.float() for k, v in weights.items() if heads or k.startswith("trunk.")}
     for k, v in keep.items():
@@ -351,9 +359,10 @@ def _warm_start(
         if pads is not None:
             below, above = pads[int(k.split(".")[1])]
             if below or above:
-                fill = 0.0 if v.dim() == 2 else float(v.min()) - FAR_LOGIT
-                grown = torch.full((v.shape[0] + below + above, *v.shape[1:]), fill)
-                grown[below : below + v.shape[0]] = v
+                grown = torch.cat([v[:1].expand(below, *v.shape[1:]), v, v[-1:].expand(above, *v.shape[1:])])
+                if v.dim() == 1:  # an added bin starts as its edge's copy, the copies sharing the edge's mass
+                    grown[:below] -= math.log(max(below, 1))
+                    grown[below + v.shape[0] :] -= math.log(max(above, 1))
                 v = grown
         keep[k] = v
     bad = [k for k, v in keep.items() if k not in own or own[k].shape != v.shape]
@@ -388,6 +397,8 @@ def main(argv: list[str]) -> int:
     )
     ap.add_argument("--bins", type=int, nargs=3, default=list(d.bins))
     ap.add_argument("--label-sigma-mm", type=float, default=d.label_sigma_mm)
+    ap.add_argument("--label-sigma-frac", type=float, default=d.label_sigma_frac)
+    ap.add_argument("--head-lr-factor", type=float, default=d.head_lr_factor)
     ap.add_argument("--init", default=None, help="start from this checkpoint's weights")
     ap.add_argument("--label-frame", choices=LABEL_FRAMES, default=d.label_frame)
     ap.add_argument("--workers", type=int, default=d.workers)
@@ -413,6 +424,8 @@ def main(argv: list[str]) -> int:
         lr=a.lr,
         bins=(a.bins[0], a.bins[1], a.bins[2]),
         label_sigma_mm=a.label_sigma_mm,
+        label_sigma_frac=a.label_sigma_frac,
+        head_lr_factor=a.head_lr_factor,
         init=a.init,
         label_frame=a.label_frame,
         inputs=InputConfig(

@@ -49,6 +49,17 @@ def test_gaussian_targets_are_distributions_peaked_at_the_label() -> None:
     assert torch.allclose(val, d, atol=2e-3)
 
 
+def test_a_far_goal_s_target_widens_with_its_distance_and_a_near_one_s_does_not() -> None:
+    spec = BinSpec.from_ranges([-12.0, -12.0, -12.0], [12.0, 12.0, 12.0], (2400, 2400, 2400), 0.05, 0.05)
+    d = torch.tensor([[0.3, -0.4, 0.0], [6.0, 0.0, -8.0]])  # 0.5 mm and 10 mm away
+    for a, q in zip(spec.axes, spec.targets(d), strict=True):
+        mean = q @ a.centers()
+        std = torch.sqrt(q @ a.centers() ** 2 - mean**2)
+        assert torch.allclose(std, torch.tensor([0.05, 0.5]), rtol=0.02)  # max(0.05, 0.05 · ‖d‖)
+    assert BinSpec.from_dict(spec.to_dict()) == spec
+    assert spec.covering([-13.0] * 3, [12.0] * 3)[0].sigma_frac == 0.05
+
+
 def test_covering_grows_by_whole_bins_and_keeps_the_old_centres() -> None:
     spec = BinSpec.from_ranges([-1.0, -2.0, 0.0], [1.0, 2.0, 3.0], (20, 40, 30), sigma_mm=0.05)
     grown, pads = spec.covering([-1.55, -2.0, -0.01], [1.0, 7.3, 3.0])

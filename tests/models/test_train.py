@@ -88,21 +88,26 @@ def test_train_cli_end_to_end_and_resume(tiny_data: Path, tmp_path: Path) -> Non
     assert (ev / "eval.png").stat().st_size > 0 and len(frames) == summary["n"] == 4
     assert summary["render"] == {"data": render, "checkpoint": render}
     assert [int(f["frame"]) for f in frames] == [0, 1, 2, 3]
+    assert [f["dense"] for f in frames] == ["0"] * 4  # each the demonstration's goal: no dense goals here
     for a in "xyz":
         err = [abs(float(f[f"pred_{a}"]) - float(f[f"true_{a}"])) for f in frames]
         assert np.isclose(np.mean(err), summary["overall"][a]["mean"])
 
 
-def test_a_fine_tune_with_frozen_batchnorm_statistics_keeps_the_init_s_and_trains_the_rest(
+def test_a_fine_tune_with_frozen_batchnorm_statistics_keeps_the_init_s_and_trains_the_rest_heads_faster(
     tiny_data: Path, tmp_path: Path
 ) -> None:
     base, tuned = tmp_path / "base", tmp_path / "tuned"
     assert main(["train", *_args(tiny_data, base), "--epochs", "1"]) == 0
     init = str(base / "last.pt")
-    tune = ["--epochs", "1", "--init", init, "--freeze-bn-stats"]
+    tune = ["--epochs", "1", "--init", init, "--freeze-bn-stats", "--head-lr-factor", "4"]
     assert main(["train", *_args(tiny_data, tuned), *tune]) == 0
     before = torch.load(init, map_location="cpu", weights_only=False)["model"]
-    after = torch.load(tuned / "last.pt", map_location="cpu", weights_only=False)["model"]
+    state = torch.load(tuned / "last.pt", map_location="cpu", weights_only=False)
+    after, groups = state["model"], state["optimizer"]["param_groups"]
+    assert len(groups[1]["params"]) == 6 and groups[1]["lr"] == pytest.approx(
+        4 * groups[0]["lr"]
+    )  # the heads
     stats = [k for k in before if k.endswith(("running_mean", "running_var"))]
     affine = [k[: -len("running_mean")] + "weight" for k in stats if k.endswith("running_mean")]
     assert stats and all(torch.equal(before[k], after[k]) for k in stats)
@@ -156,8 +161,10 @@ def test_warm_start_onto_an_added_stream_computes_what_the_source_did() -> None:
     assert dst.heads[0].weight[:, 2 * 512 :].abs().max() == 0  # the new stream starts with no say
 
 
-def test_warm_start_onto_grown_bins_predicts_what_the_source_did() -> None:
-    """Dense goals far off need bins beyond the source's: the grown heads keep its answers and spreads."""
+def test_warm_start_onto_grown_bins_keeps_the_answers_and_shares_each_edge_bin_s_mass() -> None:
+    """Dense goals far off need bins beyond the source's. An added bin starts as a copy of the edge bin it
+    lies beyond, the copies sharing that edge's probability, so that a fine-tune can move them: the
+    source's bins keep their odds, the answers stay the same and the spreads only widen."""
     from models.train import _warm_start
 
     torch.manual_seed(0)
@@ -171,8 +178,17 @@ def test_warm_start_onto_grown_bins_predicts_what_the_source_did() -> None:
     _warm_start(dst, src.state_dict(), heads=True, pads=pads)
     frame = np.random.default_rng(3).integers(0, 255, (240, 320, 3), dtype=np.uint8)
     x = {k: torch.from_numpy(v[None]) for k, v in make_inputs(frame, (150.0, 100.0), cfg).items()}
+    with torch.no_grad():
+        for la, lb, (below, above) in zip(src(x), dst(x), pads, strict=True):
+            pa, pb = torch.softmax(la, 1), torch.softmax(lb, 1)
+            kept = pb[:, below : below + pa.shape[1]]
+            ratio = kept / pa
+            assert torch.allclose(ratio, ratio[:, :1], rtol=1e-4)  # the source's bins keep their odds
+            assert torch.allclose(pb[:, :below].sum(1), kept[:, 0] * (below > 0), rtol=1e-4)
+            assert torch.allclose(pb[:, below + pa.shape[1] :].sum(1), kept[:, -1] * (above > 0), rtol=1e-4)
+    assert pads == [(40, 0), (0, 60), (10, 100)]  # whole bins of 0.05 mm
     (va, sa), (vb, sb) = src.predict(x), dst.predict(x)
-    assert torch.allclose(va, vb, atol=1e-5) and torch.allclose(sa, sb, atol=1e-5)
+    assert torch.allclose(va, vb, atol=1e-5) and bool((sb >= sa - 1e-6).all())
     assert [h.out_features for h in dst.heads] == [a.n for a in grown.axes] != [40, 40, 40]
 
 
