@@ -67,12 +67,12 @@ class BinSpec:
     def targets(self, d: torch.Tensor) -> list[torch.Tensor]:
         """Per-axis target distributions [(B, n_i)] for d (B, 3): one-hot, or a Gaussian of ``sigma_mm``
         (wider for a far goal with ``sigma_frac``)."""
-        out = []
+        if self.sigma_mm <= 0:
+            hot = torch.nn.functional.one_hot
+            return [hot(a.encode(d[:, i]), a.n).float() for i, a in enumerate(self.axes)]
         sigma = torch.clamp(self.sigma_frac * torch.linalg.norm(d, dim=1, keepdim=True), min=self.sigma_mm)
+        out = []
         for i, a in enumerate(self.axes):
-            if self.sigma_mm <= 0:
-                out.append(torch.nn.functional.one_hot(a.encode(d[:, i]), a.n).float())
-                continue
             z = (a.centers(d.device)[None, :] - d[:, i : i + 1]) / sigma
             q = torch.exp(-0.5 * z * z)
             out.append(q / q.sum(1, keepdim=True))

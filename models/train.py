@@ -45,9 +45,7 @@ class TrainConfig:
     bins: tuple[int, int, int] = (580, 1345, 320)
     label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
     label_sigma_frac: float = 0.05  # ...widened to this fraction of the goal's distance where wider
-    head_lr_factor: float = (
-        1.0  # the heads' rate as a multiple of lr (bins grown for far goals learn only faster)
-    )
+    head_lr_factor: float = 1.0  # the heads' rate as a multiple of lr (grown bins learn far goals only so)
     init: str | None = None  # start from these weights (same layout or one more stream), fresh optimizer
     label_frame: str = "camera"  # what the heads predict (models/labels.py); "tool" is the paper's label
     inputs: InputConfig = field(default_factory=lambda: InputConfig(mid_factor=2))  # the shipped layout

@@ -105,9 +105,8 @@ def test_a_fine_tune_with_frozen_batchnorm_statistics_keeps_the_init_s_and_train
     before = torch.load(init, map_location="cpu", weights_only=False)["model"]
     state = torch.load(tuned / "last.pt", map_location="cpu", weights_only=False)
     after, groups = state["model"], state["optimizer"]["param_groups"]
-    assert len(groups[1]["params"]) == 6 and groups[1]["lr"] == pytest.approx(
-        4 * groups[0]["lr"]
-    )  # the heads
+    assert len(groups[1]["params"]) == 6  # the heads' weights and biases learn at 4× the trunk's rate
+    assert groups[1]["lr"] == pytest.approx(4 * groups[0]["lr"])
     stats = [k for k in before if k.endswith(("running_mean", "running_var"))]
     affine = [k[: -len("running_mean")] + "weight" for k in stats if k.endswith("running_mean")]
     assert stats and all(torch.equal(before[k], after[k]) for k in stats)
