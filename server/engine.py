@@ -54,6 +54,7 @@ class Engine:
         self._stops = 0  # STOPs acknowledged so far
         self._cleared = 0  # STOPs up to this number are cleared (by a reset received after them)
         self._resets = 0  # resets under way: each halts the running task and bars new ones
+        self._stop_why = ""  # what the latest STOP said, the reason a task it stopped ends with
         self._sim_tick = self._control_tick = time.monotonic()  # last pass of the loop, last control step
         self.active: tuple[str, TaskRecord] | None = None
         # the frames out (to the sockets and streams), of the robot's episode now
@@ -210,7 +211,7 @@ class Engine:
         why = f"{type(e).__name__}: {e}"
         if self._snapshot.get("fault") != why:  # once, not at every tick it recurs
             _log.error("engine fault (%s): %s", where, why, exc_info=e)
-        self._latch()
+        self._latch(f"by a fault ({where})")
         self._snapshot["fault"] = why
         with contextlib.suppress(Exception):  # the robot itself may be what faulted
             self.robot.hold()
@@ -355,6 +356,8 @@ class Engine:
                 rec.status, rec.reason = TaskStatus.FAILED, f"unknown task kind {rec.kind!r}"
         except Exception as e:  # noqa: BLE001 — the runner ends its own faults; this is the engine's
             self._task_fault(rec, "set-up", e)
+        if rec.status == TaskStatus.STOPPED:  # by a STOP (which says why) or by a reset
+            rec.reason = f"stopped {self._stop_why}" if self.stopped else "stopped by a reset"
         self.budget.end(self.sim.time)
         self._pace = None
         self._prev_step = None
@@ -404,21 +407,35 @@ class Engine:
         has cleared."""
         return self._stops > self._cleared
 
-    def _latch(self) -> None:
+    def _latch(self, why: str) -> None:
         with self._stop_lock:
             self._stops += 1
+            self._stop_why = why
 
-    def stop(self) -> None:
+    def stop(self, why: str = "by request") -> None:
         """Latch STOP: the running task halts at its next control step; nothing new starts until a reset
         received after this returns. Idle, the tool is already at rest on the eye, and stays so (a moving
-        eye carries it along), unless a fault while idle has braked it in the world."""
-        self._latch()
+        eye carries it along), unless a fault while idle has braked it in the world. ``why`` ends the
+        reason of the task it stops: "stopped by request", "stopped as the controlling socket closed"."""
+        self._latch(why)
 
-    def reset(self, eye_seed: int | None, episode_seed: int | None, distractor: bool | None) -> None:
-        """A new episode. It clears the STOPs acknowledged before it was received, never one acknowledged
-        while it is under way (that one needs a reset of its own); a running task stops first."""
+    @property
+    def stops_acknowledged(self) -> int:
+        """STOPs (and idle faults) latched so far: a reset received now clears these."""
+        return self._stops
+
+    def reset(
+        self,
+        eye_seed: int | None,
+        episode_seed: int | None,
+        distractor: bool | None,
+        received: int | None = None,
+    ) -> None:
+        """A new episode. It clears the STOPs acknowledged before it was received (``received``: the
+        ``stops_acknowledged`` then, for a reset that waited in a queue; default now), never one acknowledged
+        since (that one needs a reset of its own); a running task stops first."""
         with self._stop_lock:
-            seen = self._stops  # the STOPs this reset clears
+            seen = self._stops if received is None else min(received, self._stops)  # the STOPs it clears
             self._resets += 1  # halts the running task (``TaskRunner`` polls it) and bars new ones
         try:
             if not self.wait_idle(10.0):
@@ -529,7 +546,7 @@ class Engine:
         }
 
     def close(self) -> None:
-        self._latch()
+        self._latch("as the service closed")
         self.wait_idle(10.0)
         self._closing.set()
         self._thread.join(10.0)

@@ -40,7 +40,10 @@ FRAME_WINDOW = 2  # frames in flight to a viewer that acknowledges them (two kee
 STATE_PERIOD_S = 0.2  # between state messages
 WATCHDOG_PERIOD_S = 0.05  # between heartbeat checks
 MAX_DEPTH = 8  # nesting of a message's arrays and objects (a vessel's waypoints are 3 deep)
-MAX_ACK = 1024  # characters of a message read as an ack on the event loop
+MAX_QUICK = 1024  # characters of a message read on the event loop (an ack, a heartbeat, a stop)
+QUICK_TYPES = ('"ack"', '"heartbeat"', '"stop"')
+COMMAND_QUEUE = 4  # commands read and not yet handled; past it the socket is read no faster than it is served
+STALL_S = 4 * WATCHDOG_PERIOD_S  # a watchdog check this late means the event loop itself was held
 CONTROL_RESERVE = 2  # the last sockets under the cap, kept for clients with the token
 
 # message type → task kind ("click" is the page's name for a navigation goal)
@@ -136,16 +139,22 @@ def parse(text: str) -> Any:
         raise Unreadable("a number too long to read") from e
 
 
-def frame_ack(text: str) -> int | None:
-    """The frame id that a well-formed ``{"type": "ack", "frame_id": N}`` acknowledges; None for others."""
-    if '"ack"' not in text or len(text) > MAX_ACK:  # most messages are not acks: skip parsing them twice
+def quick_message(text: str) -> dict[str, Any] | None:
+    """A well-formed short ``ack`` (``{"type": "ack", "frame_id": N}``), ``heartbeat`` or ``stop``: read on
+    the event loop, never queued behind a command. None for any other message (a malformed ack included:
+    the queue's handler answers it)."""
+    if len(text) > MAX_QUICK or not any(q in text for q in QUICK_TYPES):  # most messages: parsed once
         return None
     try:
         msg = parse(text)
     except Unreadable:
         return None
-    fid = msg.get("frame_id") if isinstance(msg, dict) and msg.get("type") == "ack" else None
-    return fid if isinstance(fid, int) and not isinstance(fid, bool) and fid >= 1 else None
+    if not isinstance(msg, dict) or msg.get("type") not in ("ack", "heartbeat", "stop"):
+        return None
+    fid = msg.get("frame_id")
+    if msg["type"] == "ack" and not (isinstance(fid, int) and not isinstance(fid, bool) and fid >= 1):
+        return None
+    return msg
 
 
 class Session:
@@ -162,9 +171,10 @@ class Session:
         active = self.engine.state().get("active_task")
         return self.owns_task is not None and active is not None and active["id"] == self.owns_task
 
-    def handle(self, text: str) -> dict[str, Any] | None:
+    def handle(self, text: str, stops_seen: int | None = None) -> dict[str, Any] | None:
         """One client message → the reply to send (None for none). Blocking (a reset waits for the
-        simulator thread): called off the event loop."""
+        simulator thread): called off the event loop. ``stops_seen``: the engine's STOPs acknowledged when
+        the message was received (a reset clears those, not a STOP that overtook it in the queue)."""
         engine = self.engine
         try:
             msg = parse(text)
@@ -179,7 +189,7 @@ class Session:
             pid = msg.get("id")
             ok = isinstance(pid, str) and len(pid) <= 64 or type(pid) is int and abs(pid) < 2**53
             return {"type": "pong", **({"id": pid} if ok else {})}
-        if kind == "ack":  # a well-formed one never reaches here (frame_ack)
+        if kind == "ack":  # a well-formed one never reaches here (quick_message)
             return error(422, "an ack names the frame_id it acknowledges (a positive integer)")
         if kind == "stop":
             engine.stop()
@@ -192,7 +202,7 @@ class Session:
             if kind == "reset":
                 rr = ResetRequest.model_validate({k: v for k, v in msg.items() if k != "type"})
                 engine.control.claim(self.client_id)
-                engine.reset(rr.eye_seed, rr.episode_seed, rr.distractor)
+                engine.reset(rr.eye_seed, rr.episode_seed, rr.distractor, received=stops_seen)
                 return {"type": "reset", "episode": engine.state()["episode"]}
             req = TASK_REQUEST.validate_python(dict(msg, type=TASK_KINDS[kind]))
             engine.control.claim(self.client_id)
@@ -260,14 +270,27 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
             await asyncio.sleep(STATE_PERIOD_S)
 
     async def watchdog() -> None:
+        """Silence is counted while the loop listens: a check that wakes late (the event loop itself was
+        held, on a busy machine) lets the receiver read what arrived meanwhile before the next one judges,
+        at most one check in two."""
+        last, skipped = time.monotonic(), False
         while True:
             await asyncio.sleep(WATCHDOG_PERIOD_S)
-            quiet = time.monotonic() - session.last_heard > settings.heartbeat_timeout_s
+            now = time.monotonic()
+            late, last = now - last > STALL_S, now
+            if late and not skipped:
+                skipped = True
+                continue
+            skipped = False
+            quiet = now - session.last_heard > settings.heartbeat_timeout_s
             if session.owns_active_task() and quiet and not engine.stopped:
-                engine.stop()  # the controlling client went quiet mid-task: stop the tool
+                engine.stop(
+                    f"by the watchdog: the controlling socket was quiet for {settings.heartbeat_timeout_s} s"
+                )
                 await sock.send_text(json.dumps(error(408, "heartbeat lost: stopped")))
 
     async def receive() -> None:
+        """Reads on while a command is handled, so that the heartbeat is heard however long that takes."""
         while True:
             msg = await sock.receive()
             if msg["type"] == "websocket.disconnect":
@@ -281,19 +304,28 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
             if text is None:
                 await sock.send_text(json.dumps(error(400, "text JSON messages only")))
                 continue
-            ack = frame_ack(text)
-            if ack is not None:  # at frame rate and trivial: on the event loop, where the slot lives
-                slot.ack(ack)
-                continue
+            quick = quick_message(text)
+            if quick is None:
+                await commands.put((text, engine.stops_acknowledged))  # bounded: floods are read no faster
+            elif quick["type"] == "ack":  # at frame rate and trivial: on the event loop, where the slot lives
+                slot.ack(quick["frame_id"])
+            elif quick["type"] == "stop":  # never behind a command in the queue
+                engine.stop()
+                await sock.send_text(json.dumps({"type": "stopped"}))
+
+    async def run_commands() -> None:
+        while True:
+            text, stops_seen = await commands.get()
             try:  # a reset waits for the simulator thread: off the event loop, so other sockets stream on
-                reply = await asyncio.to_thread(session.handle, text)
+                reply = await asyncio.to_thread(session.handle, text, stops_seen)
             except Exception:  # a fault of ours: said and logged, and the socket stays open
                 _log.exception("a socket message failed")
                 reply = error(500, "the message could not be handled")
             if reply is not None:
                 await sock.send_text(json.dumps(reply))
 
-    tasks = [asyncio.create_task(c()) for c in (send_frames, send_state, watchdog, receive)]
+    commands: asyncio.Queue[tuple[str, int]] = asyncio.Queue(COMMAND_QUEUE)  # (text, STOPs when received)
+    tasks = [asyncio.create_task(c()) for c in (send_frames, send_state, watchdog, receive, run_commands)]
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
@@ -302,4 +334,4 @@ async def _serve(sock: WebSocket, engine: Engine, settings: Settings, session: S
         engine.stream.remove_listener(slot.put)
         engine.control.release(session.client_id)
         if session.owns_active_task():
-            engine.stop()  # the controlling socket closed mid-task
+            engine.stop("as the controlling socket closed")

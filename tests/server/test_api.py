@@ -203,7 +203,7 @@ def test_stop_latches_until_reset(client: TestClient, engine: Engine) -> None:
         assert a["kind"] == "navigate" and np.allclose(a["targets_uv"], [[120, 100]], atol=1.0)
     assert client.post("/api/v1/stop").json() == {"stopped": True}
     t = _wait(client, r.json()["id"])
-    assert t["status"] == "stopped", t["reason"]
+    assert t["status"] == "stopped" and t["reason"] == "stopped by request", t["reason"]
     p = engine.sim.state.p.copy()
     time.sleep(0.3)
     assert np.array_equal(engine.sim.state.p, p) and np.linalg.norm(engine.sim.state.v) == 0.0

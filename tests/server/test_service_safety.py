@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -57,6 +58,102 @@ def test_p5_watchdog_stops_motion_when_the_controller_goes_quiet(
         timeout = engine.settings.heartbeat_timeout_s
         assert elapsed <= timeout + 0.4, elapsed  # silence → stop within the timeout (+ start-up, a step)
     assert _state(client)["stopped"] is True
+    assert (
+        _last_task(client)["reason"]
+        == f"stopped by the watchdog: the controlling socket was quiet for {timeout} s"
+    )
+
+
+def test_p5_a_slow_command_does_not_silence_the_heartbeat(
+    client: TestClient, engine: Engine, realtime: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The socket is read while a command is handled: a task whose record takes twice the heartbeat's
+    timeout to write runs on while its controller beats, and the watchdog does not stop it."""
+    timeout = engine.settings.heartbeat_timeout_s
+    create = engine.store.create
+
+    def slow_create(*args: Any, **kwargs: Any) -> None:
+        create(*args, **kwargs)
+        time.sleep(2 * timeout)
+
+    monkeypatch.setattr(engine.store, "create", slow_create)
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        beating = threading.Event()
+
+        def beat() -> None:
+            while not beating.wait(0.2):
+                ws.send_text(json.dumps({"type": "heartbeat"}))
+
+        thread = threading.Thread(target=beat)
+        thread.start()
+        try:
+            ws.send_text(json.dumps(_far_click(client)))
+            assert next_message(ws, "task")["type"] == "task"  # handled: its record took 2 timeouts
+            time.sleep(timeout)
+            assert not _state(client)["stopped"], _last_task(client)
+        finally:
+            beating.set()
+            thread.join()
+
+
+def test_p5_a_held_event_loop_does_not_count_as_the_controller_s_silence(
+    client: TestClient, engine: Engine, realtime: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A busy machine can hold the service's event loop longer than the heartbeat's timeout while the
+    controller beats on: what arrived meanwhile is read before the watchdog judges, and the task runs on."""
+    timeout = engine.settings.heartbeat_timeout_s
+    touch, hold = engine.control.touch, threading.Event()
+
+    def held_touch(client_id: str) -> None:  # called on the event loop for each message received
+        if hold.is_set():
+            hold.clear()
+            time.sleep(2 * timeout)
+        touch(client_id)
+
+    monkeypatch.setattr(engine.control, "touch", held_touch)
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        beating = threading.Event()
+
+        def beat() -> None:
+            while not beating.wait(0.2):
+                ws.send_text(json.dumps({"type": "heartbeat"}))
+
+        thread = threading.Thread(target=beat)
+        thread.start()
+        try:
+            ws.send_text(json.dumps(_far_click(client)))
+            _until(lambda: _state(client)["active_task"] is not None)
+            hold.set()
+            _until(lambda: not hold.is_set())
+            time.sleep(2 * timeout + 0.5)  # the hold, then the heartbeats that waited behind it
+            assert not _state(client)["stopped"], _last_task(client)
+        finally:
+            beating.set()
+            thread.join()
+
+
+def test_p5_a_stop_is_not_queued_behind_a_slow_command(
+    client: TestClient, engine: Engine, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """STOP on the socket is acted on at once, while a reset sent before it is still being handled."""
+    reset, started = engine.reset, threading.Event()
+
+    def slow_reset(*args: Any, **kwargs: Any) -> None:
+        started.set()
+        time.sleep(1.0)
+        reset(*args, **kwargs)
+
+    monkeypatch.setattr(engine, "reset", slow_reset)
+    with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
+        ws.send_text(json.dumps({"type": "reset"}))
+        assert started.wait(5.0)
+        t0 = time.time()
+        ws.send_text(json.dumps({"type": "stop"}))
+        next_message(ws, "stopped")
+        waited = time.time() - t0
+        next_message(ws, "reset")
+    assert waited < 0.5  # the reset still had most of its second to go
+    assert _state(client)["stopped"]  # sent after the reset was received, the STOP stays latched
 
 
 def test_p5_closing_the_controlling_socket_mid_task_stops_motion(client: TestClient, realtime: None) -> None:
@@ -66,6 +163,7 @@ def test_p5_closing_the_controlling_socket_mid_task_stops_motion(client: TestCli
     t0 = time.time()
     _until(lambda: _last_task(client)["status"] == "stopped", 5.0)
     assert time.time() - t0 <= 0.5
+    assert _last_task(client)["reason"] == "stopped as the controlling socket closed"
 
 
 def test_p10_one_controller_at_a_time(client: TestClient) -> None:
