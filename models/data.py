@@ -20,6 +20,8 @@ from models.inputs import InputConfig, augment, crop_views, finish_inputs, make_
 from models.labels import from_tool
 from sim.config import RenderConfig
 
+LABELS = ("d", "dense")  # a sample's keys that label it; the others are the network's inputs
+
 
 def data_render(roots: Sequence[Path | str]) -> dict[str, Any]:
     """The render settings the frames in ``roots`` were made with (their cards); one for all of them,
@@ -171,6 +173,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
             x = augment(x, np.random.default_rng([self.seed, self.epoch, i]))
         out: dict[str, Any] = {k: torch.from_numpy(v) for k, v in x.items()}
         out["d"] = torch.from_numpy(self.d[i])
+        out["dense"] = torch.tensor(bool(self.dense[i]))
         return out
 
     def label_ranges(self, margin: float = 0.05) -> tuple[list[float], list[float]]:

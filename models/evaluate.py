@@ -14,7 +14,7 @@ import torch
 from numpy.typing import NDArray
 from torch.utils.data import DataLoader
 
-from models.data import ShardDataset, data_render
+from models.data import LABELS, ShardDataset, data_render
 from models.goalnet import GoalNet
 from models.labels import spread_to_tool, to_tool
 
@@ -35,7 +35,7 @@ def predict_dataset(
     net.eval()
     preds, spreads, true, losses = [], [], [], []
     for b in DataLoader(ds, batch_size=batch_size, shuffle=False, num_workers=workers):
-        x = {k: v.to(device) for k, v in b.items() if k != "d"}
+        x = {k: v.to(device) for k, v in b.items() if k not in LABELS}
         logits = net(x)
         targets = net.bins.targets(b["d"].to(device))
         ce = sum(

@@ -52,13 +52,18 @@ class GoalNet(nn.Module):
             out.update(zip(ks, f.chunk(len(ks)), strict=True))
         return torch.cat([out[k] for k in streams], 1)
 
-    def loss(self, logits: list[torch.Tensor], d: torch.Tensor) -> torch.Tensor:
-        """The paper's cross-entropy summed over the three axes, against the bins' targets for d (B, 3)."""
+    def loss(
+        self, logits: list[torch.Tensor], d: torch.Tensor, weight: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The paper's cross-entropy summed over the three axes, against the bins' targets for d (B, 3);
+        the batch's mean, weighted by ``weight`` (B,) where given."""
         ce = nn.functional.cross_entropy
         targets = self.bins.targets(d)
-        return sum(
-            (ce(lg, q) for lg, q in zip(logits, targets, strict=True)), torch.zeros((), device=d.device)
+        per = sum(
+            (ce(lg, q, reduction="none") for lg, q in zip(logits, targets, strict=True)),
+            torch.zeros(d.shape[0], device=d.device),
         )
+        return per.mean() if weight is None else (per * weight).sum() / weight.sum()
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

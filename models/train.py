@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from models.bins import BinSpec
 from models.checkpoint import build
-from models.data import ShardDataset, data_render
+from models.data import LABELS, ShardDataset, data_render
 from models.evaluate import predict_dataset, summarize
 from models.goalnet import GoalNet
 from models.inputs import InputConfig
@@ -46,6 +46,7 @@ class TrainConfig:
     label_sigma_mm: float = 0.05  # Gaussian targets over the bins (see models/bins.py); 0: one-hot
     label_sigma_frac: float = 0.05  # ...widened to this fraction of the goal's distance where wider
     head_lr_factor: float = 1.0  # the heads' rate as a multiple of lr (grown bins learn far goals only so)
+    demo_goal_weight: float = 1.0  # a demonstration's goal in the loss, against a dense goal's 1
     init: str | None = None  # start from these weights (same layout or one more stream), fresh optimizer
     label_frame: str = "camera"  # what the heads predict (models/labels.py); "tool" is the paper's label
     inputs: InputConfig = field(default_factory=lambda: InputConfig(mid_factor=2))  # the shipped layout
@@ -247,11 +248,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> dict[str, Any]:
             x = {
                 k: v.to(device, non_blocking=True, memory_format=torch.channels_last)
                 for k, v in b.items()
-                if k != "d"
+                if k not in LABELS
             }
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 logits = model(x)
-            loss = net.loss(logits, b["d"].to(device))
+            weight = torch.where(b["dense"], 1.0, cfg.demo_goal_weight).to(device)
+            loss = net.loss(logits, b["d"].to(device), weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -397,6 +399,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--label-sigma-mm", type=float, default=d.label_sigma_mm)
     ap.add_argument("--label-sigma-frac", type=float, default=d.label_sigma_frac)
     ap.add_argument("--head-lr-factor", type=float, default=d.head_lr_factor)
+    ap.add_argument("--demo-goal-weight", type=float, default=d.demo_goal_weight)
     ap.add_argument("--init", default=None, help="start from this checkpoint's weights")
     ap.add_argument("--label-frame", choices=LABEL_FRAMES, default=d.label_frame)
     ap.add_argument("--workers", type=int, default=d.workers)
@@ -424,6 +427,7 @@ def main(argv: list[str]) -> int:
         label_sigma_mm=a.label_sigma_mm,
         label_sigma_frac=a.label_sigma_frac,
         head_lr_factor=a.head_lr_factor,
+        demo_goal_weight=a.demo_goal_weight,
         init=a.init,
         label_frame=a.label_frame,
         inputs=InputConfig(

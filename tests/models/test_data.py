@@ -240,6 +240,7 @@ def test_dense_goals_are_labelled_from_the_eye_and_kept_off_the_tools(
     assert ds.index[i] == (0, 1) and ds.clearance[i] == ds.clearance[7]
     x, y = ds[i], cached[i]
     assert all(torch.equal(x[k], y[k]) for k in x)
+    assert x["dense"] and not ds[7]["dense"]  # each sample says whose goal it is (the loss weighs them)
 
 
 def test_dense_goals_added_to_an_episode_recorded_without_them_are_the_same(

@@ -118,3 +118,16 @@ def test_streams_of_one_shape_pass_the_trunk_together_with_the_same_features() -
     with torch.no_grad():
         alone = torch.cat([net.trunk(batch[k]) for k in cfg.streams], 1)
         torch.testing.assert_close(net.features(batch), alone, rtol=1e-5, atol=1e-5)
+
+
+def test_the_loss_is_the_weighted_mean_of_each_sample_s_cross_entropy() -> None:
+    bins = BinSpec.from_ranges([-3.0, -6.0, -5.0], [10.0, 6.0, 2.0], (30, 40, 20))
+    net = GoalNet(InputConfig("foveated", (64, 48), 32), bins)
+    g = torch.Generator().manual_seed(0)
+    logits = [torch.randn(3, a.n, generator=g) for a in bins.axes]
+    d = torch.tensor([[1.0, 0.5, -1.0], [8.0, -4.0, -4.0], [0.0, 0.0, 0.0]])
+    each = [float(net.loss([lg[i : i + 1] for lg in logits], d[i : i + 1])) for i in range(3)]
+    assert float(net.loss(logits, d)) == pytest.approx(np.mean(each), rel=1e-5)
+    assert float(net.loss(logits, d, torch.ones(3))) == pytest.approx(np.mean(each), rel=1e-5)
+    w = torch.tensor([3.0, 1.0, 0.0])  # a demonstration's goal at 3, a dense one at 1, none at 0
+    assert float(net.loss(logits, d, w)) == pytest.approx((3 * each[0] + each[1]) / 4, rel=1e-5)

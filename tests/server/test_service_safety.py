@@ -67,16 +67,25 @@ def test_p5_watchdog_stops_motion_when_the_controller_goes_quiet(
 def test_p5_a_slow_command_does_not_silence_the_heartbeat(
     client: TestClient, engine: Engine, realtime: None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The socket is read while a command is handled: a task whose record takes twice the heartbeat's
-    timeout to write runs on while its controller beats, and the watchdog does not stop it."""
+    """The socket is read while a command is handled: the heartbeats sent while a task's record takes
+    twice the heartbeat's timeout to write are heard as they come, and the watchdog does not stop it."""
     timeout = engine.settings.heartbeat_timeout_s
-    create = engine.store.create
+    create, touch = engine.store.create, engine.control.touch
+    writing: list[float] = []  # when the slow write began and ended
+    heard: list[float] = []  # when each message was received (the receiver touches the claim)
 
     def slow_create(*args: Any, **kwargs: Any) -> None:
         create(*args, **kwargs)
+        writing.append(time.monotonic())
         time.sleep(2 * timeout)
+        writing.append(time.monotonic())
+
+    def heard_touch(client_id: str) -> None:
+        heard.append(time.monotonic())
+        touch(client_id)
 
     monkeypatch.setattr(engine.store, "create", slow_create)
+    monkeypatch.setattr(engine.control, "touch", heard_touch)
     with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
         beating = threading.Event()
 
@@ -94,6 +103,8 @@ def test_p5_a_slow_command_does_not_silence_the_heartbeat(
         finally:
             beating.set()
             thread.join()
+    during = [t for t in heard if writing[0] < t < writing[1]]
+    assert len(during) >= 4, (writing, heard)  # beats every 0.2 s over the 1.5 s write
 
 
 def test_p5_a_held_event_loop_does_not_count_as_the_controller_s_silence(
