@@ -37,16 +37,12 @@ def predict_dataset(
     for b in DataLoader(ds, batch_size=batch_size, shuffle=False, num_workers=workers):
         x = {k: v.to(device) for k, v in b.items() if k not in LABELS}
         logits = net(x)
-        targets = net.bins.targets(b["d"].to(device))
-        ce = sum(
-            torch.nn.functional.cross_entropy(lg, q, reduction="none")
-            for lg, q in zip(logits, targets, strict=True)
-        )
+        ce = net.sample_losses(logits, b["d"].to(device))
         p, s = net.bins.decode(logits)
         preds.append(p.cpu().numpy())
         spreads.append(s.cpu().numpy())
         true.append(b["d"].numpy())
-        losses.append(torch.as_tensor(ce).cpu().numpy())
+        losses.append(ce.cpu().numpy())
     pred, spread = np.concatenate(preds).astype(np.float64), np.concatenate(spreads).astype(np.float64)
     lf = net.label_frame
     return {

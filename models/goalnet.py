@@ -55,15 +55,19 @@ class GoalNet(nn.Module):
     def loss(
         self, logits: list[torch.Tensor], d: torch.Tensor, weight: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """The paper's cross-entropy summed over the three axes, against the bins' targets for d (B, 3);
-        the batch's mean, weighted by ``weight`` (B,) where given."""
+        """The batch's mean of ``sample_losses``, weighted by ``weight`` (B,) where given."""
+        per = self.sample_losses(logits, d)
+        return per.mean() if weight is None else (per * weight).sum() / weight.sum()
+
+    def sample_losses(self, logits: list[torch.Tensor], d: torch.Tensor) -> torch.Tensor:
+        """Each sample's (B,) cross-entropy (the paper's), summed over the three axes, against the bins'
+        targets for d (B, 3)."""
         ce = nn.functional.cross_entropy
         targets = self.bins.targets(d)
-        per = sum(
+        return sum(
             (ce(lg, q, reduction="none") for lg, q in zip(logits, targets, strict=True)),
             torch.zeros(d.shape[0], device=d.device),
         )
-        return per.mean() if weight is None else (per * weight).sum() / weight.sum()
 
     @torch.no_grad()
     def predict(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:

@@ -41,7 +41,7 @@ STATE_PERIOD_S = 0.2  # between state messages
 WATCHDOG_PERIOD_S = 0.05  # between heartbeat checks
 MAX_DEPTH = 8  # nesting of a message's arrays and objects (a vessel's waypoints are 3 deep)
 MAX_QUICK = 1024  # characters of a message read on the event loop (an ack, a heartbeat, a stop)
-QUICK_TYPES = ('"ack"', '"heartbeat"', '"stop"')
+QUICK_TYPES = ("ack", "heartbeat", "stop")
 COMMAND_QUEUE = 4  # commands read and not yet handled; past it the socket is read no faster than it is served
 STALL_S = 4 * WATCHDOG_PERIOD_S  # a watchdog check this late means the event loop itself was held
 CONTROL_RESERVE = 2  # the last sockets under the cap, kept for clients with the token
@@ -143,13 +143,13 @@ def quick_message(text: str) -> dict[str, Any] | None:
     """A well-formed short ``ack`` (``{"type": "ack", "frame_id": N}``), ``heartbeat`` or ``stop``: read on
     the event loop, never queued behind a command. None for any other message (a malformed ack included:
     the queue's handler answers it)."""
-    if len(text) > MAX_QUICK or not any(q in text for q in QUICK_TYPES):  # most messages: parsed once
+    if len(text) > MAX_QUICK or not any(f'"{q}"' in text for q in QUICK_TYPES):  # most: parsed once
         return None
     try:
         msg = parse(text)
     except Unreadable:
         return None
-    if not isinstance(msg, dict) or msg.get("type") not in ("ack", "heartbeat", "stop"):
+    if not isinstance(msg, dict) or msg.get("type") not in QUICK_TYPES:
         return None
     fid = msg.get("frame_id")
     if msg["type"] == "ack" and not (isinstance(fid, int) and not isinstance(fid, bool) and fid >= 1):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import threading
@@ -46,6 +47,24 @@ def _last_task(client: TestClient) -> dict[str, Any]:
     return dict(client.get("/api/v1/tasks?limit=1").json()[0])
 
 
+@contextlib.contextmanager
+def _beating(ws: Any) -> Iterator[None]:
+    """A controller's heartbeat on ``ws`` every 0.2 s, from a thread, while the block runs."""
+    done = threading.Event()
+
+    def beat() -> None:
+        while not done.wait(0.2):
+            ws.send_text(json.dumps({"type": "heartbeat"}))
+
+    thread = threading.Thread(target=beat)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+
+
 def test_p5_watchdog_stops_motion_when_the_controller_goes_quiet(
     client: TestClient, engine: Engine, realtime: None
 ) -> None:
@@ -87,22 +106,11 @@ def test_p5_a_slow_command_does_not_silence_the_heartbeat(
     monkeypatch.setattr(engine.store, "create", slow_create)
     monkeypatch.setattr(engine.control, "touch", heard_touch)
     with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
-        beating = threading.Event()
-
-        def beat() -> None:
-            while not beating.wait(0.2):
-                ws.send_text(json.dumps({"type": "heartbeat"}))
-
-        thread = threading.Thread(target=beat)
-        thread.start()
-        try:
+        with _beating(ws):
             ws.send_text(json.dumps(_far_click(client)))
             assert next_message(ws, "task")["type"] == "task"  # handled: its record took 2 timeouts
             time.sleep(timeout)
             assert not _state(client)["stopped"], _last_task(client)
-        finally:
-            beating.set()
-            thread.join()
     during = [t for t in heard if writing[0] < t < writing[1]]
     assert len(during) >= 4, (writing, heard)  # beats every 0.2 s over the 1.5 s write
 
@@ -123,24 +131,13 @@ def test_p5_a_held_event_loop_does_not_count_as_the_controller_s_silence(
 
     monkeypatch.setattr(engine.control, "touch", held_touch)
     with client.websocket_connect(f"/api/v1/ws?token={TOKEN}") as ws:
-        beating = threading.Event()
-
-        def beat() -> None:
-            while not beating.wait(0.2):
-                ws.send_text(json.dumps({"type": "heartbeat"}))
-
-        thread = threading.Thread(target=beat)
-        thread.start()
-        try:
+        with _beating(ws):
             ws.send_text(json.dumps(_far_click(client)))
             _until(lambda: _state(client)["active_task"] is not None)
             hold.set()
             _until(lambda: not hold.is_set())
             time.sleep(2 * timeout + 0.5)  # the hold, then the heartbeats that waited behind it
             assert not _state(client)["stopped"], _last_task(client)
-        finally:
-            beating.set()
-            thread.join()
 
 
 def test_p5_a_stop_is_not_queued_behind_a_slow_command(
