@@ -51,8 +51,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
     """All frames of the shards in ``root`` — one directory or several, in order (labels in memory; JPEG
     bytes decoded per sample).
 
-    A sample is a frame and one goal pixel: the demonstration's, and, where a shard holds them
-    (``collect --dense-goals``), each of the frame's dense goals (``dense`` marks those). ``d`` is the
+    A sample is a frame and one goal pixel: the demonstration's, and, where a shard holds them, each of the
+    frame's dense goals (``collect --dense-goals``) and its tip goal (``--tip-goals``); ``dense`` marks
+    both, ``tip`` the tip goals. ``d`` is the
     label in ``label_frame`` (what the network learns); ``d_tool`` and ``tip_R`` keep the paper's
     tool-frame label and the rotation between them. ``cache`` decodes every frame once and keeps
     only the network's small uint8 views (~92 kB a frame in the shipped layout), so training does not
@@ -84,7 +85,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.inputs, self.train, self.seed = inputs, train, seed
         self.blobs: list[NDArray[np.uint8]] = []
         self.offsets: list[NDArray[np.int64]] = []
-        index, d, goal, seeds, clear, rot, dense = [], [], [], [], [], [], []
+        index, d, goal, seeds, clear, rot, dense, tip = [], [], [], [], [], [], [], []
         for si, p in enumerate(shards):
             with np.load(p) as z:  # an npz reads each array on access: the labels only, when caching
                 if not cache:
@@ -93,6 +94,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 uv, dd = z["goal_uv"][:, None], z["d"][:, None]  # (F, 1, ·): the demonstration's goal
                 if "dense_uv" in z.files:
                     uv, dd = np.concatenate([uv, z["dense_uv"]], 1), np.concatenate([dd, z["dense_d"]], 1)
+                if "tip_goal_uv" in z.files:  # the last goal of each frame
+                    uv = np.concatenate([uv, z["tip_goal_uv"][:, None]], 1)
+                    dd = np.concatenate([dd, z["tip_goal_d"][:, None]], 1)
                 ok = np.all(np.isfinite(dd), axis=2)
                 fi, k = np.nonzero(ok)  # frame by frame, the demonstration's goal first
                 index += [(si, int(f)) for f in fi]
@@ -102,8 +106,10 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 clear.append(z["clearance"][fi])
                 seeds.append(np.repeat(z["seeds"][None], len(fi), 0))
                 dense.append(k > 0)
+                tip.append(np.full(len(fi), "tip_goal_uv" in z.files) & (k == uv.shape[1] - 1))
         self.index = index  # (shard, frame) of each sample
         self.dense = np.concatenate(dense)  # (N,): the sample's goal is a dense one, not the demonstration's
+        self.tip = np.concatenate(tip)  # (N,): … the pixel the tip covers (a tip goal)
         self.label_frame = label_frame
         self.d_tool = np.concatenate(d).astype(np.float64)  # (N, 3)
         self.tip_R = np.concatenate(rot).astype(np.float64)  # (N, 3, 3)

@@ -144,10 +144,10 @@ def plot_summary(summary: dict[str, Any], path: Path, title: str) -> None:
 
 def write_frames(path: Path, ds: ShardDataset, res: dict[str, NDArray[np.float64]]) -> None:
     """One row per sample: where it comes from, whether its goal is a dense one (``collect
-    --dense-goals``) or the demonstration's, the tip's distance and clearance, the tool-frame
-    prediction, label and spread, and the prediction and label in the network's label frame (for the
-    camera frame, z is depth) [mm], for analyses the summary does not make."""
-    cols = ["eye_seed", "episode_seed", "episode_index", "frame", "dense", "goal_u", "goal_v"]
+    --dense-goals``) or the demonstration's, and whether a tip goal (``--tip-goals``), the tip's distance
+    and clearance, the tool-frame prediction, label and spread, and the prediction and label in the
+    network's label frame (for the camera frame, z is depth) [mm], for analyses the summary does not make."""
+    cols = ["eye_seed", "episode_seed", "episode_index", "frame", "dense", "tip_goal", "goal_u", "goal_v"]
     cols += ["dist_mm", "clearance_mm"]
     groups = ("pred", "true", "spread", "pred_label", "true_label")
     cols += [f"{g}_{a}" for g in groups for a in "xyz"]
@@ -156,7 +156,7 @@ def write_frames(path: Path, ds: ShardDataset, res: dict[str, NDArray[np.float64
         w.writerow(cols)
         for i in range(len(ds)):
             w.writerow(
-                [*(int(v) for v in ds.seeds[i]), int(ds.index[i][1]), int(ds.dense[i])]
+                [*(int(v) for v in ds.seeds[i]), int(ds.index[i][1]), int(ds.dense[i]), int(ds.tip[i])]
                 + ds.goal_uv[i].tolist()
                 + [float(np.linalg.norm(res["true"][i])), float(ds.clearance[i])]
                 + [float(v) for g in groups for v in res[g][i]]

@@ -77,6 +77,9 @@ class CollectConfig:
     # geometry: a frame then teaches goals far from the tip too (0: the demonstration's goal only)
     dense_goals: int = 0
     dense_margin: float = 0.04  # dense goals stay this fraction of the frame away from its borders
+    # per frame, one more goal at the pixel the tip covers (within ``TIP_GOAL_PX``), labelled from its ray:
+    # what guarded transit and the survey ask of the network from over a point, which no approach shows
+    tip_goals: bool = False
     eye_seeds: tuple[int, ...] = ()  # the eyes episodes are drawn from; empty: the split's seed set
     eye_diameter_mm: float | None = None  # every eye a sphere of this diameter; None: each eye's own anatomy
 
@@ -134,6 +137,9 @@ def _worker_sim(sim_cfg: SimConfig) -> Any:
     return _SIM
 
 
+TIP_GOAL_PX = (
+    4.0  # a tip goal lies this near the tip's pixel (a calibration's error), drawn evenly in the disc
+)
 TOOL_CLEAR_PX = 12.0  # a dense goal keeps this far from the needle's shaft and the forceps' image
 TIP_FREE_MM = 0.5  # … the needle's counted from this far behind its tip (the tip may cover its goal)
 FORCEPS_MM = 15.0  # the length of the forceps' shaft kept clear, from its jaws
@@ -227,7 +233,7 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         if cfg.dense_goals:
             rec["dense"].append(_dense_row(sim, dense_rng, cfg, st.p, st.R))
     offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
-    return {
+    arrays = {
         **(_dense_arrays(rec["dense"]) if cfg.dense_goals else {}),
         "jpeg": np.frombuffer(b"".join(blobs), np.uint8),
         "offsets": offsets,
@@ -244,6 +250,7 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         "seeds": np.array([eye_seed, episode_seed, index], np.int64),
         "distractor": np.array(distractor),
     }
+    return arrays | (tip_goals(sim, arrays) if cfg.tip_goals else {})
 
 
 def _dense_row(
@@ -261,27 +268,52 @@ def _dense_arrays(rows: list[tuple[NDArray[np.float64], NDArray[np.float64]]]) -
     }
 
 
-def add_dense_goals(sim: Any, arrays: dict[str, NDArray[Any]], cfg: CollectConfig) -> dict[str, NDArray[Any]]:
-    """The dense goals of an episode recorded without them, from its seeds and the tool's pose in each
-    frame: geometry only, nothing rendered again. The same as collecting them with the episode."""
+def tip_goals(sim: Any, arrays: dict[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
+    """Each frame's tip goal (``CollectConfig.tip_goals``): a pixel within ``TIP_GOAL_PX`` of the tip's and
+    its label R^T (g − p), g the retina point its ray meets (behind the tip), from the episode's seeds and
+    the tool's pose in each frame: geometry only. NaN rows where the ray meets no retina."""
     eye_seed, episode_seed, _ = (int(v) for v in arrays["seeds"])
     sim.reset(eye_seed, episode_seed, distractor=bool(arrays.get("distractor", False)))
-    rng = np.random.default_rng([episode_seed, 0xDE])
-    rows = []
+    rng = np.random.default_rng([episode_seed, 0x71])
+    uv, d = [], []
     for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
         sim.set_tool_pose(p, R)
-        rows.append(_dense_row(sim, rng, cfg, p, R))
-    return _dense_arrays(rows)
+        a, r = rng.uniform(0, 2 * np.pi), TIP_GOAL_PX * np.sqrt(rng.uniform())
+        q = sim.tip_pixel() + r * np.array([np.cos(a), np.sin(a)])
+        uv.append(q)
+        d.append((sim.pixel_to_retina(q[None])[0] - p) @ R)
+    return {"tip_goal_uv": np.asarray(uv, np.float32), "tip_goal_d": np.asarray(d, np.float32)}
+
+
+def add_dense_goals(sim: Any, arrays: dict[str, NDArray[Any]], cfg: CollectConfig) -> dict[str, NDArray[Any]]:
+    """The dense goals (and tip goals) ``cfg`` asks of an episode recorded without them, from its seeds and
+    the tool's pose in each frame: geometry only, nothing rendered again. The same as collecting them with
+    the episode."""
+    out: dict[str, NDArray[Any]] = {}
+    if cfg.dense_goals and "dense_uv" not in arrays:
+        eye_seed, episode_seed, _ = (int(v) for v in arrays["seeds"])
+        sim.reset(eye_seed, episode_seed, distractor=bool(arrays.get("distractor", False)))
+        rng = np.random.default_rng([episode_seed, 0xDE])
+        rows = []
+        for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
+            sim.set_tool_pose(p, R)
+            rows.append(_dense_row(sim, rng, cfg, p, R))
+        out |= _dense_arrays(rows)
+    if cfg.tip_goals and "tip_goal_uv" not in arrays:
+        out |= tip_goals(sim, arrays)
+    return out
 
 
 def _todo(out: Path, index: int, cfg: CollectConfig) -> bool:
-    """Episode ``index`` is still to record, or to give its dense goals."""
+    """Episode ``index`` is still to record, or to give its dense goals or tip goals."""
     path = shard_path(out, index)
     if not path.exists():
         return True
-    if not cfg.dense_goals:
-        return False
     with np.load(path) as z:
+        if cfg.tip_goals and "tip_goal_uv" not in z.files:
+            return True
+        if not cfg.dense_goals:
+            return False
         if "dense_uv" not in z.files:
             return True
         k = int(z["dense_uv"].shape[1])
@@ -297,7 +329,7 @@ def shard_path(out: Path, index: int) -> Path:
 def _write_episode(job: tuple[str | None, int, str, CollectConfig]) -> int:
     split, index, out, cfg = job
     path, sim = shard_path(Path(out), index), _worker_sim(cfg.sim_config())
-    if path.exists():  # recorded before: only its dense goals are added
+    if path.exists():  # recorded before: only its dense goals or tip goals are added
         with np.load(path) as z:
             arrays = {k: z[k] for k in z.files}
         arrays.update(add_dense_goals(sim, arrays, cfg))
@@ -351,7 +383,7 @@ def collect(
     first: int = 0,
 ) -> dict[str, Any]:
     """Write episodes first..episodes−1 of ``split`` into ``out`` (skipping shards already there, but for
-    the dense goals ``cfg`` asks of any that lack them: those are added). A
+    the dense goals and tip goals ``cfg`` asks of any that lack them: those are added). A
     directory of other episodes (e.g. past contact) starts where the main one ends, so that no episode
     of the split is in both. With ``cfg.eye_seeds`` the eyes are those, and the split (None: the one
     they all belong to, if any) only names the collection."""
@@ -441,6 +473,12 @@ def main(argv: list[str]) -> int:
         default=c.dense_goals,
         help="more goal pixels per frame, over the visible retina, each labelled exactly (%(default)s)",
     )
+    ap.add_argument(
+        "--tip-goals",
+        action=argparse.BooleanOptionalAction,
+        default=c.tip_goals,
+        help="one more goal per frame at the pixel the tip covers, labelled from its ray (%(default)s)",
+    )
     a = ap.parse_args(argv)
     if (a.split is None) == (a.eye_seeds is None):
         ap.error("give one of --split and --eye-seeds")
@@ -455,6 +493,7 @@ def main(argv: list[str]) -> int:
             eye_seeds=eyes,
             eye_diameter_mm=a.eye_diameter_mm,
             dense_goals=a.dense_goals,
+            tip_goals=a.tip_goals,
         )
     except ValueError as e:  # a setting out of range: say so as the other bad arguments are said
         ap.error(str(e))

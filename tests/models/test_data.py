@@ -11,7 +11,7 @@ import torch
 
 from models.data import ShardDataset, data_render
 from models.inputs import InputConfig
-from sim.collect import CollectConfig, collect, episode_seeds, on_the_tools, record_episode
+from sim.collect import TIP_GOAL_PX, CollectConfig, collect, episode_seeds, on_the_tools, record_episode
 from sim.collect import main as collect_main
 from sim.config import EYE_SPLITS, FIRST_RENDER, RenderConfig
 from sim.simulator import EyeSim
@@ -264,3 +264,37 @@ def test_dense_goals_added_to_an_episode_recorded_without_them_are_the_same(
     assert json.loads((out / "card.json").read_text())["config"]["dense_goals"] == 6
     with pytest.raises(ValueError, match="dense goals"):
         collect("train", 2, out, cfg=CollectConfig(frames_per_episode=4, dense_goals=3), progress=False)
+
+
+def test_tip_goals_lie_at_the_tip_s_pixel_and_are_labelled_from_the_retina_behind_it(
+    tmp_path: Path, tiny_data: Path
+) -> None:
+    """`--tip-goals`: per frame one more goal within ``TIP_GOAL_PX`` of the tip's pixel, labelled R^T (g − p)
+    with g the retina point its ray meets behind the tip (so straight down the ray from the tip, the tip's
+    height above the retina there); added by geometry to an episode recorded without them, the same as
+    collected with it; the reader marks them dense and tip goals."""
+    out = tmp_path / "tip"
+    collect("train", 1, out, cfg=CollectConfig(frames_per_episode=4, tip_goals=True), progress=False)
+    later = tmp_path / "later"
+    shutil.copytree(tiny_data / "train", later)
+    collect("train", 1, later, cfg=CollectConfig(frames_per_episode=4, tip_goals=True), progress=False)
+    with np.load(out / "ep-000000.npz") as a, np.load(later / "ep-000000.npz") as b:
+        assert np.array_equal(a["tip_goal_uv"], b["tip_goal_uv"]) and np.array_equal(a["jpeg"], b["jpeg"])
+        uv, dd, tip_p, tip_R = a["tip_goal_uv"].astype(float), a["tip_goal_d"], a["tip_p"], a["tip_R"]
+        tip_uv, clearance = a["tip_uv"], a["clearance"]
+        eye, ep, _ = (int(s) for s in a["seeds"])
+    assert uv.shape == (4, 2) and np.all(np.linalg.norm(uv - tip_uv, axis=1) <= TIP_GOAL_PX + 1e-3)
+    sim = EyeSim(eye_seed=eye, episode_seed=ep)
+    try:
+        for f in range(4):
+            sim.set_tool_pose(tip_p[f], tip_R[f])
+            g = tip_p[f] + dd[f] @ tip_R[f].T
+            assert np.allclose(g, sim.pixel_to_retina(uv[f][None])[0], atol=1e-4)
+            assert np.allclose(sim.project(g[None])[0], uv[f], atol=0.05)  # on the pixel's ray
+    finally:
+        sim.close()
+    # from up high the retina behind the tip lies about the clearance below it; at contact, at the tip
+    assert np.linalg.norm(dd[0]) >= clearance[0] > 0.5 and np.linalg.norm(dd[-1]) < 0.2
+    ds = ShardDataset(out, InputConfig())
+    assert len(ds) == 4 * 2 and ds.tip.tolist() == [False, True] * 4 and ds.dense.tolist() == ds.tip.tolist()
+    assert np.allclose(ds.goal_uv[3], uv[1]) and np.allclose(ds.d_tool[3], dd[1])
