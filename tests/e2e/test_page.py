@@ -9,8 +9,9 @@ from typing import Any
 
 import pytest
 
+from benchmarks.browser import click_live, page_of, serving, shown_frame, wait_task
 from server.launch import free_port, get_json
-from tests.e2e.conftest import E2E_MARKS, SHOTS, click_live, page_of, serving, shown_frame, wait_task
+from tests.e2e.conftest import E2E_MARKS, SHOTS
 
 pytestmark = E2E_MARKS
 

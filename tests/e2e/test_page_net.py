@@ -9,9 +9,10 @@ from typing import Any
 
 import pytest
 
+from benchmarks.browser import click_live, page_of, serving, wait_task
 from models.checkpoint import SHIPPED
 from server.launch import get_json
-from tests.e2e.conftest import E2E_MARKS, SHOTS, click_live, page_of, serving, wait_task
+from tests.e2e.conftest import E2E_MARKS, SHOTS
 
 pytestmark = [*E2E_MARKS, pytest.mark.skipif(not SHIPPED.exists(), reason="no checkpoint ships")]
 
