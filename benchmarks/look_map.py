@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
 
     eyes = [int(s) for s in a.eye_seeds.split(",")]
     heights = [float(s) for s in a.heights.split(",")]
-    ahead = [0.0] + [float(s) for s in a.ahead.split(",")]
+    ahead = np.array([0.0] + [float(s) for s in a.ahead.split(",")])
     cfg = TaskConfig()
     guards = (cfg.guards.max_spread_mm, cfg.landing.land_spread_mm)
     net = NetPerception(a.checkpoint, DEFAULT_THREADS)
@@ -133,13 +133,13 @@ def main(argv: list[str] | None = None) -> int:
                     sim.insert_tool(g + np.array([0.0, 0.0, height]))
                     tip, port = sim.tip_and_port_pixels()
                     away = (tip - port) / max(float(np.linalg.norm(tip - port)), 1e-9)
-                    q = tip + np.array(ahead)[:, None] * away
+                    q = tip + ahead[:, None] * away
                     inside = np.all((q >= 0) & (q <= [w - 1, h - 1]), axis=1)
                     frame = dataclasses.replace(robot.camera(), image=sim.render())
                     est = net.predict(frame, q[inside], robot.state())
                     dz = est.world[:, 2] - sim.pixel_to_retina(q[inside])[:, 2]
                     spread = est.spread.max(1)
-                    for off, e, s in zip(np.array(ahead)[inside], dz, spread, strict=True):
+                    for off, e, s in zip(ahead[inside], dz, spread, strict=True):
                         if np.isfinite(e):
                             looks.setdefault((height, float(off)), []).append(
                                 (float(tip[0]), float(e), float(s))

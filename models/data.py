@@ -94,7 +94,8 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 uv, dd = z["goal_uv"][:, None], z["d"][:, None]  # (F, 1, ·): the demonstration's goal
                 if "dense_uv" in z.files:
                     uv, dd = np.concatenate([uv, z["dense_uv"]], 1), np.concatenate([dd, z["dense_d"]], 1)
-                if "tip_goal_uv" in z.files:  # the last goal of each frame
+                has_tip = "tip_goal_uv" in z.files
+                if has_tip:  # the last goal of each frame
                     uv = np.concatenate([uv, z["tip_goal_uv"][:, None]], 1)
                     dd = np.concatenate([dd, z["tip_goal_d"][:, None]], 1)
                 ok = np.all(np.isfinite(dd), axis=2)
@@ -106,7 +107,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 clear.append(z["clearance"][fi])
                 seeds.append(np.repeat(z["seeds"][None], len(fi), 0))
                 dense.append(k > 0)
-                tip.append(np.full(len(fi), "tip_goal_uv" in z.files) & (k == uv.shape[1] - 1))
+                tip.append((k == uv.shape[1] - 1) & has_tip)
         self.index = index  # (shard, frame) of each sample
         self.dense = np.concatenate(dense)  # (N,): the sample's goal is a dense one, not the demonstration's
         self.tip = np.concatenate(tip)  # (N,): … the pixel the tip covers (a tip goal)

@@ -42,6 +42,7 @@ WATCHDOG_PERIOD_S = 0.05  # between heartbeat checks
 MAX_DEPTH = 8  # nesting of a message's arrays and objects (a vessel's waypoints are 3 deep)
 MAX_QUICK = 1024  # characters of a message read on the event loop (an ack, a heartbeat, a stop)
 QUICK_TYPES = ("ack", "heartbeat", "stop")
+QUICK_QUOTED = tuple(f'"{q}"' for q in QUICK_TYPES)  # as they appear in a message's text
 COMMAND_QUEUE = 4  # commands read and not yet handled; past it the socket is read no faster than it is served
 STALL_S = 4 * WATCHDOG_PERIOD_S  # a watchdog check this late means the event loop itself was held
 CONTROL_RESERVE = 2  # the last sockets under the cap, kept for clients with the token
@@ -143,7 +144,7 @@ def quick_message(text: str) -> dict[str, Any] | None:
     """A well-formed short ``ack`` (``{"type": "ack", "frame_id": N}``), ``heartbeat`` or ``stop``: read on
     the event loop, never queued behind a command. None for any other message (a malformed ack included:
     the queue's handler answers it)."""
-    if len(text) > MAX_QUICK or not any(f'"{q}"' in text for q in QUICK_TYPES):  # most: parsed once
+    if len(text) > MAX_QUICK or not any(q in text for q in QUICK_QUOTED):  # most: parsed once
         return None
     try:
         msg = parse(text)

@@ -213,8 +213,10 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         past = cfg.past_contact_mm * np.arange(1, K + 1) / K / np.linalg.norm(start - g)
         frac = np.r_[frac, -past]
     blobs: list[bytes] = []
-    rec: dict[str, list[Any]] = {k: [] for k in ("d", "tip_p", "tip_R", "clearance", "tip_uv", "dense")}
-    dense_rng = np.random.default_rng([episode_seed, 0xDE])  # its own stream: the episode is unchanged
+    rec: dict[str, list[Any]] = {
+        k: [] for k in ("d", "tip_p", "tip_R", "clearance", "tip_uv", "dense", "tip")
+    }
+    dense_rng, tip_rng = _goal_rngs(episode_seed)
     for s in frac:
         sim.insert_tool(g + s * (start - g))
         frame = sim.render()
@@ -232,9 +234,12 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         rec["tip_uv"].append(sim.tip_pixel())
         if cfg.dense_goals:
             rec["dense"].append(_dense_row(sim, dense_rng, cfg, st.p, st.R))
+        if cfg.tip_goals:
+            rec["tip"].append(_tip_row(sim, tip_rng, st.p, st.R))
     offsets = np.cumsum([0] + [len(b) for b in blobs]).astype(np.int64)
-    arrays = {
-        **(_dense_arrays(rec["dense"]) if cfg.dense_goals else {}),
+    return {
+        **(_goal_arrays(rec["dense"], "dense") if cfg.dense_goals else {}),
+        **(_goal_arrays(rec["tip"], "tip_goal") if cfg.tip_goals else {}),
         "jpeg": np.frombuffer(b"".join(blobs), np.uint8),
         "offsets": offsets,
         "d": np.asarray(rec["d"], np.float32),
@@ -250,7 +255,11 @@ def record_episode(sim: Any, split: str | None, index: int, cfg: CollectConfig) 
         "seeds": np.array([eye_seed, episode_seed, index], np.int64),
         "distractor": np.array(distractor),
     }
-    return arrays | (tip_goals(sim, arrays) if cfg.tip_goals else {})
+
+
+def _goal_rngs(episode_seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The dense goals' and the tip goals' random streams, each its own: the episode is unchanged."""
+    return np.random.default_rng([episode_seed, 0xDE]), np.random.default_rng([episode_seed, 0x71])
 
 
 def _dense_row(
@@ -261,47 +270,47 @@ def _dense_row(
     return uv, (g - p) @ R
 
 
-def _dense_arrays(rows: list[tuple[NDArray[np.float64], NDArray[np.float64]]]) -> dict[str, NDArray[Any]]:
+def _goal_arrays(
+    rows: list[tuple[NDArray[np.float64], NDArray[np.float64]]], key: str
+) -> dict[str, NDArray[Any]]:
+    """Frames' goal rows (pixels, labels) as a shard's ``{key}_uv`` and ``{key}_d`` arrays."""
     return {
-        "dense_uv": np.asarray([u for u, _ in rows], np.float32),
-        "dense_d": np.asarray([d for _, d in rows], np.float32),
+        f"{key}_uv": np.asarray([u for u, _ in rows], np.float32),
+        f"{key}_d": np.asarray([d for _, d in rows], np.float32),
     }
 
 
-def tip_goals(sim: Any, arrays: dict[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
-    """Each frame's tip goal (``CollectConfig.tip_goals``): a pixel within ``TIP_GOAL_PX`` of the tip's and
-    its label R^T (g − p), g the retina point its ray meets (behind the tip), from the episode's seeds and
-    the tool's pose in each frame: geometry only. NaN rows where the ray meets no retina."""
-    eye_seed, episode_seed, _ = (int(v) for v in arrays["seeds"])
-    sim.reset(eye_seed, episode_seed, distractor=bool(arrays.get("distractor", False)))
-    rng = np.random.default_rng([episode_seed, 0x71])
-    uv, d = [], []
-    for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
-        sim.set_tool_pose(p, R)
-        a, r = rng.uniform(0, 2 * np.pi), TIP_GOAL_PX * np.sqrt(rng.uniform())
-        q = sim.tip_pixel() + r * np.array([np.cos(a), np.sin(a)])
-        uv.append(q)
-        d.append((sim.pixel_to_retina(q[None])[0] - p) @ R)
-    return {"tip_goal_uv": np.asarray(uv, np.float32), "tip_goal_d": np.asarray(d, np.float32)}
+def _tip_row(
+    sim: Any, rng: np.random.Generator, p: NDArray[np.float64], R: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One frame's tip goal (``CollectConfig.tip_goals``): a pixel within ``TIP_GOAL_PX`` of the tip's, and
+    its label R^T (g − p), g the retina point its ray meets behind the tip at p turned by R (NaN: none)."""
+    a, r = rng.uniform(0, 2 * np.pi), TIP_GOAL_PX * np.sqrt(rng.uniform())
+    q = sim.tip_pixel() + r * np.array([np.cos(a), np.sin(a)])
+    return q, (sim.pixel_to_retina(q[None])[0] - p) @ R
 
 
 def add_dense_goals(sim: Any, arrays: dict[str, NDArray[Any]], cfg: CollectConfig) -> dict[str, NDArray[Any]]:
-    """The dense goals (and tip goals) ``cfg`` asks of an episode recorded without them, from its seeds and
-    the tool's pose in each frame: geometry only, nothing rendered again. The same as collecting them with
-    the episode."""
-    out: dict[str, NDArray[Any]] = {}
-    if cfg.dense_goals and "dense_uv" not in arrays:
-        eye_seed, episode_seed, _ = (int(v) for v in arrays["seeds"])
-        sim.reset(eye_seed, episode_seed, distractor=bool(arrays.get("distractor", False)))
-        rng = np.random.default_rng([episode_seed, 0xDE])
-        rows = []
-        for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
-            sim.set_tool_pose(p, R)
-            rows.append(_dense_row(sim, rng, cfg, p, R))
-        out |= _dense_arrays(rows)
-    if cfg.tip_goals and "tip_goal_uv" not in arrays:
-        out |= tip_goals(sim, arrays)
-    return out
+    """The dense goals and tip goals ``cfg`` asks of an episode recorded without them, from its seeds and the
+    tool's pose in each frame: geometry only, nothing rendered again. The same as collecting them with the
+    episode."""
+    dense = bool(cfg.dense_goals) and "dense_uv" not in arrays
+    tip = cfg.tip_goals and "tip_goal_uv" not in arrays
+    if not (dense or tip):
+        return {}
+    eye_seed, episode_seed, _ = (int(v) for v in arrays["seeds"])
+    sim.reset(eye_seed, episode_seed, distractor=bool(arrays.get("distractor", False)))
+    dense_rng, tip_rng = _goal_rngs(episode_seed)
+    dense_rows, tip_rows = [], []
+    for p, R in zip(arrays["tip_p"], arrays["tip_R"], strict=True):
+        sim.set_tool_pose(p, R)
+        if dense:
+            dense_rows.append(_dense_row(sim, dense_rng, cfg, p, R))
+        if tip:
+            tip_rows.append(_tip_row(sim, tip_rng, p, R))
+    return (_goal_arrays(dense_rows, "dense") if dense else {}) | (
+        _goal_arrays(tip_rows, "tip_goal") if tip else {}
+    )
 
 
 def _todo(out: Path, index: int, cfg: CollectConfig) -> bool:
