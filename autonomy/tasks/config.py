@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from autonomy.calibration import CalibrationConfig
 from autonomy.pixel_tracker import TrackerConfig
+from autonomy.shadow import ShadowConfig
 from planning.ddp import DDPConfig
 from planning.fitting import RansacConfig
 from planning.problems import ReachWeights, VesselWeights
@@ -76,6 +77,7 @@ class LandingConfig:
     eye_prior_mm: float = 0.05  # spread of a localized sphere's point as an estimate; 0: it only validates
     eye_standoff_mm: float = 0.3  # on the sphere alone the tool rests this far short of its point
     eye_outlier_mm: float = 0.15  # an estimate further off the localized sphere is left out
+    shadow_sigmas: float = 3.0  # the shadow's contact this many spreads off the network's goal: refused
 
     def __post_init__(self) -> None:
         ok = self.land_spread_mm >= 0 and self.land_looks >= 0 and self.land_decel_mm_s2 >= 0  # NaN fails
@@ -85,6 +87,8 @@ class LandingConfig:
         staging = self.approach_stages >= 0 and self.standoff_spreads > 0 and self.min_stage_mm > 0
         if not (staging and 0 < self.stage_fraction < 1):
             raise ValueError(f"bad approach staging: {self}")
+        if not self.shadow_sigmas > 0:
+            raise ValueError(f"bad shadow settings: {self}")
         if not (self.eye_prior_mm >= 0 and self.eye_standoff_mm >= 0 and self.eye_outlier_mm > 0):
             raise ValueError(f"bad eye-prior settings: {self}")
 
@@ -240,6 +244,7 @@ class TaskConfig:
     vessel: VesselConfig = field(default_factory=VesselConfig)
     eye_motion: EyeMotionConfig = field(default_factory=EyeMotionConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    shadow: ShadowConfig = field(default_factory=ShadowConfig)
 
     def __post_init__(self) -> None:
         if not self.landing.land_spread_mm <= self.guards.max_spread_mm:

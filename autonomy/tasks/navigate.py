@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from autonomy.perception import Estimate
 from autonomy.robot import Robot
 from autonomy.tasks import working
+from autonomy.tasks.contact import ShadowContact
 from autonomy.tasks.fusion import fuse, off_sphere, short_of, spread
 from autonomy.tasks.records import TaskFault, TaskRecord, TaskRefused
 from planning.ddp import shift_warm_start
@@ -183,6 +184,8 @@ class Navigation:
         self.vouched = False  # a network estimate was fused
         self.start = np.zeros(3)  # where the tip set out, as of the click
         self.ahead = np.zeros(3)  # the goal flown to (led to the plan's end on a moving eye)
+        self.aimed = np.zeros(3)  # where the plan flying ends (the goal, short of it, or moved by the shadow)
+        self.shadow = ShadowContact(run) if self.landing else None  # the shadow meeting the tip
 
     # ------------------------------------------------------------------ the goal as of the click, and now
     def travel(self) -> Array:
@@ -215,12 +218,41 @@ class Navigation:
         s = spread(newest)
         return cfg.standoff_spreads * s if self.careful and s > cfg.land_spread_mm else 0.0
 
-    def aim_at(self, goal: Array, newest: Estimate) -> Array:
+    def aim_at(self, goal: Array, newest: Estimate, shadowed: bool = True) -> Array:
         """Where to fly: the goal, or ``hover_mm`` above it; short of it on the line from the start, as the
         network's training approaches come in, by ``eye_standoff_mm`` on the sphere alone and by the
-        standoff of an estimate too uncertain to land on."""
+        standoff of an estimate too uncertain to land on. A landing that commits to contact moves in depth
+        toward the height where the needle's shadow meets its tip, once fitted (``shadowed``)."""
         short = self.standoff(newest) if self.vouched else self.runner.cfg.landing.eye_standoff_mm
-        return short_of(goal, self.start + self.travel(), short) + np.array([0.0, 0.0, self.hover_mm])
+        start = self.start + self.travel()
+        aim = short_of(goal, start, short) + np.array([0.0, 0.0, self.hover_mm])
+        if shadowed and self.shadow is not None and short == 0:
+            return self.shadow.aim(aim, self.net_spread(newest), self.travel())
+        return aim
+
+    def net_spread(self, newest: Estimate) -> float:
+        """The spread the network's depth is weighed by against the shadow's: its newest estimate's (the
+        fused spread would count estimates that err alike as independent; exact perception's, 0, keeps its
+        own depth)."""
+        return spread(newest)
+
+    def check_shadow(self, goal: Array, newest: Estimate) -> None:
+        """Property: a landing whose shadow meets the tip more than ``shadow_sigmas`` of their spreads from
+        the network's depth stops where it is: one of the two is wrong."""
+        if self.shadow is None:
+            return
+        net = self.aim_at(goal, newest, False) - self.travel()
+        apart = self.shadow.apart(float(net[2]), self.net_spread(newest))
+        limit = self.runner.cfg.landing.shadow_sigmas
+        if apart > limit:
+            self.runner.robot.hold()
+            assert self.shadow.fit is not None
+            dz = self.shadow.fit[0] - float(net[2])
+            raise TaskRefused(
+                f"the needle's shadow meets its tip {dz:+.2f} mm in depth from "
+                f"the network's estimate of the goal, {apart:.1f} spreads apart (limit {limit}): one of the "
+                "two is wrong; stopped, confirm the goal"
+            )
 
     def too_uncertain_to_land(self, newest: Estimate, what: str) -> TaskRefused:
         return TaskRefused(
@@ -230,19 +262,20 @@ class Navigation:
             "sphere), or confirm the goal"
         )
 
-    def wall(self, goal: Array, now: SphereFit | None) -> SphereFit | None:
-        """The retina a plan is validated on, the sphere ``now`` where the eye is: on the localized eye a
-        landing may go as deep as its goal (fused from estimates within ``eye_outlier_mm`` of the sphere,
-        and the sphere's point), and a micron beyond: the plan's last node reaches its aim only to the
-        solver's tolerance, either side."""
+    def wall(self, aim: Array, now: SphereFit | None) -> SphereFit | None:
+        """The retina a plan to ``aim`` is validated on, the sphere ``now`` where the eye is: on the
+        localized eye a landing may go as deep as its aim (its goal fused from estimates within
+        ``eye_outlier_mm`` of the sphere and the sphere's point, moved in depth toward the shadow's contact),
+        and a micron beyond: the plan's last node reaches its aim only to the solver's tolerance, either
+        side."""
         if now is None or not self.on_eye:
             return self.eye
-        reach = float(np.linalg.norm(goal - now.centre)) + SOLVER_REACH_MM
+        reach = float(np.linalg.norm(aim - now.centre)) + SOLVER_REACH_MM
         return dataclasses.replace(now, radius=max(now.radius, reach))
 
     def wall_now(self) -> SphereFit | None:
-        """The wall for the goal flown to, where the eye is now."""
-        return self.wall(self.ahead, self.runner.current_eye() if self.on_eye else None)
+        """The wall for the aim flown to, where the eye is now."""
+        return self.wall(self.aimed, self.runner.current_eye() if self.on_eye else None)
 
     # ------------------------------------------------------------------ estimates
     def vouches(self, est: Estimate, eye: SphereFit | None) -> bool:
@@ -304,7 +337,8 @@ class Navigation:
         # the goal flown to: as it is now for the first plan, led by the replans
         self.ahead = goal
         aim, port = self.aim_at(self.ahead, est), robot.sclera_point()
-        plan = run.plan_reach(rec, N, aim, x, None, "reach", limits, self.wall(self.ahead, eye))
+        self.aimed = aim
+        plan = run.plan_reach(rec, N, aim, x, None, "reach", limits, self.wall(aim, eye))
         k, frozen, n_est, flown, looks = 0, False, 1, 0, 0
         while k < plan.U.shape[0]:
             steps = min(cfg.flight.replan_every, plan.U.shape[0] - k)
@@ -317,13 +351,25 @@ class Navigation:
                     f"{cfg.landing.freeze_reach_mm} mm in 3-D after {cfg.flight.max_navigate_s} s",
                 )
             remaining = plan.U.shape[0] - k
+            if self.shadow is not None and riding is not None:  # the goal's pixel, for the shadow's patch
+                uv, _ = riding.update()
+            shadow_moved = self.shadow is not None and self.shadow.see(uv[0], self.travel())
+            if shadow_moved:
+                self.check_shadow(goal_then + self.travel(), est)
             if remaining == 0:
                 continue
             if frozen:  # the goal is frozen, but the shaft keeps to the port the moving eye takes along
                 if riding is not None:  # and the goal rides on the eye as well, led to the plan's end
                     goal = goal_then + self.travel()
                     self.ahead = self.led(goal, remaining)
-                    aim = self.aim_at(self.ahead, est)
+                    aim = self.aimed = self.aim_at(self.ahead, est)
+                if shadow_moved:  # the contact the shadow fits moved the aim: replanned to it
+                    x = robot.state()
+                    aim = self.aimed = self.aim_at(self.ahead, est)
+                    n = receding_horizon(run, aim, x, landing)
+                    warm, port = shift_warm_start(plan, k, n), robot.sclera_point()
+                    plan, k = run.plan_reach(rec, n, aim, x, warm, "shadow", limits, self.wall_now()), 0
+                    continue
                 plan, k, port = run.follow_port(rec, plan, k, port, aim, "port", limits, self.wall_now)
                 continue
             if tracker is not None:  # the clicked point where the moving eye has taken it
@@ -362,6 +408,7 @@ class Navigation:
                     f"{cfg.fusion.max_goal_shift_mm} mm): perception is not following the retina; stopped, "
                     "confirm the goal"
                 )
+            self.check_shadow(goal, est)
             x, aim = robot.state(), self.aim_at(goal, est)
             # a landing freezes on depth, once near in 3-D too; a hover may start at its height, so it
             # freezes on distance
@@ -387,6 +434,7 @@ class Navigation:
                 remaining < cfg.flight.min_replan_nodes
                 and ends_off <= cfg.landing.freeze_depth_mm
                 and not run.braked  # braked by a slow call: replanned from rest
+                and not shadow_moved
             ):
                 continue
             n = receding_horizon(run, aim, x, landing)
@@ -395,7 +443,8 @@ class Navigation:
             # the sphere's inside)
             self.ahead = self.led(goal, n)
             aim, warm, port = self.aim_at(self.ahead, est), shift_warm_start(plan, k, n), robot.sclera_point()
-            plan, k = run.plan_reach(rec, n, aim, x, warm, "replan", limits, self.wall(self.ahead, now)), 0
+            self.aimed = aim
+            plan, k = run.plan_reach(rec, n, aim, x, warm, "replan", limits, self.wall(aim, now)), 0
         robot.hold()  # at the goal: brake to exactly zero velocity
         goal = goal_then + self.travel()  # where the eye has taken it by now
         if riding is not None:  # and its pixel (a survey looks round it next)
@@ -424,4 +473,5 @@ class Navigation:
             "goal_uv": uv[0].tolist(),  # where the clicked point was last seen
             "eye_prior": self.prior is not None,  # the localized sphere was fused in
             "skipped": skipped,  # estimates left out (too uncertain, or too far off the sphere)
+            **({} if self.shadow is None else {"shadow": self.shadow.report(self.travel())}),
         }

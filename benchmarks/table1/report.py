@@ -271,6 +271,17 @@ def bench_markdown(b: dict[str, Any]) -> str:
             for task in TASK_ORDER
             if "time_s" in b.get(task, {})
         ),
+        "- the needle's shadow meeting the tip (landings whose contact height it fitted; that height's error "
+        "against the true goal, signed median and |error| mean / p95): "
+        + (
+            "; ".join(
+                f"{task} {sh['fitted']} of {sh['landings']}, {f(sh['median_mm'], 3)} and "
+                f"{f(sh['abs_err_mm']['mean'], 3)} / {f(sh['abs_err_mm']['p95'], 3)} mm"
+                for task in TASK_ORDER
+                if (sh := b.get(task, {}).get("shadow"))
+            )
+            or "none"
+        ),
         "- refused or failed, by reason (the commonest three of each task): "
         + (
             "; ".join(

@@ -209,6 +209,8 @@ class Bench:
                     "estimates": estimate_errors(
                         rec.predictions, rec.path, p0, functools.partial(self._goal_at, g_eye)
                     ),
+                    # the shadow's watch on the landing and its contact height's error
+                    "shadow": _shadow_row(rec.result, g[2]),
                 }
             )
         rows.sort(key=lambda r: r["i"])
@@ -385,6 +387,16 @@ class Bench:
             self.sim.render()
             ts.append(time.perf_counter() - t0)
         return 1e3 * float(np.median(ts))
+
+
+def _shadow_row(result: dict[str, Any] | None, goal_z: float) -> dict[str, Any] | None:
+    """A landing's shadow report (``ShadowContact.report``) with the fitted contact height's error [mm]
+    against the goal's true height (+: too shallow); None where the task left no landing."""
+    shadow = (result or {}).get("shadow")
+    if shadow is None:
+        return None
+    z = shadow["contact_z"]
+    return {**shadow, "contact_err_mm": None if z is None else z - goal_z}
 
 
 def _times(rec: TaskRecord, robot_s: float) -> dict[str, float]:

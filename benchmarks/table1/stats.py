@@ -51,6 +51,19 @@ def refusal_counts(rows: list[dict[str, Any]]) -> dict[str, int]:
     return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
+def shadow_summary(done: list[dict[str, Any]]) -> dict[str, Any]:
+    """Of the landings: how many the shadow's watch fitted a contact height for, and that height's error
+    against the true goal's [mm] (+: too shallow), signed median and |error| mean / p95 / max."""
+    shadows = [r.get("shadow") or {} for r in done]
+    errs = np.array([sh["contact_err_mm"] for sh in shadows if sh.get("contact_z") is not None])
+    return {
+        "fitted": int(errs.size),
+        "landings": len(done),
+        "median_mm": summary(errs, ("median",))["median"],
+        "abs_err_mm": summary(np.abs(errs), ("mean", "p95", "max")),
+    }
+
+
 def axis_means(A: Any) -> dict[str, float]:
     """Per-axis means of rows A (n, 3) as {x, y, z}; NaN when there are none."""
     A = np.asarray(A, float).reshape(-1, 3)
@@ -181,6 +194,7 @@ def landing_summary(rows: list[dict[str, Any]], max_spread_mm: float) -> dict[st
         "statuses": {s: sum(r["status"] == s for r in rows) for s in {r["status"] for r in rows}},
         **time_summary(rows),
         "refusals": refusal_counts(rows),
+        "shadow": shadow_summary(done),
         "estimates_by_distance": estimate_error_bins(
             [e for r in rows for e in r["estimates"]], max_spread_mm
         ),

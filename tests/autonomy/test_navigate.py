@@ -394,3 +394,47 @@ def test_far_estimates_weigh_less_so_a_deep_bias_far_off_does_not_hold_the_landi
     assert depth_err[0.0] < -0.1  # plain fusion lands too deep (measured −0.136 mm) …
     widened = depth_err[cfg.fusion.fuse_distance_spread]
     assert abs(widened) < 0.6 * abs(depth_err[0.0])  # … widened less (−0.063)
+
+
+@pytest.mark.parametrize("uv", [(320.0, 260.0), (200.0, 160.0)])
+def test_a_landing_confidently_too_shallow_is_brought_down_by_the_shadow_meeting_the_tip(
+    sim: EyeSim, uv: tuple[float, float]
+) -> None:
+    """Every estimate 0.1 mm too shallow with a spread that passes the landing bound, as the network's
+    under its own tip off the image's middle: on them alone the landing would rest 0.1 mm above the
+    retina. The needle's shadow meeting the tip fits the retina's height, and the landing ends near it."""
+    shallow = np.array([0.0, 0.0, 0.1])
+    run = make_runner(sim)
+    run.robot.reset(3000, 14, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array(uv) + np.array([50.0, -40.0]), 2.5)
+    goal = sim.pixel_to_retina(np.array([uv]))[0]
+    run.perception = Tampered(
+        run.perception,
+        lambda e: dataclasses.replace(e, world=e.world + shallow, spread=np.full_like(e.d, 0.06)),
+    )
+    rec = run.navigate(*uv)
+    assert rec.status == "done", rec.reason
+    shadow = rec.result["shadow"]
+    assert shadow["contact_z"] is not None and abs(shadow["contact_z"] - goal[2]) <= 0.06
+    assert abs(sim.state.p[2] - goal[2]) <= 0.05  # not the 0.1 mm short the estimates alone leave it
+    assert np.array(rec.truth)[:, 1].min() >= -0.05
+
+
+def test_a_landing_whose_shadow_meets_the_tip_far_from_the_network_s_depth_stops_and_is_refused(
+    sim: EyeSim,
+) -> None:
+    """Estimates 0.4 mm too deep, sure of it: the shadow meets the tip that far above, over three of their
+    spreads together apart. The landing stops where the disagreement shows, above the retina."""
+    uv = (320.0, 260.0)
+    deeper = np.array([0.0, 0.0, -0.4])
+    run = make_runner(sim)
+    run.robot.reset(3000, 15, False)  # type: ignore[attr-defined]
+    sim.place_tip_above(np.array(uv) + np.array([50.0, -40.0]), 2.5)
+    run.perception = Tampered(
+        run.perception,
+        lambda e: dataclasses.replace(e, world=e.world + deeper, spread=np.full_like(e.d, 0.05)),
+    )
+    rec = run.navigate(*uv)
+    assert rec.status == "refused" and "shadow" in rec.reason, rec.reason
+    assert np.array(rec.truth)[:, 1].min() > 0.0  # never touched
+    assert np.linalg.norm(sim.state.v) == 0.0

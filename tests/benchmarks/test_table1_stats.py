@@ -118,6 +118,22 @@ def test_times_are_of_the_finished_tasks_and_refusals_are_counted_by_reason() ->
     assert list(s["refusals"]) == ["spread # mm above # mm", "tracking: tip # mm off"]  # most first
 
 
+def test_a_landing_summary_counts_the_landings_the_shadow_fitted_and_their_contact_errors() -> None:
+    def shadow(err: float | None) -> dict[str, Any]:
+        return {"contact_z": None if err is None else -11.0 + err, "contact_err_mm": err}
+
+    rows = [
+        _landing(0, "done", [0.0] * 3, shadow=shadow(0.02)),
+        _landing(1, "done", [0.0] * 3, shadow=shadow(-0.06)),
+        _landing(2, "done", [0.0] * 3, shadow=shadow(None)),  # no contact fitted
+        _landing(3, "done", [0.0] * 3),  # a row from before the shadow was watched
+        _landing(4, "refused", [0.0] * 3, shadow=shadow(0.5)),  # not a landing
+    ]
+    s = landing_summary(rows, max_spread_mm=0.5)["shadow"]
+    assert s["fitted"] == 2 and s["landings"] == 4
+    assert s["median_mm"] == pytest.approx(-0.02) and s["abs_err_mm"]["max"] == pytest.approx(0.06)
+
+
 def test_a_landing_summary_with_nothing_landed_is_nan_not_an_error() -> None:
     s = landing_summary([_landing(0, "stopped", [1.0, 1.0, 1.0])], max_spread_mm=0.5)
     assert s["done"] == 0 and s["success_rate"] == 0.0 and math.isnan(s["err3d_mm"]["mean"])
