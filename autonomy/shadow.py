@@ -1,8 +1,9 @@
 """The needle's shadow meeting its tip: a depth cue independent of the network, for a landing's last stretch.
 
 The chandelier casts the needle's shadow on the retina. The shadow of the tip lies ``k · h`` pixels from
-the tip's image, h the tip's height over the retina and k (15–30 px/mm across the field) set by where
-the light is; at contact the two meet. A landing descends by heights the robot knows exactly, so the
+the tip's image, h the tip's height over the retina and k set by where the light is (15–30 px/mm across the
+field straight down; along an oblique approach the gap also closes as the tip moves across, up to ~50 per mm
+of descent); at contact the two meet. A landing descends by heights the robot knows exactly, so the
 shadow's gap against the tip's height is a line whose zero is the retina's height beneath the tip: k and
 that height are fitted together, and no light position is needed.
 
@@ -10,9 +11,10 @@ The gap is measured in a patch round the goal's pixel. A pixel is in shadow wher
 ``darken`` of the brightest the landing has seen it (its reference, built frame by frame: the retina,
 its vessels and pigment, lit), and not the needle (grey: low saturation, as ``autonomy.pixel_tracker``
 masks it). The shadow of a descending tip sweeps toward it over retina seen lit before, so its front is
-always new shadow. The gap is the distance from the tip's pixel to the nearest shadow pixel (on a 4×
-finer grid). Below ``gap_range_px`` the shadow's tip goes under the needle's and the gap stops falling:
-those frames are not fitted, the line is extended to them.
+always new shadow. The gap is the distance from the needle's tip as the image shows it (the calibration's
+is several pixels off before a localization refines it) to the nearest shadow pixel (on a 4× finer grid).
+Below ``gap_range_px`` the shadow's tip goes under the needle's and the gap stops falling: those frames
+are not fitted, the line is extended to them.
 Pure numerics: no I/O.
 """
 
@@ -40,10 +42,7 @@ class ShadowConfig:
     offset_px: float = 0.5  # the gap measured at contact (the needle's masked rim)
     min_samples: int = 4  # frames fitted, at least
     min_span_mm: float = 0.15  # the fitted frames' tip heights span at least this
-    k_range: tuple[float, float] = (
-        10.0,
-        60.0,
-    )  # px per mm of height a fit may find (oblique: more)
+    k_range: tuple[float, float] = (10.0, 60.0)  # px per mm of descent a fit may find
     stall_px: float = 1.5  # a gap this far over the least before it: the front is hidden from there
     max_rms_px: float = 1.0  # a fit further off its frames than this is not trusted
     max_reach_mm: float = 0.25  # the contact lies at most this far below the lowest frame fitted
