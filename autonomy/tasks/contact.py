@@ -1,12 +1,12 @@
 """A landing's second look at contact: the needle's shadow meeting its tip (``autonomy.shadow``).
 
-Each frame of a landing's approach feeds the shadow's watch with the goal's pixel and the tip's height
-as of the click (a moving eye's travel removed, as the goal is held). Once the watch fits a contact
-height, a landing that commits to contact moves its aim in depth to the two depths fused by inverse
-variance: the network's newest spread against the shadow's. Off the image's
-middle the network is confidently wrong about the depth under its own tip (as much as 0.14 mm short), and
-the shadow is not the network. Further apart than ``shadow_sigmas`` of their spreads together, one of the
-two is wrong: the landing stops where it is and is refused.
+Each frame of a landing's approach feeds the shadow's watch with the goal's pixel and the tip's height as of
+the click (a moving eye's travel removed, as the goal is held). Once the watch fits a contact height, a
+landing that commits to contact moves its aim in depth to the two depths fused by inverse variance: the
+network's newest spread against the shadow's. Off the image's middle the network is confidently wrong about
+the depth under its own tip (as much as 0.14 mm short), and the shadow is not the network. Further apart
+than ``shadow_sigmas`` of their spreads together, one of the two is wrong: the landing stops where it is and
+is refused.
 """
 
 from __future__ import annotations
@@ -64,8 +64,9 @@ class ShadowContact:
 
     def apart(self, z: float, spread: float) -> float:
         """How many of their spreads together the contact height lies from the network's goal height z
-        (as of the click) with its spread; 0 where no contact is fitted."""
-        if self.fit is None:
+        (as of the click) with its spread; 0 where no contact is fitted, or for an exact depth (spread 0),
+        which the shadow can only get wrong."""
+        if self.fit is None or spread == 0:
             return 0.0
         return abs(self.fit[0] - z) / float(np.hypot(spread, self.fit[1]))
 

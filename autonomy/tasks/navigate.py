@@ -5,7 +5,9 @@ estimate of the goal at the nominal speed, so the tool slows as it closes in and
 near the goal, where the network is sharpest. Within ``freeze_depth_mm`` of it in depth (and
 ``freeze_reach_mm`` in 3-D) the goal freezes and the last stretch is flown as planned. A landing brakes
 evenly (``land_decel_mm_s2``) and on the network alone commits to contact only on an estimate sharper than
-``land_spread_mm``; less certain, the tool rests at a standoff short of the goal and keeps looking.
+``land_spread_mm``; less certain, the tool rests at a standoff short of the goal and keeps looking. A
+landing that commits to contact takes its depth from the network's fused with where the needle's shadow
+meets its tip (``contact.py``), and stops, refused, where the two disagree.
 """
 
 from __future__ import annotations

@@ -96,15 +96,18 @@ def test_a_landing_moves_in_depth_to_the_depths_fused() -> None:
     c = ShadowContact(_Run())  # type: ignore[arg-type]
     aim, none = np.array([0.3, -0.2, -11.0]), np.zeros(3)
     assert np.array_equal(c.aim(aim, 0.05, none), aim)  # nothing fitted
-    c.fit = (-11.1, 0.03)  # the shadow: 0.1 mm deeper
+    c.fit = (-11.05, 0.03)  # the shadow: 0.05 mm deeper
     moved = c.aim(aim, 0.05, none)
     w = 0.05**2 / (0.05**2 + 0.03**2)
-    assert moved[2] == pytest.approx(-11.0 - 0.1 * w)
+    assert moved[2] == pytest.approx(-11.0 - 0.05 * w)
     assert np.array_equal(moved[:2], aim[:2])  # across, the network's
     assert c.aim(aim, 0.0, none)[2] == pytest.approx(-11.0)  # exact perception keeps its own depth
     travel = np.array([0.0, 0.0, 0.2])  # the eye rose 0.2 mm since the click: so did the contact
-    assert c.aim(aim + travel, 1.0, travel)[2] == pytest.approx(-11.1 + 0.2, abs=1e-3)
-    assert c.apart(-11.0, 0.04) == pytest.approx(0.1 / 0.05)
+    assert c.aim(aim + travel, 1.0, travel)[2] == pytest.approx(-11.05 + 0.2, abs=1e-3)
+    assert c.apart(-11.0, 0.04) == pytest.approx(0.05 / 0.05)
+    assert c.apart(-11.0, 0.0) == 0.0  # an exact depth is not checked against the shadow
+    c.fit = (-10.8, 0.03)  # shallower: fused alike
+    assert c.aim(aim, 0.05, none)[2] == pytest.approx(-11.0 + 0.2 * w)
 
 
 @pytest.fixture(scope="module")
