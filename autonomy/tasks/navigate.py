@@ -229,14 +229,10 @@ class Navigation:
         start = self.start + self.travel()
         aim = short_of(goal, start, short) + np.array([0.0, 0.0, self.hover_mm])
         if shadowed and self.shadow is not None and short == 0:
-            return self.shadow.aim(aim, self.net_spread(newest), self.travel())
+            # weighed by the newest estimate's spread: the fused one would count estimates that err alike as
+            # independent (exact perception's, 0, keeps its own depth)
+            return self.shadow.aim(aim, spread(newest), self.travel())
         return aim
-
-    def net_spread(self, newest: Estimate) -> float:
-        """The spread the network's depth is weighed by against the shadow's: its newest estimate's (the
-        fused spread would count estimates that err alike as independent; exact perception's, 0, keeps its
-        own depth)."""
-        return spread(newest)
 
     def check_shadow(self, goal: Array, newest: Estimate) -> None:
         """Property: a landing whose shadow meets the tip more than ``shadow_sigmas`` of their spreads from
@@ -244,7 +240,7 @@ class Navigation:
         if self.shadow is None:
             return
         net = self.aim_at(goal, newest, False) - self.travel()
-        apart = self.shadow.apart(float(net[2]), self.net_spread(newest))
+        apart = self.shadow.apart(float(net[2]), spread(newest))
         limit = self.runner.cfg.landing.shadow_sigmas
         if apart > limit:
             self.runner.robot.hold()
