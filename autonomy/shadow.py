@@ -13,8 +13,9 @@ its vessels and pigment, lit), and not the needle (grey: low saturation, as ``au
 masks it). The shadow of a descending tip sweeps toward it over retina seen lit before, so its front is
 always new shadow. The gap is the distance from the needle's tip as the image shows it (the calibration's
 is several pixels off before a localization refines it) to the nearest shadow pixel (on a 4× finer grid).
-Below ``gap_range_px`` the shadow's tip goes under the needle's and the gap stops falling: those frames
-are not fitted, the line is extended to them.
+Below ``gap_range_px`` the shadow's tip goes under the needle's rim and the gap no longer falls as the
+height does (it stalls 4–5 px out, or drops): those frames are not fitted, the line is extended to them
+(fitted, they bend its zero deep: docs/BENCHMARKS.md, "The shadow meeting the tip").
 Pure numerics: no I/O.
 """
 
@@ -38,7 +39,10 @@ class ShadowConfig:
     grey_saturation: int = 90  # HSV saturation (0–255) below which a pixel is the needle
     min_area_px: float = 15.0  # a shadow component smaller than this is noise, not the needle's shadow
     upsample: int = 4  # the mask is measured on a grid this much finer than the image's
-    gap_range_px: tuple[float, float] = (3.5, 20.0)  # gaps fitted; nearer, the shadow goes under the needle
+    gap_range_px: tuple[float, float] = (5.0, 20.0)  # gaps fitted; nearer, the shadow goes under the needle
+    # the check against the network's depth also fits gaps down to this: a fast approach gives few frames
+    # above 5 px, and a depth confidently wrong by 0.4 mm is caught from them (a depth error of 0.05 mm is not)
+    check_gap_px: float = 3.5
     offset_px: float = 0.5  # the gap measured at contact (the needle's masked rim)
     min_samples: int = 4  # frames fitted, at least
     min_span_mm: float = 0.15  # the fitted frames' tip heights span at least this
@@ -49,7 +53,8 @@ class ShadowConfig:
     floor_mm: float = 0.03  # a fitted contact height is no surer than this (its spread)
 
     def __post_init__(self) -> None:
-        if self.patch_px < 8 or not 0 < self.darken < 1 or self.upsample < 1 or self.min_samples < 3:
+        bad = self.patch_px < 8 or not 0 < self.darken < 1 or self.upsample < 1 or self.min_samples < 3
+        if bad or not 0 <= self.check_gap_px <= self.gap_range_px[1]:
             raise ValueError(f"bad shadow config: {self}")
 
 
@@ -129,12 +134,13 @@ class ShadowWatch:
         self.gaps.append(gap)
         return gap
 
-    def contact(self) -> tuple[float, float] | None:
+    def contact(self, least_px: float | None = None) -> tuple[float, float] | None:
         """The retina's height beneath the tip [mm, world z] where the fitted line of gap against height
         meets the gap at contact, and its spread [mm]; None while too few frames fit, they span too little
         height, the line is not one a shadow makes, or it meets contact far below the frames (the shadow's
         tip was not the front seen: it stalled, hidden under the shaft). Frames from the first whose gap
-        grew by ``stall_px`` over the least before it are left out: the front is hidden there."""
+        grew by ``stall_px`` over the least before it are left out: the front is hidden there. Gaps from
+        ``least_px`` are fitted (default: ``gap_range_px``'s lower end)."""
         cfg = self.cfg
         z, g = np.array(self.heights), np.array(self.gaps) - cfg.offset_px
         least = np.fmin.accumulate(np.where(np.isfinite(g), g, np.inf))
@@ -142,6 +148,7 @@ class ShadowWatch:
         if grew.any():  # the front went under the needle or the shaft: what it shows after is not the front
             g = np.where(np.arange(len(g)) < int(np.argmax(grew)), g, np.nan)
         lo, hi = cfg.gap_range_px
+        lo = lo if least_px is None else least_px
         use = np.isfinite(g) & (g >= lo - cfg.offset_px) & (g <= hi - cfg.offset_px)
         n = int(use.sum())
         if n < cfg.min_samples or np.ptp(z[use]) < cfg.min_span_mm:

@@ -6,7 +6,8 @@ landing that commits to contact moves its aim in depth to the two depths fused b
 network's newest spread against the shadow's. Off the image's middle the network is confidently wrong about
 the depth under its own tip (as much as 0.14 mm short), and the shadow is not the network. Further apart
 than ``shadow_sigmas`` of their spreads together, one of the two is wrong: the landing stops where it is and
-is refused.
+is refused. That check fits the shadow's frames nearer contact too (``check_gap_px``), which a fast
+approach may need to fit at all; the depth fused does not, as they bend the line deep.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ class ShadowContact:
 
     def __init__(self, run: TaskRunner) -> None:
         self.run, self.watch = run, ShadowWatch(run.cfg.shadow)
-        self.fit: tuple[float, float] | None = None  # contact height, its spread [mm]
+        self.fit: tuple[float, float] | None = None  # contact height, its spread [mm]: fused
+        self.check: tuple[float, float] | None = None  # the same from more frames: checked against
 
     def see(self, uv: Array, travel: Array) -> bool:
         """Measure the frame now, the goal at pixel uv (2,) and the eye's travel since the click (3,);
@@ -39,12 +41,9 @@ class ShadowContact:
         tip, back = run.project(np.stack([p, p - axis]))
         along = (tip - back) / max(float(np.linalg.norm(tip - back)), 1e-9)
         self.watch.see(run.robot.camera().image, uv, tip, along, float(p[2] - travel[2]))
-        fit = self.watch.contact()
-        if fit is None or self.fit is None:
-            moved = (fit is None) != (self.fit is None)
-        else:
-            moved = abs(fit[0] - self.fit[0]) > MOVED_MM
-        self.fit = fit  # a fit the newest frames undo is dropped
+        fit, check = self.watch.contact(), self.watch.contact(run.cfg.shadow.check_gap_px)
+        moved = _moved(fit, self.fit) or _moved(check, self.check)
+        self.fit, self.check = fit, check  # a fit the newest frames undo is dropped
         return moved
 
     def fused(self, z: float, spread: float, travel: Array) -> float:
@@ -63,12 +62,12 @@ class ShadowContact:
         return np.array([aim[0], aim[1], self.fused(float(aim[2]), spread, travel)])
 
     def apart(self, z: float, spread: float) -> float:
-        """How many of their spreads together the contact height lies from the network's goal height z
-        (as of the click) with its spread; 0 where no contact is fitted, or for an exact depth (spread 0),
-        which the shadow can only get wrong."""
-        if self.fit is None or spread == 0:
+        """How many of their spreads together the contact height checked against (``check``) lies from the
+        network's goal height z (as of the click) with its spread; 0 where none is fitted, or for an exact
+        depth (spread 0), which the shadow can only get wrong."""
+        if self.check is None or spread == 0:
             return 0.0
-        return abs(self.fit[0] - z) / float(np.hypot(spread, self.fit[1]))
+        return abs(self.check[0] - z) / float(np.hypot(spread, self.check[1]))
 
     def report(self, travel: Array) -> dict[str, Any]:
         """The watch's record, its contact height where the eye has it now (``travel`` since the click)."""
@@ -79,3 +78,10 @@ class ShadowContact:
             "gaps_px": [None if not np.isfinite(g) else round(g, 2) for g in w.gaps],
             "heights": [round(z, 4) for z in w.heights],  # the tip's, world z as of the click [mm]
         }
+
+
+def _moved(fit: tuple[float, float] | None, was: tuple[float, float] | None) -> bool:
+    """A contact height new, gone, or moved further than ``MOVED_MM``."""
+    if fit is None or was is None:
+        return (fit is None) != (was is None)
+    return abs(fit[0] - was[0]) > MOVED_MM

@@ -244,8 +244,8 @@ class Navigation:
         limit = self.runner.cfg.landing.shadow_sigmas
         if apart > limit:
             self.runner.robot.hold()
-            assert self.shadow.fit is not None
-            dz = self.shadow.fit[0] - float(net[2])
+            assert self.shadow.check is not None
+            dz = self.shadow.check[0] - float(net[2])
             raise TaskRefused(
                 f"the needle's shadow meets its tip {dz:+.2f} mm in depth from "
                 f"the network's estimate of the goal, {apart:.1f} spreads apart (limit {limit}): one of the "

@@ -59,7 +59,7 @@ def _fed(heights: np.ndarray, gaps: np.ndarray) -> ShadowWatch:
 
 def test_the_contact_is_where_the_fitted_line_meets_the_gap_at_contact() -> None:
     cfg = ShadowConfig()
-    z = -11.0 + np.array([1.0, 0.8, 0.6, 0.45, 0.35, 0.25, 0.18, 0.12, 0.08, 0.04])
+    z = -11.0 + np.array([1.0, 0.8, 0.6, 0.45, 0.35, 0.25, 0.21, 0.12, 0.08, 0.04])
     gaps = 25.0 * (z + 11.0) + cfg.offset_px + np.random.default_rng(1).normal(0, 0.3, len(z))
     gaps[-3:] = 2.2  # under the needle: the gap stops falling (not fitted)
     fit = _fed(z, gaps).contact()
@@ -78,6 +78,18 @@ def test_the_contact_is_where_the_fitted_line_meets_the_gap_at_contact() -> None
 def test_no_contact_from_what_a_descending_shadow_does_not_do(gaps: np.ndarray, why: str) -> None:
     z = -11.0 + np.linspace(1.0, 0.1, 10)
     assert _fed(z, gaps).contact() is None, why
+
+
+def test_a_fast_approach_s_few_frames_are_fitted_for_the_check_from_nearer_contact() -> None:
+    """Three frames above 5 px and one at 4.3: too few for the depth fused, enough for the check."""
+    cfg = ShadowConfig()
+    z = -11.0 + np.array([0.6, 0.45, 0.3, 0.15, 0.05])
+    gaps = 25.0 * (z + 11.0) + cfg.offset_px
+    gaps[-1] = 2.0  # under the needle
+    w = _fed(z, gaps)
+    assert w.contact() is None
+    fit = w.contact(cfg.check_gap_px)
+    assert fit is not None and abs(fit[0] + 11.0) <= 0.01
 
 
 def test_no_contact_far_below_a_shadow_that_stalled_short_of_the_tip() -> None:
@@ -104,6 +116,8 @@ def test_a_landing_moves_in_depth_to_the_depths_fused() -> None:
     assert c.aim(aim, 0.0, none)[2] == pytest.approx(-11.0)  # exact perception keeps its own depth
     travel = np.array([0.0, 0.0, 0.2])  # the eye rose 0.2 mm since the click: so did the contact
     assert c.aim(aim + travel, 1.0, travel)[2] == pytest.approx(-11.05 + 0.2, abs=1e-3)
+    assert c.apart(-11.0, 0.04) == 0.0  # checked against the fit from more frames, none yet
+    c.check = c.fit
     assert c.apart(-11.0, 0.04) == pytest.approx(0.05 / 0.05)
     assert c.apart(-11.0, 0.0) == 0.0  # an exact depth is not checked against the shadow
     c.fit = (-10.8, 0.03)  # shallower: fused alike
@@ -126,7 +140,7 @@ def test_a_rendered_descent_fits_the_retina_beneath_the_tip(robot: SimRobot, uv:
     sim = robot.sim
     g = sim.pixel_to_retina(np.array([uv]))[0]
     w = ShadowWatch()
-    for h in np.arange(10, -1, -1) ** 2 / 100.0 + above:
+    for h in np.arange(14, -1, -1) ** 2 / 196.0 + above:
         p = g + np.array([0.0, 0.0, h])
         sim.insert_tool(p)
         tip, port = robot.project(np.stack([p, robot.sclera_point()]))
