@@ -41,7 +41,7 @@ class ShadowConfig:
     upsample: int = 4  # the mask is measured on a grid this much finer than the image's
     gap_range_px: tuple[float, float] = (5.0, 20.0)  # gaps fitted; nearer, the shadow goes under the needle
     # the check against the network's depth also fits gaps down to this: a fast approach gives few frames
-    # above 5 px, and a depth confidently wrong by 0.4 mm is caught from them (a depth error of 0.05 mm is not)
+    # above 5 px, and a depth confidently wrong by 0.4 mm is caught from them (one off by 0.05 mm is not)
     check_gap_px: float = 3.5
     offset_px: float = 0.5  # the gap measured at contact (the needle's masked rim)
     min_samples: int = 4  # frames fitted, at least
