@@ -54,7 +54,7 @@ class ShadowConfig:
 
     def __post_init__(self) -> None:
         bad = self.patch_px < 8 or not 0 < self.darken < 1 or self.upsample < 1 or self.min_samples < 3
-        if bad or not 0 <= self.check_gap_px <= self.gap_range_px[1]:
+        if bad or not 0 <= self.check_gap_px <= self.gap_range_px[0]:  # the check fits the fused fit's frames
             raise ValueError(f"bad shadow config: {self}")
 
 
@@ -147,8 +147,7 @@ class ShadowWatch:
         grew = np.isfinite(g) & (g > least + cfg.stall_px)
         if grew.any():  # the front went under the needle or the shaft: what it shows after is not the front
             g = np.where(np.arange(len(g)) < int(np.argmax(grew)), g, np.nan)
-        lo, hi = cfg.gap_range_px
-        lo = lo if least_px is None else least_px
+        lo, hi = cfg.gap_range_px[0] if least_px is None else least_px, cfg.gap_range_px[1]
         use = np.isfinite(g) & (g >= lo - cfg.offset_px) & (g <= hi - cfg.offset_px)
         n = int(use.sum())
         if n < cfg.min_samples or np.ptp(z[use]) < cfg.min_span_mm:
