@@ -4,6 +4,7 @@ is finite throughout."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -147,3 +148,22 @@ def validate_plan(
     if accel.size and accel.max() > limits.max_accel_mm_s2:
         reasons.append(f"tip acceleration {accel.max():.1f} mm/s² exceeds {limits.max_accel_mm_s2} mm/s²")
     return ValidationReport(not reasons, tuple(reasons), metrics)
+
+
+# a plan made again over a longer time to keep within its rate limits takes this much more than the stretch
+# they ask (``rate_excess``): the solver's profile over the longer time is not exactly the first one stretched
+RATE_MARGIN = 1.1
+
+
+def rate_excess(report: ValidationReport, limits: PlanLimits) -> float:
+    """How many times longer a plan would have to take for its speed, angular speed and acceleration to keep
+    within ``limits``: a rest-to-rest flight stretched in time by s has its speeds divided by s and its
+    accelerations by s². At most 1 where they keep within them (or the plan was not finite)."""
+    m = report.metrics
+    if "max_speed_mm_s" not in m:
+        return 0.0
+    return max(
+        m["max_speed_mm_s"] / limits.max_speed_mm_s,
+        m["max_angular_speed"] / limits.max_angular_speed,
+        math.sqrt(m["max_accel_mm_s2"] / limits.max_accel_mm_s2),
+    )

@@ -30,7 +30,7 @@ class FlightConfig:
     """How plans are made and flown: durations, replanning, the solver, the limits each plan is checked on."""
 
     speed_mm_s: float = 6.0  # nominal mean speed: sets a plan's duration from its length
-    min_nodes: int = 40  # the shortest plan
+    min_nodes: int = 15  # the shortest plan (0.15 s); one too fast for a rate limit is made again over longer
     max_nodes: int = 300  # the longest plan (3 s at dt = 0.01 s)
     replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
     min_replan_nodes: int = (

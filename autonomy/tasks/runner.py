@@ -34,7 +34,7 @@ from planning.dynamics import RigidBodyDynamics
 from planning.fitting import SphereFit, SurfaceAnchor
 from planning.lie import Array, unpack_state
 from planning.problems import reach_problem, vessel_problem
-from planning.validation import PlanLimits, validate_plan
+from planning.validation import RATE_MARGIN, PlanLimits, ValidationReport, rate_excess, validate_plan
 from sim.simulator import SimFault
 
 PointTracker = PixelTracker | RidingPixels  # follows clicked pixels as the eye moves
@@ -381,12 +381,37 @@ class TaskRunner:
         retina: SphereFit | None,
     ) -> DDPResult:
         """A reach plan of n nodes from x0 to rest at ``goal`` about the port (where a moving eye takes it as
-        the plan is flown, ``port_path``), validated."""
+        the plan is flown, ``port_path``), validated. A plan too fast for a rate limit (a short move that
+        turns the tool far) is made again, from cold, over the time that keeps its rates within them."""
+        flight = self.cfg.flight
         ports = self.port_path(n)
-        problem = reach_problem(self.dynamics, n, goal, ports, self.cfg.flight.reach)
-        res = self.plan(record, problem, x0, init, label)
-        self.validate(record, res, limits, retina, ports)
+        res = self.plan(record, reach_problem(self.dynamics, n, goal, ports, flight.reach), x0, init, label)
+        rep = self.check_plan(record, res, limits, retina, ports)
+        stretch = rate_excess(rep, limits)
+        if stretch > 1 and n < flight.max_nodes:
+            n = min(math.ceil(n * stretch * RATE_MARGIN), flight.max_nodes)
+            ports = self.port_path(n)
+            res = self.plan(
+                record, reach_problem(self.dynamics, n, goal, ports, flight.reach), x0, None, label
+            )
+            rep = self.check_plan(record, res, limits, retina, ports)
+        if not rep.ok:
+            raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
         return res
+
+    def check_plan(
+        self,
+        record: TaskRecord,
+        res: DDPResult,
+        limits: PlanLimits,
+        retina: SphereFit | None,
+        ports: Array,
+    ) -> ValidationReport:
+        """The plan's validation about the ports its problem was made for: (3,), or one per node (N+1, 3)
+        where a moving eye will have taken it (``port_path``), recorded with the plan."""
+        rep = validate_plan(res, self.robot.config.dt, limits, ports, retina)
+        record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
+        return rep
 
     def validate(
         self,
@@ -396,10 +421,8 @@ class TaskRunner:
         retina: SphereFit | None,
         ports: Array,
     ) -> None:
-        """Refuse a plan that breaks a limit, about the ports its problem was made for: (3,), or one per
-        node (N+1, 3) where a moving eye will have taken it (``port_path``)."""
-        rep = validate_plan(res, self.robot.config.dt, limits, ports, retina)
-        record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
+        """Refuse a plan that breaks a limit (``check_plan``)."""
+        rep = self.check_plan(record, res, limits, retina, ports)
         if not rep.ok:
             raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
 

@@ -1,10 +1,14 @@
-"""The runner's own tasks and checks: retract along the shaft, a click on the needle."""
+"""The runner's own tasks and checks: retract along the shaft, a click on the needle, a plan made again over
+longer to keep within a rate limit."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from autonomy.tasks.config import TaskConfig
 from sim.simulator import EyeSim
 from tests.autonomy.conftest import Tampered, make_runner
 
@@ -65,3 +69,23 @@ def test_a_click_on_the_needle_is_refused_and_nothing_moves(sim: EyeSim) -> None
     sim.place_tip_above(np.array([300.0, 250.0]), 1.0)
     rec = run.navigate(*sim.tip_pixel())  # on the tip itself: the point the tip covers, allowed
     assert rec.status == "done", rec.reason
+
+
+def test_a_short_move_too_fast_for_a_rate_limit_is_made_again_over_longer(sim: EyeSim) -> None:
+    # the shortest plan backs 0.5 mm out in 0.15 s, near 130 mm/s² at its peak: over a 30 mm/s² limit
+    cfg = TaskConfig()
+    limits = dataclasses.replace(cfg.flight.limits, max_accel_mm_s2=30.0)
+    run = make_runner(
+        sim, cfg=dataclasses.replace(cfg, flight=dataclasses.replace(cfg.flight, limits=limits))
+    )
+    run.robot.reset(3002, 14, False)  # type: ignore[attr-defined]
+    rec = run.retract(0.5)
+    assert rec.status == "done", rec.reason
+    first, again = rec.plans
+    assert first["N"] == cfg.flight.min_nodes and not first["validation"]["ok"]
+    assert first["validation"]["reasons"][0].startswith("tip acceleration")
+    assert again["validation"]["ok"] and again["N"] > first["N"]
+    assert again["validation"]["max_accel_mm_s2"] <= 30.0
+    P = np.array(rec.path)  # as flown: the tip's acceleration kept within the limit
+    v = np.diff(P[:, 1:4], axis=0) / np.diff(P[:, 0])[:, None]
+    assert np.linalg.norm(np.diff(v, axis=0), axis=1).max() / run.robot.config.dt <= 30.0 * 1.05

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -10,8 +11,11 @@ from conftest import GOAL, P0, P_S, reference
 from scipy.optimize import brentq
 
 from planning.ddp import DDPConfig, solve
+from planning.dynamics import RigidBodyDynamics
 from planning.fitting import EllipsoidFit, SphereFit
-from planning.validation import PlanLimits, signed_clearance, validate_plan
+from planning.lie import pack_state
+from planning.problems import reach_problem
+from planning.validation import RATE_MARGIN, PlanLimits, rate_excess, signed_clearance, validate_plan
 
 DT = 0.01
 
@@ -171,3 +175,27 @@ def test_a_plan_may_start_off_a_moved_port_only_if_it_recovers(ref100) -> None: 
     assert not rep.ok and "sclera error" in rep.reasons[0]
     with pytest.raises(ValueError):
         PlanLimits(sclera_recovery_nodes=-1)
+
+
+def test_a_plan_stretched_by_its_rate_excess_keeps_within_the_rate_limits() -> None:
+    # the reference flight (10.8 mm) in 0.4 s at the robot's step, against limits it breaks in each rate
+    dyn = RigidBodyDynamics(mass=1.0, inertia=(0.2, 1.0, 1.0), dt=DT)
+    x0 = pack_state(P0, np.eye(3))
+    fast = solve(reach_problem(dyn, 40, GOAL, P_S), x0)
+    m = validate_plan(fast, DT, PlanLimits(), P_S).metrics
+    limits = dataclasses.replace(
+        PlanLimits(),
+        max_speed_mm_s=m["max_speed_mm_s"] / 1.5,
+        max_angular_speed=m["max_angular_speed"] / 2.0,
+        max_accel_mm_s2=m["max_accel_mm_s2"] / 3.0,
+    )
+    rep = validate_plan(fast, DT, limits, P_S)
+    assert not rep.ok and len(rep.reasons) == 3
+    s = rate_excess(rep, limits)
+    assert s == pytest.approx(2.0)  # the angular speed asks most: 2, against 1.5 and √3
+    slow = validate_plan(
+        solve(reach_problem(dyn, math.ceil(40 * s * RATE_MARGIN), GOAL, P_S), x0), DT, limits, P_S
+    )
+    assert slow.ok and rate_excess(slow, limits) <= 1.0
+    assert rate_excess(validate_plan(fast, DT, PlanLimits(), P_S), PlanLimits()) <= 1.0
+    assert rate_excess(dataclasses.replace(rep, metrics={}), limits) == 0.0  # a plan that was not finite
