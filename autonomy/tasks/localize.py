@@ -42,7 +42,8 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     and a patch round it from nearer, rise back; then fly back to where the survey began. The hops join
     rests inside the eye, whose ball is convex: none passes nearer the retina than the rests at its
     ends. A station refused (its estimate too uncertain even close in, the goal drifting, a plan over a
-    limit) is skipped with the tool at rest, and retried once from another rest; a fault ends the task.
+    limit) is skipped with the tool at rest, and retried once, after the others, from another rest; a fault
+    ends the task.
     Its rests include those the work before it left known (``KnownRetina.rests``): after work the tool
     may be near the retina, where the network is not sharp, and it sets out from the rest nearest.
     Its certain points are kept with the known retina (``run.known_retina``), each with its pixel as it was
@@ -64,14 +65,14 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     retina: list[list[float] | None] = [None] * len(stations)
     visits: list[dict[str, Any]] = []
     todo, again = list(range(len(stations))), list[int]()  # this pass's stations; the refused, to retry
+    retry = False  # the second pass: the refused, each once more
     # (pixel, tip in the eye's frame at the start) of each rest: those the work before left known first
     known = run.known_retina()
     been = [(uv, r) for uv, r in zip(known.rest_pixels, known.rests_now(port0), strict=True)]
     at, tried = -1, dict[int, int]()  # the rest the tool is at (-1: none); each station's first rest
     while todo or again:
-        retry = not todo
-        if retry:
-            todo, again = again, []
+        if not todo:
+            todo, again, retry = again, [], True
         here = run.project(robot.state()[None, 0:3])[0]
         i = min(todo, key=lambda j: float(np.linalg.norm(stations[j] - here)))
         todo.remove(i)

@@ -10,6 +10,7 @@ import pytest
 
 from autonomy.perception import Estimate
 from autonomy.tasks import TaskConfig
+from autonomy.tasks.localize import image_grid
 from benchmarks.table1.stats import ellipsoid_axis_errors
 from sim.config import EyeConfig, SimConfig
 from sim.simulator import EyeSim
@@ -114,6 +115,35 @@ def test_the_survey_keeps_each_station_though_the_needle_mask_covers_it(
     for v in done:
         assert np.linalg.norm(np.array(v["retina"]) - sim.pixel_to_retina(np.array([v["uv"]]))[0]) < 0.02
     assert np.allclose(rec.result["pixels"], [v["uv"] for v in done], atol=1.0)
+
+
+def test_a_station_refused_is_tried_once_more_and_then_left(
+    sim: EyeSim, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two stations refused on every visit (their pixels under the shaft, as a click's check sees them): each
+    is tried once more, from another rest, after the others, and then left; every other station is flown
+    once."""
+    run = make_runner(sim, cfg=SURVEY)
+    run.robot.reset(3001, 8, False)  # type: ignore[attr-defined]
+    run.perception = Tampered(run.perception, vaguer_far)
+    hidden = image_grid(run, SURVEY.localize.survey_grid, SURVEY.localize.survey_margin)[[4, 7]]
+    real = run.on_the_needle
+
+    def on(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        on, d = real(uv)
+        there = np.abs(uv[:, None, :] - hidden[None]).max(2).min(1) < 0.5
+        return on | (there & (len(uv) == 1)), d
+
+    monkeypatch.setattr(run, "on_the_needle", on)
+    rec = run.localize()
+    assert rec.status == "done", rec.reason
+    visits = rec.result["survey"]["visits"]
+    assert len(visits) == 12 + 2
+    assert [(v["station"], v["retry"], v["status"]) for v in visits[-2:]] in (
+        [(4, True, "refused"), (7, True, "refused")],
+        [(7, True, "refused"), (4, True, "refused")],
+    )
+    assert all(v["status"] == "done" and not v["retry"] for v in visits if v["station"] not in (4, 7))
 
 
 def test_the_survey_takes_the_perceptions_look_bias_off_its_points(sim: EyeSim) -> None:
