@@ -3,11 +3,11 @@
 From one frame the grid's predictions that are certain enough are fitted. Where too few are, the tool
 surveys the retina, as the paper's localization takes "multiple surgical images": it hovers over each
 station in turn (nearest next, flown as navigate is), drops to look at the station and a patch of pixels
-round it from nearer, where the network is sharp, rises back, and at the end flies back to where it began.
-The sphere's fit is anchored at the sclera port as the robot registered it, on the wall's outer surface a
-wall's thickness (unknown per eye: the adult mean, with its spread) outside the retina: seen only over the
-fundus, the points fix the retina's depth there but hardly its curvature. An ellipsoid is fitted beside it
-and recorded.
+round it from nearer, where the network is sharp, hops on from there, and at the end flies back to where it
+began. The sphere's fit is anchored at the sclera port as the robot registered it, on the wall's outer
+surface a wall's thickness (unknown per eye: the adult mean, with its spread) outside the retina: seen only
+over the fundus, the points fix the retina's depth there but hardly its curvature. An ellipsoid is fitted
+beside it and recorded.
 """
 
 from __future__ import annotations
@@ -39,11 +39,11 @@ def image_grid(run: TaskRunner, counts: tuple[int, int], margin: float) -> Array
 
 def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
     """Hover over each station pixel in turn, the nearest to the tip's image next, drop to look at it
-    and a patch round it from nearer, rise back; then fly back to where the survey began. The hops join
-    rests inside the eye, whose ball is convex: none passes nearer the retina than the rests at its
-    ends. A station refused (its estimate too uncertain even close in, the goal drifting, a plan over a
-    limit) is skipped with the tool at rest, and retried once, after the others, from another rest; a fault
-    ends the task.
+    and a patch round it from nearer, and hop on from there; then fly back to where the survey began. The
+    hops join rests and looks inside the eye, whose ball is convex: none passes nearer the retina than the
+    points at its ends. A station refused (its estimate too uncertain even close in, the goal drifting, a
+    plan over a limit) is skipped with the tool at rest, and retried once, after the others, from another
+    rest; a fault ends the task.
     Its rests include those the work before it left known (``KnownRetina.rests``): after work the tool
     may be near the retina, where the network is not sharp, and it sets out from the rest nearest.
     Its certain points are kept with the known retina (``run.known_retina``), each with its pixel as it was
@@ -109,7 +109,8 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         been.append((stations[i], rest - moved()))
         known.add_rest(rest, stations[i], robot.sclera_point().copy())
         # look from nearer: straight down to ``survey_look_mm`` above the estimate made from the hover
-        # (near the goal the network errs ~0.1 mm, well inside the drop), and back up before the next hop
+        # (near the goal the network errs ~0.1 mm, well inside the drop); the next hop leaves from there, the
+        # tool counted at this rest (``at``) above it
         look = np.asarray(out["goal"]) + np.array([0.0, 0.0, cfg.localize.survey_look_mm])
         if look[2] < rest[2]:
             run.fly_to(rec, look)
@@ -129,8 +130,6 @@ def survey(run: TaskRunner, rec: TaskRecord, stations: Array) -> dict[str, Any]:
         known.add(world[ok], uv[ok], robot.sclera_point().copy(), "survey")
         seen = (world[0] if ok[0] else np.asarray(out["goal"])) - back  # the station, from nearest
         retina[i] = seen.tolist()
-        if look[2] < rest[2]:
-            run.fly_to(rec, rest)
         # looked_uv: the station's pixel as the look saw it (the click follows the port the robot senses)
         visit.update(
             status="done", points=int(ok.sum()), tip=out["tip"], retina=retina[i], looked_uv=uv[0].tolist()
