@@ -30,7 +30,10 @@ class FlightConfig:
     """How plans are made and flown: durations, replanning, the solver, the limits each plan is checked on."""
 
     speed_mm_s: float = 6.0  # nominal mean speed: sets a plan's duration from its length
-    min_nodes: int = 15  # the shortest plan (0.15 s); one too fast for a rate limit is made again over longer
+    min_nodes: int = 40  # the shortest flight that acts on what it sees as it flies (0.4 s: four frames)
+    min_blind_nodes: int = (
+        15  # the shortest move that watches nothing (a survey's drop, to a rest, a retract)
+    )
     max_nodes: int = 300  # the longest plan (3 s at dt = 0.01 s)
     replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
     min_replan_nodes: int = (
@@ -49,7 +52,11 @@ class FlightConfig:
     limits: PlanLimits = field(default_factory=_default_limits)  # every plan is validated on these
 
     def __post_init__(self) -> None:
-        if not (self.speed_mm_s > 0 and 0 < self.min_nodes <= self.max_nodes and self.replan_every >= 1):
+        if not (
+            self.speed_mm_s > 0
+            and 0 < self.min_blind_nodes <= self.min_nodes <= self.max_nodes
+            and self.replan_every >= 1
+        ):
             raise ValueError(f"bad flight settings: {self}")
         if not (
             self.max_navigate_s > 0

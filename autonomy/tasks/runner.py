@@ -307,9 +307,12 @@ class TaskRunner:
             np.linalg.norm(uv - tip, axis=1) >= cfg.guards.tool_clear_px
         ), d
 
-    def horizon(self, length_mm: float, speed: float) -> int:
+    def horizon(self, length_mm: float, speed: float, watching: bool = True) -> int:
+        """Nodes of a plan over ``length_mm`` at ``speed``: at least ``min_nodes`` for a flight that acts on
+        what it sees as it flies, ``min_blind_nodes`` for a move that watches nothing."""
         n = math.ceil(length_mm / speed / self.robot.config.dt)
-        return int(min(max(n, self.cfg.flight.min_nodes), self.cfg.flight.max_nodes))
+        least = self.cfg.flight.min_nodes if watching else self.cfg.flight.min_blind_nodes
+        return int(min(max(n, least), self.cfg.flight.max_nodes))
 
     def port_path(self, n: int) -> Array:
         """Where the port will be at each node 0..n (n+1, 3) of a plan made now: led on at its velocity
@@ -508,7 +511,7 @@ class TaskRunner:
         cfg, robot = self.cfg, self.robot
         limits = dataclasses.replace(cfg.flight.limits, landing_radius_mm=0.0)
         x = robot.state()
-        n = self.horizon(float(np.linalg.norm(point - x[0:3])), cfg.flight.speed_mm_s)
+        n = self.horizon(float(np.linalg.norm(point - x[0:3])), cfg.flight.speed_mm_s, tracker is not None)
         port = robot.sclera_point()
         plan = self.plan_reach(rec, n, point, x, None, "stage", limits, self.current_eye())
         k = 0

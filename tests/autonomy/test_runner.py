@@ -72,7 +72,7 @@ def test_a_click_on_the_needle_is_refused_and_nothing_moves(sim: EyeSim) -> None
 
 
 def test_a_short_move_too_fast_for_a_rate_limit_is_made_again_over_longer(sim: EyeSim) -> None:
-    # the shortest plan backs 0.5 mm out in 0.15 s, near 130 mm/s² at its peak: over a 30 mm/s² limit
+    # the shortest blind move backs 0.5 mm out in 0.15 s, near 130 mm/s² at its peak: over a 30 mm/s² limit
     cfg = TaskConfig()
     limits = dataclasses.replace(cfg.flight.limits, max_accel_mm_s2=30.0)
     run = make_runner(
@@ -82,7 +82,7 @@ def test_a_short_move_too_fast_for_a_rate_limit_is_made_again_over_longer(sim: E
     rec = run.retract(0.5)
     assert rec.status == "done", rec.reason
     first, again = rec.plans
-    assert first["N"] == cfg.flight.min_nodes and not first["validation"]["ok"]
+    assert first["N"] == cfg.flight.min_blind_nodes and not first["validation"]["ok"]
     assert first["validation"]["reasons"][0].startswith("tip acceleration")
     assert again["validation"]["ok"] and again["N"] > first["N"]
     assert again["validation"]["max_accel_mm_s2"] <= 30.0
