@@ -31,9 +31,7 @@ class FlightConfig:
 
     speed_mm_s: float = 6.0  # nominal mean speed: sets a plan's duration from its length
     min_nodes: int = 40  # the shortest flight that acts on what it sees as it flies (0.4 s: four frames)
-    min_blind_nodes: int = (
-        15  # the shortest move that watches nothing (a survey's drop, to a rest, a retract)
-    )
+    min_blind_nodes: int = 15  # the shortest move that watches nothing (a survey's drop, a retract)
     max_nodes: int = 300  # the longest plan (3 s at dt = 0.01 s)
     replan_every: int = 10  # control steps between perception + replanning (10 Hz at dt = 0.01 s)
     min_replan_nodes: int = (
