@@ -43,6 +43,11 @@ PointTracker = PixelTracker | RidingPixels  # follows clicked pixels as the eye 
 StepHook = Callable[[], None]
 
 
+def refusal(rep: ValidationReport) -> TaskRefused:
+    """The refusal of a plan its validation did not pass, with every reason."""
+    return TaskRefused("plan refused: " + "; ".join(rep.reasons))
+
+
 class TaskRunner:
     """Runs tasks on one robot with one perception; ``stop`` is polled every control step and ``on_step``
     called after each (the service publishes state there); ``truth`` (sim only) returns the true
@@ -389,7 +394,7 @@ class TaskRunner:
         flight = self.cfg.flight
         ports = self.port_path(n)
         res = self.plan(record, reach_problem(self.dynamics, n, goal, ports, flight.reach), x0, init, label)
-        rep = self.check_plan(record, res, limits, retina, ports)
+        rep = self.validate(record, res, limits, retina, ports, refuse=False)
         stretch = rate_excess(rep, limits)
         if stretch > 1 and n < flight.max_nodes:
             n = min(math.ceil(n * stretch * RATE_MARGIN), flight.max_nodes)
@@ -397,24 +402,10 @@ class TaskRunner:
             res = self.plan(
                 record, reach_problem(self.dynamics, n, goal, ports, flight.reach), x0, None, label
             )
-            rep = self.check_plan(record, res, limits, retina, ports)
-        if not rep.ok:
-            raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
+            self.validate(record, res, limits, retina, ports)
+        elif not rep.ok:
+            raise refusal(rep)
         return res
-
-    def check_plan(
-        self,
-        record: TaskRecord,
-        res: DDPResult,
-        limits: PlanLimits,
-        retina: SphereFit | None,
-        ports: Array,
-    ) -> ValidationReport:
-        """The plan's validation about the ports its problem was made for: (3,), or one per node (N+1, 3)
-        where a moving eye will have taken it (``port_path``), recorded with the plan."""
-        rep = validate_plan(res, self.robot.config.dt, limits, ports, retina)
-        record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
-        return rep
 
     def validate(
         self,
@@ -423,11 +414,16 @@ class TaskRunner:
         limits: PlanLimits,
         retina: SphereFit | None,
         ports: Array,
-    ) -> None:
-        """Refuse a plan that breaks a limit (``check_plan``)."""
-        rep = self.check_plan(record, res, limits, retina, ports)
-        if not rep.ok:
-            raise TaskRefused("plan refused: " + "; ".join(rep.reasons))
+        refuse: bool = True,
+    ) -> ValidationReport:
+        """The plan's validation about the ports its problem was made for: (3,), or one per node (N+1, 3)
+        where a moving eye will have taken it (``port_path``), recorded with the plan; a plan that breaks a
+        limit is refused unless ``refuse`` is False (the caller decides)."""
+        rep = validate_plan(res, self.robot.config.dt, limits, ports, retina)
+        record.plans[-1]["validation"] = {"ok": rep.ok, "reasons": list(rep.reasons), **rep.metrics}
+        if refuse and not rep.ok:
+            raise refusal(rep)
+        return rep
 
     def clamp(self, u: Array, x: Array) -> Array:
         """The commanded wrench u (6,) at state x (18,) within the limits: the next speed at most
